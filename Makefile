@@ -1,0 +1,28 @@
+# Two entry points for a fresh machine with Python 3.11:
+#   make main   set up .venv, build the FMUs, run the paper experiment (results/)
+#   make test   set up .venv, run the test suite
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: main test setup clean
+
+setup: $(STAMP)
+
+# torch is pinned first so pip takes the CPU wheel; the project's own range is then satisfied.
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+main: $(STAMP)
+	$(BIN)/sdmrac build
+	$(BIN)/sdmrac run --mode mrac --scenario paper --out results/paper-mrac
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+clean:
+	rm -rf build results

@@ -1,0 +1,47 @@
+"""Extraction of untrusted FMU and SSP archives.
+
+``zipfile.extractall`` already drops ``..`` and absolute parts of member
+names, but silently; this module refuses such archives outright, refuses
+symbolic links and oversize contents, and never writes outside the target
+folder.
+"""
+from __future__ import annotations
+
+import stat
+import zipfile
+from pathlib import Path, PurePosixPath
+
+#: Refuse archives that would unpack to more than this many bytes.
+MAX_UNPACKED_BYTES = 2 * 1024 ** 3
+
+
+class ArchiveError(ValueError):
+    """The archive is not a valid zip file or contains an unsafe member."""
+
+
+def safe_extract(archive: str | Path, target: str | Path) -> Path:
+    """Extract ``archive`` into ``target`` after checking every member name; returns ``target``."""
+    archive = Path(archive)
+    target = Path(target).resolve()
+    try:
+        zf = zipfile.ZipFile(archive)
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise ArchiveError(f"{archive}: not a readable zip archive ({exc})") from None
+    with zf:
+        total = 0
+        for info in zf.infolist():
+            name = info.filename
+            parts = PurePosixPath(name.replace("\\", "/")).parts
+            if (name.startswith(("/", "\\")) or ".." in parts or (parts and ":" in parts[0])):
+                raise ArchiveError(f"{archive}: unsafe member name {name!r} (absolute or '..')")
+            if stat.S_ISLNK(info.external_attr >> 16):
+                raise ArchiveError(f"{archive}: member {name!r} is a symbolic link")
+            dest = (target / name).resolve()
+            if dest != target and target not in dest.parents:
+                raise ArchiveError(f"{archive}: member {name!r} would be written outside {target}")
+            total += info.file_size
+            if total > MAX_UNPACKED_BYTES:
+                raise ArchiveError(f"{archive}: unpacks to more than {MAX_UNPACKED_BYTES} bytes")
+        target.mkdir(parents=True, exist_ok=True)
+        zf.extractall(target)
+    return target

@@ -1,0 +1,456 @@
+"""Fixed-step co-simulation master on fmpy's low-level FMI 2.0 API.
+
+A system is a set of named FMU instances, time-signal sources and
+connections ``"src_instance.output" -> "dst_instance.input"``.  At every
+communication point ``t_k = t_0 + k h`` the master exchanges values, records
+every output, then calls ``doStep(t_k, h)`` on every instance.
+
+Exchange orders:
+
+* ``gauss-seidel`` (default): instances are visited in ``order``; each one's
+  inputs are set from the *current* outputs of its sources, and an instance's
+  outputs are read again after its inputs changed if it has direct
+  feedthrough.  With ``order = [controller, plant]`` the plant receives the
+  command computed from the same instant's measurement, ``u_k = g(x_k)``.
+* ``jacobi``: all outputs are read first, then all inputs are set, as in
+  libcosim's fixed-step algorithm and fmpy.ssp.  Every feedthrough path then
+  carries one communication step of delay, ``u_k = g(x_{k-1})``.
+
+The recorded row at ``t_k`` holds the values that were exchanged at ``t_k``.
+Instances are always terminated and freed, also when a call fails; a failure
+raises :class:`SimulationError` carrying the results recorded so far.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+from .archive import safe_extract
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+
+class MasterError(Exception):
+    """A problem with the system description: unknown names, missing connections."""
+
+
+class SimulationError(Exception):
+    """An FMU call failed during a run; ``result`` holds the rows recorded before it."""
+
+    def __init__(self, message: str, result: "Result") -> None:
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass
+class LogRecord:
+    instance: str
+    status: str
+    category: str
+    message: str
+
+
+@dataclass
+class Result:
+    """Recorded trajectories: a structured array with ``time`` and ``instance.variable`` columns."""
+
+    data: np.ndarray
+    metadata: dict[str, Any] = field(default_factory=dict)
+    log: list[LogRecord] = field(default_factory=list)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return self.data.dtype.names
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[name]
+
+
+@dataclass
+class _Port:
+    instance: str
+    name: str
+    vr: int
+    type: str
+
+
+class _Instance:
+    """One FMU instance: its fmpy handle, variables and value-reference arrays."""
+
+    def __init__(self, name: str, path: Path, unzip_dir: Path, logger) -> None:
+        self.name = name
+        self.path = path
+        md = read_model_description(str(path))
+        if md.coSimulation is None:
+            raise MasterError(f"{path}: not a co-simulation FMU")
+        if md.fmiVersion != "2.0":
+            raise MasterError(f"{path}: FMI {md.fmiVersion} is not supported by this master (2.0 only)")
+        self.md = md
+        self.variables = {v.name: v for v in md.modelVariables}
+        self.inputs = [v for v in md.modelVariables if v.causality == "input"]
+        self.outputs = [v for v in md.modelVariables if v.causality == "output"]
+        self.feedthrough = any(u.dependencies is None or len(u.dependencies) > 0 for u in md.outputs)
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip_dir),
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = logger
+        # FMI requires memory callbacks even if the FMU does not use them.
+        self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self.callbacks.freeMemory = defaultCallbacks.freeMemory
+        self.instantiated = False
+        self.initialized = False
+
+    def variable(self, name: str):
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise MasterError(f"instance '{self.name}' has no variable '{name}' ({self.path.name})") from None
+
+
+def _set(fmu: FMU2Slave, type_: str, vrs: list[int], values: list[Any]) -> None:
+    if type_ == "Real":
+        fmu.setReal(vrs, [float(v) for v in values])
+    elif type_ in ("Integer", "Enumeration"):
+        fmu.setInteger(vrs, [int(v) for v in values])
+    elif type_ == "Boolean":
+        fmu.setBoolean(vrs, [bool(v) for v in values])
+    else:
+        fmu.setString(vrs, [str(v) for v in values])
+
+
+class _TypedGroup:
+    """Value references of one type, read or written in one FMI call."""
+
+    def __init__(self, type_: str, vrs: list[int]) -> None:
+        self.type = type_
+        self.vrs = vrs
+
+
+class CoSimulation:
+    """A system of FMUs stepped together at a fixed communication interval.
+
+    ``fmus``: ``{instance_name: fmu_path}``; ``connections``: pairs
+    ``("a.out", "b.in")``; ``sources``: ``{"name.var": f(t)}`` time signals that
+    can feed inputs like an output; ``parameters``: ``{instance: {variable:
+    value}}`` set before initialisation (parameters or start values of
+    inputs that are not connected).  Every input must be connected or given a
+    value in ``parameters``.
+    """
+
+    def __init__(self, fmus: Mapping[str, str | Path], connections: Iterable[tuple[str, str]] = (),
+                 parameters: Mapping[str, Mapping[str, Any]] | None = None,
+                 sources: Mapping[str, Callable[[float], float]] | None = None,
+                 order: Sequence[str] | None = None, algorithm: str = "gauss-seidel",
+                 logging_on: bool = True, echo_log: Callable[[LogRecord], None] | None = None) -> None:
+        if algorithm not in ALGORITHMS:
+            raise MasterError(f"unknown algorithm '{algorithm}'; expected one of {', '.join(ALGORITHMS)}")
+        self.algorithm = algorithm
+        self.paths = {name: Path(p) for name, p in fmus.items()}
+        for name, path in self.paths.items():
+            if not path.is_file():
+                raise MasterError(f"FMU file of instance '{name}' not found: {path}")
+        self.sources = dict(sources or {})
+        self.parameters = {k: dict(v) for k, v in (parameters or {}).items()}
+        self.connections = [tuple(c) for c in connections]
+        self.order = list(order) if order is not None else list(self.paths)
+        if sorted(self.order) != sorted(self.paths):
+            raise MasterError(f"order {self.order} must list every instance exactly once: {list(self.paths)}")
+        self.logging_on = logging_on
+        self.echo_log = echo_log
+        self.log: list[LogRecord] = []
+        self._logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self._check_names()
+
+    # ------------------------------------------------------------------ checks
+    def _check_names(self) -> None:
+        mds = {name: read_model_description(str(path)) for name, path in self.paths.items()}
+        variables = {name: {v.name: v for v in md.modelVariables} for name, md in mds.items()}
+        for src in self.sources:
+            inst = src.split(".", 1)[0]
+            if "." not in src or inst in self.paths:
+                raise MasterError(f"source '{src}' must be named 'name.variable' with a name that "
+                                  f"is not an FMU instance")
+
+        def lookup(ref: str, causality: str):
+            inst, _, var = ref.partition(".")
+            if inst not in variables:
+                raise MasterError(f"unknown instance '{inst}' in '{ref}'; instances: {', '.join(variables)}")
+            v = variables[inst].get(var)
+            if v is None:
+                names = [x.name for x in variables[inst].values() if x.causality == causality]
+                raise MasterError(f"instance '{inst}' has no variable '{var}'; its {causality}s: "
+                                  f"{', '.join(names)}")
+            if v.causality != causality:
+                raise MasterError(f"'{ref}' has causality {v.causality}, expected {causality}")
+            return v
+
+        seen: dict[str, str] = {}
+        for src, dst in self.connections:
+            if src not in self.sources:
+                lookup(src, "output")
+            lookup(dst, "input")
+            if dst in seen:
+                raise MasterError(f"input '{dst}' is connected twice ('{seen[dst]}' and '{src}')")
+            seen[dst] = src
+        for inst, values in self.parameters.items():
+            if inst not in variables:
+                raise MasterError(f"parameters given for unknown instance '{inst}'")
+            for var in values:
+                v = variables[inst].get(var)
+                if v is None:
+                    raise MasterError(f"instance '{inst}' has no variable '{var}'")
+                if v.causality not in ("parameter", "input") and v.initial not in ("exact", "approx"):
+                    raise MasterError(f"'{inst}.{var}' is a {v.causality} and cannot be set")
+                if f"{inst}.{var}" in seen:
+                    raise MasterError(f"'{inst}.{var}' is connected and also given a value")
+        for inst, vs in variables.items():
+            for v in vs.values():
+                ref = f"{inst}.{v.name}"
+                if v.causality == "input" and ref not in seen and v.name not in self.parameters.get(inst, {}):
+                    raise MasterError(f"input '{ref}' is not connected and has no value")
+
+    # ------------------------------------------------------------------ logging
+    def _on_log(self, env, instance_name, status, category, message) -> None:
+        rec = LogRecord(instance_name.decode("utf-8", "replace") if instance_name else "?",
+                        _STATUS[status] if 0 <= status < len(_STATUS) else str(status),
+                        category.decode("utf-8", "replace") if category else "",
+                        message.decode("utf-8", "replace") if message else "")
+        self.log.append(rec)
+        if self.echo_log is not None:
+            self.echo_log(rec)
+
+    def _last_message(self, instance: str) -> str:
+        for rec in reversed(self.log):
+            if rec.instance == instance and rec.status in ("discard", "error", "fatal", "warning"):
+                return rec.message
+        return "no message from the FMU"
+
+    # ------------------------------------------------------------------ run
+    def run(self, stop_time: float, step_size: float, start_time: float = 0.0,
+            progress: Callable[[int, int], None] | None = None) -> Result:
+        """Simulate from ``start_time`` to ``stop_time`` with communication step ``step_size``.
+
+        The number of steps is ``round((stop - start) / h)``; ``stop - start``
+        must be a whole multiple of ``h`` (to 1e-9 relative).
+        """
+        if not (step_size > 0 and math.isfinite(step_size)):
+            raise MasterError(f"step size {step_size!r} must be a positive number")
+        span = stop_time - start_time
+        n_steps = round(span / step_size)
+        if n_steps < 1 or abs(n_steps * step_size - span) > 1e-9 * max(1.0, abs(span)):
+            raise MasterError(f"stop - start = {span:g} s is not a positive whole multiple of "
+                              f"the step size {step_size:g} s")
+        self.log.clear()
+        workdir = Path(tempfile.mkdtemp(prefix="sdmrac-cosim-"))
+        instances: dict[str, _Instance] = {}
+        rows = 0
+        columns: list[str] = ["time"]
+        buffer = np.empty((0, 0))
+        t = start_time
+        phase = "instantiate"
+        current = ""
+        try:
+            for name, path in self.paths.items():
+                current = name
+                unzip = workdir / name
+                safe_extract(path, unzip)
+                instances[name] = _Instance(name, path, unzip, self._logger)
+            for name in self.order:
+                current = name
+                inst = instances[name]
+                inst.fmu.instantiate(loggingOn=self.logging_on, callbacks=inst.callbacks)
+                inst.instantiated = True
+                inst.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+                self._apply_parameters(inst)
+            phase = "initialize"
+            for name in self.order:
+                current = name
+                instances[name].fmu.enterInitializationMode()
+            for name in self.order:
+                current = name
+                instances[name].fmu.exitInitializationMode()
+                instances[name].initialized = True
+                self._check_init_errors(name)
+
+            plan = _ExchangePlan(self, instances)
+            columns = ["time", *plan.record_names]
+            buffer = np.empty((n_steps + 1, len(columns)))
+            phase = "step"
+            started = _time.perf_counter()
+            for k in range(n_steps + 1):
+                t = start_time + k * step_size
+                current = "exchange"
+                values = plan.exchange(t)
+                buffer[k, 0] = t
+                buffer[k, 1:] = values
+                rows = k + 1
+                if k == n_steps:
+                    break
+                for name in self.order:
+                    current = name
+                    instances[name].fmu.doStep(currentCommunicationPoint=t, communicationStepSize=step_size)
+                if progress is not None:
+                    progress(k + 1, n_steps)
+            elapsed = _time.perf_counter() - started
+        except FMICallException as exc:
+            result = self._result(columns, buffer[:rows], start_time, step_size, stop_time)
+            message = (f"{current} failed at t = {t:g} s during {phase}: "
+                       f"{self._last_message(current)} ({exc})")
+            result.metadata["failure"] = message
+            raise SimulationError(message, result) from None
+        except KeyboardInterrupt:
+            result = self._result(columns, buffer[:rows], start_time, step_size, stop_time)
+            result.metadata["failure"] = f"interrupted at t = {t:g} s"
+            raise SimulationError(f"interrupted by the user at t = {t:g} s", result) from None
+        finally:
+            for inst in instances.values():
+                self._release(inst)
+            shutil.rmtree(workdir, ignore_errors=True)
+        result = self._result(columns, buffer, start_time, step_size, stop_time)
+        result.metadata["wall_time_s"] = elapsed
+        return result
+
+    def _check_init_errors(self, name: str) -> None:
+        errors = [r.message for r in self.log if r.instance == name and r.status in ("error", "fatal")]
+        if errors:
+            raise FMICallException("fmi2ExitInitializationMode (error logged)", 3)
+
+    def _apply_parameters(self, inst: _Instance) -> None:
+        groups: dict[str, tuple[list[int], list[Any]]] = {}
+        for var, value in self.parameters.get(inst.name, {}).items():
+            v = inst.variable(var)
+            vrs, vals = groups.setdefault(v.type, ([], []))
+            vrs.append(v.valueReference)
+            vals.append(value)
+        for type_, (vrs, vals) in groups.items():
+            _set(inst.fmu, type_, vrs, vals)
+
+    def _release(self, inst: _Instance) -> None:
+        if not inst.instantiated:
+            inst.fmu.freeLibrary()
+            return
+        try:
+            if inst.initialized:
+                inst.fmu.terminate()
+        except Exception:  # noqa: BLE001 - best effort: the instance is freed below anyway
+            pass
+        try:
+            inst.fmu.freeInstance()
+        except Exception:  # noqa: BLE001
+            pass
+
+    def _result(self, columns: list[str], rows: np.ndarray, start: float, step: float,
+                stop: float) -> Result:
+        dtype = np.dtype([(c, "f8") for c in columns])
+        data = np.zeros(len(rows), dtype=dtype)
+        for i, c in enumerate(columns):
+            if rows.size:
+                data[c] = rows[:, i]
+        meta = {"algorithm": self.algorithm, "order": self.order, "start_time": start,
+                "stop_time": stop, "step_size": step,
+                "fmus": {n: str(p) for n, p in self.paths.items()},
+                "parameters": self.parameters, "connections": self.connections}
+        return Result(data, meta, list(self.log))
+
+
+class _ExchangePlan:
+    """Precomputed value references for the exchange at each communication point."""
+
+    def __init__(self, sim: CoSimulation, instances: dict[str, _Instance]) -> None:
+        self.sim = sim
+        self.instances = instances
+        self.order = sim.order
+        self.sources = sim.sources
+        self.record_names: list[str] = [*sim.sources]
+        self.out_index: dict[str, int] = {name: i for i, name in enumerate(sim.sources)}
+        self.out_groups: dict[str, list[tuple[str, list[int], list[int]]]] = {}
+        for name in self.order:
+            inst = instances[name]
+            by_type: dict[str, tuple[list[int], list[int]]] = {}
+            for v in inst.outputs:
+                idx = len(self.record_names)
+                self.record_names.append(f"{name}.{v.name}")
+                self.out_index[f"{name}.{v.name}"] = idx
+                vrs, cols = by_type.setdefault(v.type, ([], []))
+                vrs.append(v.valueReference)
+                cols.append(idx)
+            self.out_groups[name] = [(t, vrs, cols) for t, (vrs, cols) in by_type.items()]
+        self.in_groups: dict[str, list[tuple[str, list[int], list[int]]]] = {}
+        for src, dst in sim.connections:
+            inst_name, _, var = dst.partition(".")
+            v = instances[inst_name].variables[var]
+            groups = self.in_groups.setdefault(inst_name, [])
+            for group in groups:
+                if group[0] == v.type:
+                    group[1].append(v.valueReference)
+                    group[2].append(self.out_index[src])
+                    break
+            else:
+                groups.append((v.type, [v.valueReference], [self.out_index[src]]))
+        self.values = np.zeros(len(self.record_names))
+        self.source_items = [(i, f) for i, f in enumerate(sim.sources.values())]
+
+    def _read(self, name: str) -> None:
+        fmu = self.instances[name].fmu
+        for type_, vrs, cols in self.out_groups[name]:
+            if type_ == "Real":
+                vals = fmu.getReal(vrs)
+            elif type_ in ("Integer", "Enumeration"):
+                vals = fmu.getInteger(vrs)
+            elif type_ == "Boolean":
+                vals = fmu.getBoolean(vrs)
+            else:
+                continue  # String outputs are not recorded
+            self.values[cols] = vals
+
+    def _write(self, name: str) -> None:
+        fmu = self.instances[name].fmu
+        for type_, vrs, cols in self.in_groups.get(name, ()):
+            _set(fmu, type_, vrs, self.values[cols].tolist())
+
+    def exchange(self, t: float) -> np.ndarray:
+        for i, f in self.source_items:
+            self.values[i] = f(t)
+        if self.sim.algorithm == "jacobi":
+            for name in self.order:
+                self._read(name)
+            for name in self.order:
+                self._write(name)
+            return self.values
+        # Gauss-Seidel: an instance's inputs come from the freshest outputs of its sources.
+        fresh = set()
+        for name in self.order:
+            for src in self._source_instances(name):
+                if src not in fresh:
+                    self._read(src)
+                    fresh.add(src)
+            self._write(name)
+            if self.instances[name].feedthrough:
+                fresh.discard(name)
+        for name in self.order:
+            if name not in fresh:
+                self._read(name)
+        return self.values
+
+    def _source_instances(self, name: str) -> list[str]:
+        cache = self.__dict__.setdefault("_src_cache", {})
+        if name not in cache:
+            srcs = []
+            for src, dst in self.sim.connections:
+                if dst.partition(".")[0] == name:
+                    inst = src.partition(".")[0]
+                    if inst in self.instances and inst not in srcs:
+                        srcs.append(inst)
+            cache[name] = srcs
+        return cache[name]

@@ -1,0 +1,159 @@
+"""The adaptive controller core: one implementation for the FMU, the in-process loop and the tests.
+
+Control law (the design's sign convention; the paper writes ``k = -Kx``)::
+
+    u     = -Kx x + kr r - u_ad                       [rad/s^2]
+    u_ad  = W^T Phi_1(x)                              (a draw of the features)
+    e     = x - x_m
+    W_dot = Proj(Gamma mean_i(Phi_i(x)) e^T P B, W)  (B = [0, 1]^T)
+
+Sampled-data semantics, one communication step ``[t_k, t_k + h]``:
+
+1. :meth:`evaluate` at ``t_k`` with the measurement ``x_k`` and command
+   ``r_k``: features, ``u_k``, ``e_k``.  It is a pure function of the
+   controller state and its arguments (the random draws for step ``k`` are
+   fixed before the step), so an FMU can evaluate it lazily whenever its
+   inputs change and outputs are read (``delta_a`` has direct feedthrough).
+2. :meth:`advance` over ``h``: ``W`` follows the projected law with
+   ``x_k``, ``e_k`` held (zero-order hold; exact inside the projection's inner
+   ball), the reference model is integrated exactly, the learner (deep modes)
+   sees the data point, and the draws for step ``k + 1`` are made.
+
+The reference model starts at the first measured state (``x_m(t_0) = x(t_0)``),
+so the tracking error starts at zero for any initial condition of the plant.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .basis import RBFBasis, WingRockBasis
+from .config import ControllerConfig
+from .lyapunov import lyapunov_matrix
+from .projection import integrate_projected
+from .reference_model import ReferenceModel
+
+
+class Evaluation:
+    """Everything the controller computes at one communication point."""
+
+    __slots__ = ("x", "r", "phi_mean", "u_ad", "u_ad_std", "e", "delta_a", "x_m")
+
+    def __init__(self, x, r, phi_mean, u_ad, u_ad_std, e, delta_a, x_m) -> None:
+        self.x = x
+        self.r = r
+        self.phi_mean = phi_mean
+        self.u_ad = u_ad
+        self.u_ad_std = u_ad_std
+        self.e = e
+        self.delta_a = delta_a
+        self.x_m = x_m
+
+
+def make_basis(config: ControllerConfig):
+    """The fixed basis of mode ``mrac``; ``None`` for ``baseline``."""
+    if config.mode == "baseline":
+        return None
+    if config.mode == "mrac":
+        if config.basis == "rbf":
+            return RBFBasis(config.rbf_grid, config.rbf_phi_max, config.rbf_p_max)
+        return WingRockBasis()
+    raise ValueError(f"mode {config.mode!r} has no fixed basis")
+
+
+def build_controller(config: ControllerConfig) -> "AdaptiveController":
+    """The controller for ``config``, with the deep learner for ``dmrac``/``sdmrac``."""
+    learner = None
+    if config.deep:
+        from .learner import DeepLearner  # imports torch: only for the deep modes
+
+        learner = DeepLearner(config)
+    return AdaptiveController(config, learner)
+
+
+class AdaptiveController:
+    """Baseline, MRAC, DMRAC and S-DMRAC on one code path (see the module docstring)."""
+
+    def __init__(self, config: ControllerConfig, learner: Any = None) -> None:
+        self.config = config
+        self.ref = ReferenceModel(config.omega_n, config.zeta)
+        self.P = lyapunov_matrix(self.ref.a_m)
+        self.PB = self.P[:, 1].copy()
+        self.Kx = np.array([config.Kx_phi, config.Kx_p])
+        self.learner = learner
+        self.basis = learner.features if learner is not None else make_basis(config)
+        self.W = np.zeros(self.basis.size) if self.basis is not None else np.zeros(0)
+        if learner is not None:
+            self.W = learner.initial_weights(self.W)
+        self.time = 0.0
+        self.started = False
+        self._last: Evaluation | None = None
+
+    # ------------------------------------------------------------------ step
+    def evaluate(self, phi: float, p: float, r: float) -> Evaluation:
+        """Controller outputs at the current time for measurement ``(phi, p)`` and command ``r``."""
+        last = self._last
+        if last is not None and last.x[0] == phi and last.x[1] == p and last.r == r:
+            return last
+        x = np.array([phi, p])
+        x_m = self.ref.x_m if self.started else x
+        if self.basis is None:
+            phi_mean, u_ad, u_ad_std = None, 0.0, 0.0
+        else:
+            draws = self.basis.features(phi, p)
+            values = draws @ self.W
+            u_ad = float(values[0])
+            if draws.shape[0] > 1:
+                phi_mean = draws.mean(axis=0)
+                u_ad_std = float(values.std(ddof=1))
+            else:
+                phi_mean = draws[0]
+                u_ad_std = 0.0
+        e = x - x_m
+        delta_a = float(-self.Kx @ x + self.config.kr * r - u_ad)
+        self._last = Evaluation(x, r, phi_mean, u_ad, u_ad_std, e, delta_a, x_m)
+        return self._last
+
+    def advance(self, phi: float, p: float, r: float, h: float) -> None:
+        """Adapt ``W``, step the reference model and the learner over ``[t, t + h]``."""
+        ev = self.evaluate(phi, p, r)
+        if not self.started:
+            self.ref.x_m = ev.x.copy()
+            self.started = True
+        c = self.config
+        if self.basis is not None:
+            y = (c.Gamma * float(ev.e @ self.PB)) * ev.phi_mean
+            self.W = integrate_projected(self.W, y, h, c.W_max, c.proj_eps)
+        self.ref.step(r, h)
+        self.time += h
+        if self.learner is not None:
+            target = float(ev.phi_mean @ self.W)
+            new_w = self.learner.observe(self.time, ev.x, target, self.W)
+            if new_w is not None:
+                self.W = new_w
+        if self.basis is not None and self.basis.draws > 1:
+            self.basis.resample()
+        self._last = None
+
+    @property
+    def W_norm(self) -> float:
+        return float(np.linalg.norm(self.W))
+
+    def learner_stats(self) -> dict[str, float]:
+        """Buffer and training counters (zeros without a learner)."""
+        if self.learner is None:
+            return _NO_LEARNER
+        return self.learner.stats()
+
+    def drain_messages(self) -> list[tuple[str, str]]:
+        """``(level, text)`` events since the last call; level is ``"info"`` or ``"warning"``."""
+        return self.learner.drain_messages() if self.learner is not None else []
+
+    def close(self) -> None:
+        """Stop background work (the asynchronous trainer) and save what should be saved."""
+        if self.learner is not None:
+            self.learner.close()
+
+
+_NO_LEARNER = {"buffer_size": 0, "train_count": 0, "train_rejected": 0, "train_loss": 0.0}

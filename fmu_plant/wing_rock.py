@@ -1,0 +1,139 @@
+"""Wing-rock roll dynamics, free of any FMI code.
+
+State ``x = (phi, p)``: roll angle ``phi`` [rad] and roll rate ``p`` [rad/s].
+Input ``delta_a`` [rad/s^2]: the aileron command expressed as the roll
+acceleration it produces (unit control effectiveness, as in the paper).
+
+    phi_dot = p
+    p_dot   = delta_a + Delta(x)
+    Delta(x) = W0 + W1 phi + W2 p + W3 |phi| p + W4 |p| p + W5 phi^3   [rad/s^2]
+
+``Delta`` is continuous but its partial derivatives jump on ``phi = 0``
+(``|phi| p``) and its second derivatives jump on ``p = 0`` (``|p| p``).  A
+fixed-step Runge-Kutta method loses order on a step that crosses such a kink,
+so :func:`integrate` splits every RK4 substep at the crossing (located by a
+few secant iterations on the RK4 dense interpolant of that substep), which
+keeps fourth order on every smooth piece.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+#: True uncertainty weights of the paper (Sec. "S-DMRAC evaluation: Wing-Rock System").
+PAPER_WEIGHTS: tuple[float, float, float, float, float, float] = (
+    1.0, 0.2314, 0.6918, -0.6245, 0.1, 0.214)
+
+#: Default initial state of the paper: 1 deg and 1 deg/s, in rad and rad/s.
+PAPER_X0: tuple[float, float] = (math.radians(1.0), math.radians(1.0))
+
+#: Default largest internal RK4 step [s]; see tests/test_plant_accuracy.py.
+DEFAULT_MAX_STEP = 5e-3
+
+#: Validity bound of the model: |phi| beyond this is outside any physical roll
+#: range the polynomial model was fitted for [rad] (~ 573 deg, ten half turns
+#: keep the model usable for aggressive tests but stop runaway divergence).
+PHI_LIMIT = 10.0
+#: Validity bound on the roll rate [rad/s].
+P_LIMIT = 100.0
+
+
+@dataclass(frozen=True)
+class WingRockParams:
+    """Uncertainty weights ``W0..W5`` (units such that ``Delta`` is in rad/s^2)."""
+
+    W: tuple[float, float, float, float, float, float] = PAPER_WEIGHTS
+
+    def __post_init__(self) -> None:
+        if len(self.W) != 6:
+            raise ValueError(f"W must have 6 entries, got {len(self.W)}")
+        for i, w in enumerate(self.W):
+            if not math.isfinite(w):
+                raise ValueError(f"W{i} = {w!r} is not finite")
+
+
+def regressor(phi: float, p: float) -> tuple[float, float, float, float, float, float]:
+    """Wing-rock regressor ``[1, phi, p, |phi| p, |p| p, phi^3]`` so that ``Delta = W . regressor``."""
+    return (1.0, phi, p, abs(phi) * p, abs(p) * p, phi * phi * phi)
+
+
+def uncertainty(W: tuple[float, ...], phi: float, p: float) -> float:
+    """``Delta(x)`` [rad/s^2] for weights ``W`` at ``(phi, p)``."""
+    return (W[0] + W[1] * phi + W[2] * p + W[3] * abs(phi) * p
+            + W[4] * abs(p) * p + W[5] * phi * phi * phi)
+
+
+def derivative(W: tuple[float, ...], phi: float, p: float, delta_a: float) -> tuple[float, float]:
+    """Right-hand side ``(phi_dot, p_dot)`` of the wing-rock model."""
+    return p, delta_a + uncertainty(W, phi, p)
+
+
+def _rk4(W, phi, p, u, dt):
+    """One classical RK4 step; returns the end state and the four stages."""
+    k1 = derivative(W, phi, p, u)
+    k2 = derivative(W, phi + 0.5 * dt * k1[0], p + 0.5 * dt * k1[1], u)
+    k3 = derivative(W, phi + 0.5 * dt * k2[0], p + 0.5 * dt * k2[1], u)
+    k4 = derivative(W, phi + dt * k3[0], p + dt * k3[1], u)
+    phi1 = phi + dt / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+    p1 = p + dt / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+    return phi1, p1, k1, k4
+
+
+def _hermite(y0, y1, f0, f1, dt, s):
+    """Cubic Hermite interpolant at fraction ``s`` of a step (third-order dense output)."""
+    h00 = (1 + 2 * s) * (1 - s) ** 2
+    h10 = s * (1 - s) ** 2
+    h01 = s * s * (3 - 2 * s)
+    h11 = s * s * (s - 1)
+    return h00 * y0 + h10 * dt * f0 + h01 * y1 + h11 * dt * f1
+
+
+def _crossing_fraction(y0, y1, f0, f1, dt):
+    """Fraction ``s`` in (0, 1) where the Hermite interpolant of one component crosses zero."""
+    a, b = 0.0, 1.0
+    ya, yb = y0, y1
+    s = ya / (ya - yb)
+    for _ in range(6):  # regula falsi (Illinois); converges in a few iterations
+        ys = _hermite(y0, y1, f0, f1, dt, s)
+        if ys == 0.0:
+            break
+        if (ys > 0) == (ya > 0):
+            a, ya = s, ys
+            yb *= 0.5
+        else:
+            b, yb = s, ys
+            ya *= 0.5
+        s = a + (b - a) * ya / (ya - yb)
+    return min(max(s, 1e-9), 1.0 - 1e-9)
+
+
+def _step_with_kinks(W, phi, p, u, dt, depth=0):
+    """RK4 step of length ``dt`` split at sign changes of ``phi`` or ``p``."""
+    phi1, p1, k1, k4 = _rk4(W, phi, p, u, dt)
+    if depth < 3:
+        fracs = []
+        if (phi > 0.0) != (phi1 > 0.0) and phi != 0.0 and phi1 != 0.0:
+            fracs.append(_crossing_fraction(phi, phi1, k1[0], k4[0], dt))
+        if (p > 0.0) != (p1 > 0.0) and p != 0.0 and p1 != 0.0:
+            fracs.append(_crossing_fraction(p, p1, k1[1], k4[1], dt))
+        if fracs:
+            s = min(fracs)
+            phi_m, p_m = _step_with_kinks(W, phi, p, u, s * dt, depth + 1)
+            return _step_with_kinks(W, phi_m, p_m, u, (1.0 - s) * dt, depth + 1)
+    return phi1, p1
+
+
+def integrate(W: tuple[float, ...], phi: float, p: float, delta_a: float,
+              h: float, max_step: float = DEFAULT_MAX_STEP) -> tuple[float, float]:
+    """Integrate the model over ``[t, t + h]`` with ``delta_a`` held constant.
+
+    Uses ``n = ceil(h / max_step)`` equal RK4 substeps, each split at the kinks
+    of ``Delta`` (see the module docstring), so the accuracy depends on
+    ``max_step`` only, not on the communication step ``h``.
+    Returns the state ``(phi, p)`` at ``t + h``.
+    """
+    n = max(1, math.ceil(h / max_step - 1e-9))
+    dt = h / n
+    for _ in range(n):
+        phi, p = _step_with_kinks(W, phi, p, delta_a, dt)
+    return phi, p

@@ -1,0 +1,61 @@
+"""The sdmrac command line: one-line errors with exit code 2, and real output files."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cosim.results import read_csv
+
+
+def sdmrac(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=600)
+
+
+@pytest.mark.parametrize("args,fragment", [
+    (["run", "--mode", "foo"], "invalid choice: 'foo'"),
+    (["run", "--scenario", "nope"], "invalid choice: 'nope'"),
+    (["run", "--set", "controller.Gamma=-3"], "Gamma = -3 is out of range"),
+    (["run", "--set", "controller.Gama=3"], "unknown controller parameter(s): Gama"),
+    (["run", "--set", "ctrl.Gamma=3"], "unknown instance 'ctrl'"),
+    (["validate", "missing.fmu"], "FMU not found: missing.fmu"),
+    (["frobnicate"], "invalid choice: 'frobnicate'"),
+])
+def test_user_mistakes_give_one_line_and_exit_code_2(args, fragment):
+    proc = sdmrac(*args)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_run_writes_csv_metadata_and_plot(fmus, tmp_path):
+    build = fmus["plant"].parent
+    out = tmp_path / "run"
+    proc = sdmrac("run", "--mode", "mrac", "--stop-time", "5", "--build-dir", str(build),
+                  "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    data = read_csv(out / "results.csv")
+    assert len(data) == 501 and data["time"][-1] == pytest.approx(5.0)
+    assert {"plant.phi", "controller.delta_a", "controller.W_1", "command.r"} <= set(data.dtype.names)
+    assert np.all(np.isfinite(data["plant.phi"]))
+    assert (out / "run.png").stat().st_size > 10_000
+    assert '"algorithm": "gauss-seidel"' in (out / "metadata.json").read_text()
+
+
+def test_validate_passes_on_the_built_fmus(fmus):
+    proc = sdmrac("validate", str(fmus["plant"]), str(fmus["controller"]))
+    assert proc.returncode == 0 and proc.stdout.count("no problems") == 2
+
+
+def test_failed_run_writes_partial_results_and_exits_1(fmus, tmp_path):
+    out = tmp_path / "fail"
+    proc = sdmrac("run", "--mode", "baseline", "--set", "controller.kr=400000", "--stop-time", "30",
+                  "--build-dir", str(fmus["plant"].parent), "--out", str(out))
+    assert proc.returncode == 1
+    assert "plant failed at t = 20" in proc.stderr
+    data = read_csv(out / "results.csv")
+    assert 1990 < len(data) < 2100
+    assert "failure" in (out / "metadata.json").read_text()
