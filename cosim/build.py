@@ -42,13 +42,19 @@ class FmuRecipe:
         return h.hexdigest()
 
 
+#: Every FMU implements fmi2Get/SetFMUstate and (de)serialisation for real.
+_STATE_OPTIONS = (("canGetAndSetFMUstate", True), ("canSerializeFMUstate", True))
+
 RECIPES: dict[str, FmuRecipe] = {
     "plant": FmuRecipe(
         "WingRockPlant", ROOT / "fmu_plant" / "plant_fmu.py",
-        (ROOT / "fmu_common", ROOT / "fmu_plant")),
+        (ROOT / "fmu_common", ROOT / "fmu_plant"), _STATE_OPTIONS),
     "controller": FmuRecipe(
         "SDMRACController", ROOT / "fmu_controller" / "controller_fmu.py",
-        (ROOT / "fmu_common", ROOT / "fmu_controller")),
+        (ROOT / "fmu_common", ROOT / "fmu_controller"), _STATE_OPTIONS),
+    "command": FmuRecipe(
+        "ScenarioCommand", ROOT / "fmu_command" / "command_fmu.py",
+        (ROOT / "fmu_common", ROOT / "fmu_command"), _STATE_OPTIONS),
 }
 
 DEFAULT_BUILD_DIR = Path("build") / "fmus"

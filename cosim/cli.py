@@ -20,6 +20,7 @@ from .master import ALGORITHMS, MasterError, SimulationError
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
 
 
 class UsageError(Exception):
@@ -110,8 +111,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         status = 0
     except SimulationError as exc:
         result = exc.result
-        print(f"sdmrac: run failed: {exc}", file=sys.stderr)
-        status = EXIT_FAILED
+        print(f"sdmrac: {'stopped' if exc.interrupted else 'run failed'}: {exc}; "
+              f"writing the {len(result.data)} rows recorded so far", file=sys.stderr)
+        status = EXIT_INTERRUPTED if exc.interrupted else EXIT_FAILED
     written = [write_csv(out / "results.csv", result.data),
                write_json(out / "metadata.json", {**result.metadata, "scenario": scenario.name})]
     if status == 0:
@@ -171,7 +173,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("sdmrac: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

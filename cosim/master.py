@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import math
 import shutil
+import signal
+import threading
 import tempfile
 import time as _time
 from dataclasses import dataclass, field
@@ -48,9 +50,10 @@ class MasterError(Exception):
 class SimulationError(Exception):
     """An FMU call failed during a run; ``result`` holds the rows recorded before it."""
 
-    def __init__(self, message: str, result: "Result") -> None:
+    def __init__(self, message: str, result: "Result", interrupted: bool = False) -> None:
         super().__init__(message)
         self.result = result
+        self.interrupted = interrupted
 
 
 @dataclass
@@ -233,7 +236,7 @@ class CoSimulation:
     def _last_message(self, instance: str) -> str:
         for rec in reversed(self.log):
             if rec.instance == instance and rec.status in ("discard", "error", "fatal", "warning"):
-                return rec.message
+                return " ".join(rec.message.split())  # one line, also for multi-line FMU messages
         return "no message from the FMU"
 
     # ------------------------------------------------------------------ run
@@ -260,6 +263,7 @@ class CoSimulation:
         t = start_time
         phase = "instantiate"
         current = ""
+        interrupted = _InterruptFlag()
         try:
             for name, path in self.paths.items():
                 current = name
@@ -289,6 +293,8 @@ class CoSimulation:
             phase = "step"
             started = _time.perf_counter()
             for k in range(n_steps + 1):
+                if interrupted.is_set:
+                    raise KeyboardInterrupt
                 t = start_time + k * step_size
                 current = "exchange"
                 values = plan.exchange(t)
@@ -312,8 +318,10 @@ class CoSimulation:
         except KeyboardInterrupt:
             result = self._result(columns, buffer[:rows], start_time, step_size, stop_time)
             result.metadata["failure"] = f"interrupted at t = {t:g} s"
-            raise SimulationError(f"interrupted by the user at t = {t:g} s", result) from None
+            raise SimulationError(f"interrupted by the user at t = {t:g} s", result,
+                                  interrupted=True) from None
         finally:
+            interrupted.restore()
             for inst in instances.values():
                 self._release(inst)
             shutil.rmtree(workdir, ignore_errors=True)
@@ -362,6 +370,30 @@ class CoSimulation:
                 "fmus": {n: str(p) for n, p in self.paths.items()},
                 "parameters": self.parameters, "connections": self.connections}
         return Result(data, meta, list(self.log))
+
+
+class _InterruptFlag:
+    """Turns SIGINT into a flag checked between steps.
+
+    A KeyboardInterrupt raised inside an FMU callback would surface as
+    fmi2Fatal from a pythonfmu FMU (its Python code runs in this interpreter),
+    so during a run Ctrl-C only sets a flag; the loop stops at the next
+    communication point and the results so far are kept.
+    """
+
+    def __init__(self) -> None:
+        self.is_set = False
+        self._previous = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        self.is_set = True
+
+    def restore(self) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
 
 
 class _ExchangePlan:

@@ -1,4 +1,16 @@
-"""The project's closed loop as a co-simulation: controller FMU + plant FMU + command source."""
+"""The project's closed loop as a co-simulation: controller FMU + plant FMU + command.
+
+The command ``r(t)`` comes either from the master's ``command.r`` time source
+or from the command FMU (instance ``command``, output ``r``): both compute
+``Scenario.command(t_k)`` at every communication point ``t_k`` and the
+recorded column is ``command.r`` in both cases, so the two systems give
+bit-identical results.  ``r`` has no inputs and no direct feedthrough, so the
+command FMU's value at ``t_k`` is the same wherever it sits in the stepping
+order of this master (which exchanges values only at communication points);
+it is placed first, and the controller before the plant, so that in
+Gauss-Seidel order the plant gets the command computed from the same
+instant's measurement.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,7 +20,7 @@ from fmu_common.scenarios import Scenario
 
 from .master import CoSimulation, LogRecord
 
-#: Connections of the closed loop (the command comes from the ``command.r`` source).
+#: Connections of the closed loop; ``command.r`` is the source or the command FMU's output.
 CONNECTIONS: tuple[tuple[str, str], ...] = (
     ("plant.phi", "controller.phi"),
     ("plant.p", "controller.p"),
@@ -16,22 +28,45 @@ CONNECTIONS: tuple[tuple[str, str], ...] = (
     ("controller.delta_a", "plant.delta_a"),
 )
 
+#: Stepping order of the all-FMU loop (see the module docstring).
+FMU_ORDER: tuple[str, ...] = ("command", "controller", "plant")
+
+
+def loop_parameters(scenario: Scenario, controller: Mapping[str, Any] | None = None,
+                    plant: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+    """Parameter values of the loop's FMUs for ``scenario``.
+
+    The plant starts at ``scenario.x0`` (unless ``plant`` overrides
+    ``phi0``/``p0``), the command FMU plays ``scenario``; ``controller`` and
+    ``plant`` are extra values by variable name.
+    """
+    return {"command": {"scenario": scenario.name},
+            "controller": dict(controller or {}),
+            "plant": {"phi0": scenario.x0[0], "p0": scenario.x0[1], **(plant or {})}}
+
 
 def closed_loop(fmus: Mapping[str, Path], scenario: Scenario,
                 controller: Mapping[str, Any] | None = None,
                 plant: Mapping[str, Any] | None = None,
-                algorithm: str = "gauss-seidel", echo_log=None) -> CoSimulation:
-    """A :class:`CoSimulation` of ``scenario``: the plant starts at ``scenario.x0``.
+                algorithm: str = "gauss-seidel", echo_log=None,
+                command_fmu: bool = False) -> CoSimulation:
+    """A :class:`CoSimulation` of ``scenario`` (see :func:`loop_parameters`).
 
-    ``controller`` and ``plant`` are extra parameter values by variable name;
-    the controller is stepped first, so in Gauss-Seidel order the plant gets
-    the command computed from the same instant's measurement.
+    With ``command_fmu`` the command comes from ``fmus["command"]`` instead of
+    the master's source; the controller is stepped before the plant, so in
+    Gauss-Seidel order the plant gets the command computed from the same
+    instant's measurement.
     """
-    plant_params = {"phi0": scenario.x0[0], "p0": scenario.x0[1], **(plant or {})}
+    parameters = loop_parameters(scenario, controller, plant)
+    if command_fmu:
+        return CoSimulation({name: fmus[name] for name in FMU_ORDER}, connections=CONNECTIONS,
+                            parameters=parameters, order=FMU_ORDER, algorithm=algorithm,
+                            echo_log=echo_log)
+    del parameters["command"]
     return CoSimulation(
         {"controller": fmus["controller"], "plant": fmus["plant"]},
         connections=CONNECTIONS,
-        parameters={"controller": dict(controller or {}), "plant": plant_params},
+        parameters=parameters,
         sources={"command.r": scenario.command},
         order=["controller", "plant"],
         algorithm=algorithm,

@@ -22,6 +22,7 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu import Boolean, Fmi2Slave, Integer, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 
+from .state_codec import StateFormatError, decode_state, encode_state, snapshot
 from .variables import UNITS, Variable
 
 _PY_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
@@ -81,7 +82,11 @@ class DescribedSlave(Fmi2Slave):
 
     def _read_output(self, name: str) -> Any:
         if self._outputs_stale:
-            self.compute_outputs()
+            problem = self.input_problem()
+            if problem is None:
+                self.compute_outputs()
+            else:  # keep the last valid outputs; the next doStep is refused
+                self.log_discard(f"outputs held at their last valid values: {problem}")
             self._outputs_stale = False
         return self.values[name]
 
@@ -92,12 +97,16 @@ class DescribedSlave(Fmi2Slave):
             self.values[name] = value
             self._outputs_stale = True
             return
-        if self.initialized and var.effective_variability != "tunable":
+        if not self.initialized:
+            # Checked as a whole at exitInitializationMode, which refuses to run on a bad value.
+            self.values[name] = value
+            return
+        if var.effective_variability != "tunable":
             self.log_error(f"{name} is a fixed parameter and cannot be changed after initialization")
             return
         problem = var.check(value)
         if problem is not None:
-            self.log_error(problem + "; value ignored")
+            self.log_error(problem + "; the previous value is kept")
             return
         self.values[name] = value
         self._outputs_stale = True
@@ -115,6 +124,50 @@ class DescribedSlave(Fmi2Slave):
     def on_tunable_change(self, name: str) -> None:
         """Called after a tunable parameter changed during simulation."""
 
+    def core_state(self) -> Any:
+        """Everything beyond ``self.values`` that a saved FMU state must hold."""
+        return None
+
+    def restore_core_state(self, state: Any, values: dict[str, Any]) -> None:
+        """Inverse of :meth:`core_state`, for parameter ``values``; raise to refuse (nothing changed)."""
+
+    # ------------------------------------------------------------------ FMU state
+    # pythonfmu calls these for fmi2Get/Set/Serialize/DeSerializeFMUstate.  They
+    # must not raise (that would be fmi2Fatal): a foreign state is logged and ignored.
+    def _get_fmu_state(self) -> dict[str, Any]:
+        return {"values": dict(self.values), "initialized": self.initialized,
+                "config_error": self.config_error, "core": snapshot(self.core_state())}
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        if not isinstance(state, dict) or "values" not in state:
+            problem = state.get("invalid") if isinstance(state, dict) else None
+            self.log_error(f"FMU state not restored: {problem or 'not a state of this FMU'}")
+            return
+        if set(state["values"]) != set(self.values):
+            self.log_error("FMU state not restored: it was saved by a different FMU")
+            return
+        values = dict(state["values"])
+        try:
+            self.restore_core_state(snapshot(state["core"]), values)
+        except (ValueError, KeyError, TypeError, OSError) as exc:
+            self.log_error(f"FMU state not restored: {exc}")
+            return
+        self.values = values
+        self.initialized = state["initialized"]
+        self.config_error = state["config_error"]
+        self.mark_outputs_stale()
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        return encode_state(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
+        try:
+            return decode_state(data)
+        except StateFormatError as exc:
+            return {"invalid": str(exc)}
+
     # ------------------------------------------------------------------ checks
     def check_parameters(self) -> str | None:
         """First parameter that violates its declared range, as a message, else ``None``."""
@@ -125,13 +178,13 @@ class DescribedSlave(Fmi2Slave):
                     return problem
         return None
 
-    def nonfinite_input(self) -> str | None:
-        """A message naming the first non-finite Real input, else ``None``."""
+    def input_problem(self) -> str | None:
+        """A message naming the first input that is non-finite or outside its range, else ``None``."""
         for var in self.VARIABLES:
-            if var.causality == "input" and var.type == "Real":
-                value = self.values[var.name]
-                if not math.isfinite(value):
-                    return f"input {var.name} = {value!r} is not finite"
+            if var.causality == "input":
+                problem = var.check(self.values[var.name])
+                if problem is not None:
+                    return "input " + problem
         return None
 
     def check_step_size(self, step_size: float, limit: float) -> str | None:

@@ -47,7 +47,8 @@ PARAMETERS: tuple[Variable, ...] = (
        min=-1e6, max=1e6),
     _p("kr", "Real", 4.0, "Feed-forward gain on r in u = -Kx x + kr r - u_ad", unit="1/s2",
        min=-1e6, max=1e6),
-    _p("Gamma", "Real", 10.0, "Adaptation rate of W_dot = Gamma Phi e^T P B", min=1e-9, max=1e6),
+    _p("Gamma", "Real", 10.0, "Adaptation rate of W_dot = Gamma Phi e^T P B (tunable during "
+       "the run)", min=1e-9, max=1e6, variability="tunable"),
     _p("W_max", "Real", 20.0, "Projection bound on |W|", min=1e-9, max=1e9),
     _p("proj_eps", "Real", 0.1, "Projection tolerance: the projection acts for "
        "|W| > W_max / sqrt(1 + proj_eps)", min=1e-6, max=1.0),

@@ -115,17 +115,24 @@ class AdaptiveController:
         self._last = Evaluation(x, r, phi_mean, u_ad, u_ad_std, e, delta_a, x_m)
         return self._last
 
-    def advance(self, phi: float, p: float, r: float, h: float) -> None:
-        """Adapt ``W``, step the reference model and the learner over ``[t, t + h]``."""
+    def advance(self, phi: float, p: float, r: float, h: float) -> str | None:
+        """Adapt ``W``, step the reference model and the learner over ``[t, t + h]``.
+
+        Returns ``None``, or a message if the step would make ``W`` or ``x_m``
+        non-finite; the state is then left exactly as it was.
+        """
         ev = self.evaluate(phi, p, r)
-        if not self.started:
-            self.ref.x_m = ev.x.copy()
-            self.started = True
         c = self.config
+        x_m = self.ref.x_m if self.started else ev.x
+        W = self.W
         if self.basis is not None:
             y = (c.Gamma * float(ev.e @ self.PB)) * ev.phi_mean
-            self.W = integrate_projected(self.W, y, h, c.W_max, c.proj_eps)
-        self.ref.step(r, h)
+            W = integrate_projected(W, y, h, c.W_max, c.proj_eps)
+        x_m = self.ref.propagate(x_m, r, h)
+        if not (np.isfinite(W).all() and np.isfinite(x_m).all()):
+            return (f"the step from t = {self.time:g} s would make the adaptive weights or the "
+                    f"reference model non-finite (inputs phi = {phi!r}, p = {p!r}, r = {r!r})")
+        self.W, self.ref.x_m, self.started = W, x_m, True
         self.time += h
         if self.learner is not None:
             target = float(ev.phi_mean @ self.W)
@@ -134,6 +141,27 @@ class AdaptiveController:
                 self.W = new_w
         if self.basis is not None and self.basis.draws > 1:
             self.basis.resample()
+        self._last = None
+        return None
+
+    # ------------------------------------------------------------------ state
+    def get_state(self) -> dict[str, Any]:
+        """Everything that determines the future: weights, reference model, time, learner."""
+        return {"W": self.W.copy(), "x_m": self.ref.x_m.copy(), "time": self.time,
+                "started": self.started,
+                "learner": self.learner.get_state() if self.learner is not None else None}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Inverse of :meth:`get_state` (for a controller built from the same configuration)."""
+        W = np.asarray(state["W"], dtype=float)
+        if W.shape != self.W.shape:
+            raise ValueError(f"state has {W.size} weights, this controller {self.W.size}")
+        self.W = W.copy()
+        self.ref.x_m = np.asarray(state["x_m"], dtype=float).copy()
+        self.time = float(state["time"])
+        self.started = bool(state["started"])
+        if self.learner is not None:
+            self.learner.set_state(state["learner"])
         self._last = None
 
     @property
@@ -150,10 +178,10 @@ class AdaptiveController:
         """``(level, text)`` events since the last call; level is ``"info"`` or ``"warning"``."""
         return self.learner.drain_messages() if self.learner is not None else []
 
-    def close(self) -> None:
-        """Stop background work (the asynchronous trainer) and save what should be saved."""
+    def close(self, save: bool = True) -> None:
+        """Stop background work (the asynchronous trainer); save the network if configured and ``save``."""
         if self.learner is not None:
-            self.learner.close()
+            self.learner.close(save=save)
 
 
 _NO_LEARNER = {"buffer_size": 0, "train_count": 0, "train_rejected": 0, "train_loss": 0.0}

@@ -11,6 +11,8 @@ weights with the inputs of ``t_k``.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 from pythonfmu import DefaultExperiment
 
 from fmu_common.slave_base import DescribedSlave
@@ -25,9 +27,10 @@ _X = ("phi", "p")
 _XR = ("phi", "p", "r")
 
 VARIABLES: tuple[Variable, ...] = (
-    Variable("phi", "Real", "input", "Measured roll angle", start=0.0, unit="rad"),
-    Variable("p", "Real", "input", "Measured roll rate", start=0.0, unit="rad/s"),
-    Variable("r", "Real", "input", "Reference command for the roll angle", start=0.0, unit="rad"),
+    Variable("phi", "Real", "input", "Measured roll angle", start=0.0, unit="rad", min=-100.0, max=100.0),
+    Variable("p", "Real", "input", "Measured roll rate", start=0.0, unit="rad/s", min=-1e3, max=1e3),
+    Variable("r", "Real", "input", "Reference command for the roll angle", start=0.0, unit="rad",
+             min=-100.0, max=100.0),
     Variable("delta_a", "Real", "output", "Control u = -Kx x + kr r - u_ad (roll acceleration "
              "command), to hold over the coming step", unit="rad/s2", depends_on=_XR),
     Variable("u_ad", "Real", "output", "Adaptive element W^T Phi(x), the estimate of Delta "
@@ -87,6 +90,23 @@ class SDMRACController(DescribedSlave):
                 f"the reference model (omega_n = {config.omega_n:g}, zeta = {config.zeta:g}) for "
                 f"the double integrator; the mismatch is left to the adaptive element")
 
+    def core_state(self) -> dict | None:
+        return self.core.get_state() if self.core is not None else None
+
+    def restore_core_state(self, state: dict | None, values: dict) -> None:
+        core = None
+        if state is not None:  # a new core, so a failure leaves the current one untouched
+            core = build_controller(ControllerConfig.from_values(
+                {v.name: values[v.name] for v in PARAMETERS}))
+            core.set_state(state)
+        if self.core is not None:
+            self.core.close(save=False)
+        self.core = core
+
+    def on_tunable_change(self, name: str) -> None:
+        if self.core is not None:
+            self.core.config = replace(self.core.config, **{name: self.values[name]})
+
     def compute_outputs(self) -> None:
         core = self.core
         if core is None:
@@ -114,12 +134,14 @@ class SDMRACController(DescribedSlave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.core is None:
             return self.refuse_step(f"not initialized: {self.config_error or 'no configuration'}")
-        problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP) or self.nonfinite_input()
+        problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP) or self.input_problem()
         if problem:
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
         v = self.values
-        self.core.advance(v["phi"], v["p"], v["r"], step_size)
+        problem = self.core.advance(v["phi"], v["p"], v["r"], step_size)
         self._log_core_messages()
+        if problem:
+            return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
         self.mark_outputs_stale()
         return True
 

@@ -43,12 +43,16 @@ class ReferenceModel:
         self.x_m = np.zeros(2)
         self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
-    def step(self, r: float, h: float) -> None:
-        """Advance ``x_m`` from ``t`` to ``t + h`` with ``r`` held constant."""
+    def propagate(self, x_m: np.ndarray, r: float, h: float) -> np.ndarray:
+        """``x_m(t + h)`` from ``x_m(t)`` with ``r`` held constant (does not change the model)."""
         mats = self._cache.get(h)
         if mats is None:
             if len(self._cache) > 16:  # variable step sizes: keep the cache small
                 self._cache.clear()
             mats = self._cache[h] = discretize(self.a_m, self.b_m, h)
         a_d, b_d = mats
-        self.x_m = a_d @ self.x_m + b_d * r
+        return a_d @ x_m + b_d * r
+
+    def step(self, r: float, h: float) -> None:
+        """Advance ``x_m`` from ``t`` to ``t + h`` with ``r`` held constant."""
+        self.x_m = self.propagate(self.x_m, r, h)

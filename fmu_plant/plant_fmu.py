@@ -23,7 +23,7 @@ _W_DESCRIPTIONS = (
 
 VARIABLES: tuple[Variable, ...] = (
     Variable("delta_a", "Real", "input", "Aileron command as roll acceleration, held over the step",
-             start=0.0, unit="rad/s2"),
+             start=0.0, unit="rad/s2", min=-1e6, max=1e6),
     Variable("phi", "Real", "output", "Roll angle", unit="rad", min=-wing_rock.PHI_LIMIT,
              max=wing_rock.PHI_LIMIT),
     Variable("p", "Real", "output", "Roll rate", unit="rad/s", min=-wing_rock.P_LIMIT,
@@ -66,6 +66,16 @@ class WingRockPlant(DescribedSlave):
         self.initialized = True
         self.mark_outputs_stale()
 
+    def core_state(self) -> dict:
+        return {"state": list(self.state), "W": list(self.W)}
+
+    def restore_core_state(self, state: dict, values: dict) -> None:
+        phi, p = (float(x) for x in state["state"])
+        W = tuple(float(w) for w in state["W"])
+        if len(W) != 6:
+            raise ValueError("plant state must hold 6 weights")
+        self.state, self.W = (phi, p), W
+
     def compute_outputs(self) -> None:
         if not self.initialized:  # before initialization the state follows the parameters
             self.state = (self.values["phi0"], self.values["p0"])
@@ -78,7 +88,7 @@ class WingRockPlant(DescribedSlave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.config_error:
             return self.refuse_step(f"not initialized: {self.config_error}")
-        problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP) or self.nonfinite_input()
+        problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP) or self.input_problem()
         if problem:
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
         phi, p = wing_rock.integrate(self.W, *self.state, self.values["delta_a"], step_size,

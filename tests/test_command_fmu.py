@@ -1,0 +1,73 @@
+"""The command FMU reproduces the master's command source exactly, in the FMU and in the loop."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cosim.master import CoSimulation, SimulationError
+from cosim.system import CONNECTIONS, closed_loop
+from fmu_common.scenarios import SCENARIOS, get_scenario
+from tests.fmi_driver import Driven
+
+PAPER = get_scenario("paper")
+H = 0.01
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_r_equals_scenario_command_at_every_communication_point(fmus, name):
+    scenario = SCENARIOS[name]
+    fmu = Driven(fmus["command"], parameters={"scenario": name})
+    n = round(scenario.stop_time / H)
+    try:
+        got = [fmu.get("r")[0]]
+        for k in range(n):
+            fmu.step(k * H, H)
+            got.append(fmu.get("r")[0])
+    finally:
+        fmu.close()
+    want = [scenario.command(k * H) for k in range(n + 1)]
+    assert got == want
+    assert len(set(got)) == len({v for *_, v in scenario.segments} | {0.0})  # every level reached
+
+
+def test_r_starts_at_the_command_of_the_experiment_start_time(fmus):
+    fmu = Driven(fmus["command"], parameters={"scenario": "paper"}, start_time=20.0)
+    try:
+        assert fmu.get("r") == [1.0]
+        fmu.step(20.0, 20.0)
+        assert fmu.get("r") == [0.0]  # r(40) = 0: the +1 rad segment is [20, 40)
+    finally:
+        fmu.close()
+
+
+def test_unknown_scenario_fails_initialization_with_the_valid_names(fmus):
+    sim = CoSimulation({"command": fmus["command"]}, parameters={"command": {"scenario": "nope"}})
+    with pytest.raises(SimulationError, match=r"command failed .* during initialize: .*"
+                                              r"scenario = 'nope' is not valid; expected one of "
+                                              r"'paper', 'steps', 'regulation'"):
+        sim.run(1.0, H)
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_loop_with_the_command_fmu_is_bit_identical_to_the_source_version(fmus, algorithm):
+    source = closed_loop(fmus, PAPER, {"mode": "mrac"}, algorithm=algorithm).run(PAPER.stop_time, H)
+    fmu = closed_loop(fmus, PAPER, {"mode": "mrac"}, algorithm=algorithm,
+                      command_fmu=True).run(PAPER.stop_time, H)
+    assert set(fmu.columns) == set(source.columns)
+    for col in source.columns:
+        assert np.array_equal(fmu[col], source[col]), col
+    assert source["command.r"].max() == 1.0 and source["command.r"].min() == -1.0
+
+
+def test_position_of_the_command_fmu_in_the_order_does_not_matter(fmus):
+    """r has no inputs: at t_k it is r(t_k) whether the FMU is visited first or last."""
+    def run(order):
+        sim = CoSimulation(fmus, connections=CONNECTIONS, order=order,
+                           parameters={"command": {"scenario": "paper"}, "controller": {"mode": "mrac"},
+                                       "plant": {"phi0": PAPER.x0[0], "p0": PAPER.x0[1]}})
+        return sim.run(30.0, H)
+
+    first = run(["command", "controller", "plant"])
+    last = run(["controller", "plant", "command"])
+    for col in first.columns:
+        assert np.array_equal(first[col], last[col]), col
