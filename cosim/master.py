@@ -33,11 +33,12 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
-from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2Boolean, fmi2CallbackFunctions,
+                        fmi2CallbackLoggerTYPE, fmi2Integer, fmi2Real, fmi2True,
+                        fmi2ValueReference, fmi2Warning)
 
-from .archive import safe_extract
+from .archive import read_model_description, safe_extract
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
@@ -130,14 +131,6 @@ def _set(fmu: FMU2Slave, type_: str, vrs: list[int], values: list[Any]) -> None:
         fmu.setBoolean(vrs, [bool(v) for v in values])
     else:
         fmu.setString(vrs, [str(v) for v in values])
-
-
-class _TypedGroup:
-    """Value references of one type, read or written in one FMI call."""
-
-    def __init__(self, type_: str, vrs: list[int]) -> None:
-        self.type = type_
-        self.vrs = vrs
 
 
 class CoSimulation:
@@ -288,6 +281,8 @@ class CoSimulation:
                 self._check_init_errors(name)
 
             plan = _ExchangePlan(self, instances)
+            steppers = [(name, instances[name].fmu._functions["fmi2DoStep"],
+                         instances[name].fmu.component) for name in self.order]
             columns = ["time", *plan.record_names]
             buffer = np.empty((n_steps + 1, len(columns)))
             phase = "step"
@@ -303,9 +298,11 @@ class CoSimulation:
                 rows = k + 1
                 if k == n_steps:
                     break
-                for name in self.order:
+                for name, do_step, component in steppers:
                     current = name
-                    instances[name].fmu.doStep(currentCommunicationPoint=t, communicationStepSize=step_size)
+                    status = do_step(component, t, step_size, fmi2True)
+                    if status > fmi2Warning:
+                        raise FMICallException("fmi2DoStep", status)
                 if progress is not None:
                     progress(k + 1, n_steps)
             elapsed = _time.perf_counter() - started
@@ -396,60 +393,90 @@ class _InterruptFlag:
             self._previous = None
 
 
+class _Batch:
+    """One fmi2Get/Set call of one type over preallocated ctypes arrays.
+
+    Calls the FMU's C function directly (fmpy has set its argtypes), which
+    avoids building ctypes arrays and Python lists at every step.
+    """
+
+    def __init__(self, fmu: FMU2Slave, get: bool, type_: str, vrs: list[int], cols: list[int]) -> None:
+        self.fname = f"fmi2{'Get' if get else 'Set'}{_FMI_TYPE[type_]}"
+        self.func = fmu._functions[self.fname]
+        self.component = fmu.component
+        self.n = len(vrs)
+        self.vr = (fmi2ValueReference * self.n)(*vrs)
+        self.buf = (_C_TYPE[type_] * self.n)()
+        self.view = np.ctypeslib.as_array(self.buf)
+        self.cols = np.asarray(cols, dtype=np.intp)
+
+    def get(self, values: np.ndarray) -> None:
+        status = self.func(self.component, self.vr, self.n, self.buf)
+        if status > fmi2Warning:
+            raise FMICallException(self.fname, status)
+        values[self.cols] = self.view
+
+    def set(self, values: np.ndarray) -> None:
+        self.view[:] = values[self.cols]
+        status = self.func(self.component, self.vr, self.n, self.buf)
+        if status > fmi2Warning:
+            raise FMICallException(self.fname, status)
+
+
+_FMI_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
+_C_TYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Enumeration": fmi2Integer, "Boolean": fmi2Boolean}
+
+
 class _ExchangePlan:
-    """Precomputed value references for the exchange at each communication point."""
+    """Precomputed batches for the exchange at each communication point."""
 
     def __init__(self, sim: CoSimulation, instances: dict[str, _Instance]) -> None:
         self.sim = sim
         self.instances = instances
         self.order = sim.order
-        self.sources = sim.sources
         self.record_names: list[str] = [*sim.sources]
-        self.out_index: dict[str, int] = {name: i for i, name in enumerate(sim.sources)}
-        self.out_groups: dict[str, list[tuple[str, list[int], list[int]]]] = {}
+        out_index: dict[str, int] = {name: i for i, name in enumerate(sim.sources)}
+        self.reads: dict[str, list[_Batch]] = {}
         for name in self.order:
-            inst = instances[name]
             by_type: dict[str, tuple[list[int], list[int]]] = {}
-            for v in inst.outputs:
-                idx = len(self.record_names)
-                self.record_names.append(f"{name}.{v.name}")
-                self.out_index[f"{name}.{v.name}"] = idx
+            for v in instances[name].outputs:
+                if v.type not in _C_TYPE:
+                    continue  # String outputs are not recorded
+                out_index[f"{name}.{v.name}"] = len(self.record_names)
                 vrs, cols = by_type.setdefault(v.type, ([], []))
                 vrs.append(v.valueReference)
-                cols.append(idx)
-            self.out_groups[name] = [(t, vrs, cols) for t, (vrs, cols) in by_type.items()]
-        self.in_groups: dict[str, list[tuple[str, list[int], list[int]]]] = {}
+                cols.append(len(self.record_names))
+                self.record_names.append(f"{name}.{v.name}")
+            self.reads[name] = [_Batch(instances[name].fmu, True, t, vrs, cols)
+                                for t, (vrs, cols) in by_type.items()]
+        inputs: dict[str, dict[str, tuple[list[int], list[int]]]] = {}
         for src, dst in sim.connections:
             inst_name, _, var = dst.partition(".")
             v = instances[inst_name].variables[var]
-            groups = self.in_groups.setdefault(inst_name, [])
-            for group in groups:
-                if group[0] == v.type:
-                    group[1].append(v.valueReference)
-                    group[2].append(self.out_index[src])
-                    break
-            else:
-                groups.append((v.type, [v.valueReference], [self.out_index[src]]))
+            if v.type not in _C_TYPE or src not in out_index:
+                raise MasterError(f"connection {src} -> {dst}: only Real, Integer and Boolean "
+                                  f"values can be exchanged")
+            vrs, cols = inputs.setdefault(inst_name, {}).setdefault(v.type, ([], []))
+            vrs.append(v.valueReference)
+            cols.append(out_index[src])
+        self.writes = {name: [_Batch(instances[name].fmu, False, t, vrs, cols)
+                              for t, (vrs, cols) in groups.items()]
+                       for name, groups in inputs.items()}
+        self.sources_of = {name: [] for name in self.order}
+        for src, dst in sim.connections:
+            inst, dst_inst = src.partition(".")[0], dst.partition(".")[0]
+            if inst in instances and inst not in self.sources_of[dst_inst]:
+                self.sources_of[dst_inst].append(inst)
         self.values = np.zeros(len(self.record_names))
-        self.source_items = [(i, f) for i, f in enumerate(sim.sources.values())]
+        self.source_items = list(enumerate(sim.sources.values()))
 
     def _read(self, name: str) -> None:
-        fmu = self.instances[name].fmu
-        for type_, vrs, cols in self.out_groups[name]:
-            if type_ == "Real":
-                vals = fmu.getReal(vrs)
-            elif type_ in ("Integer", "Enumeration"):
-                vals = fmu.getInteger(vrs)
-            elif type_ == "Boolean":
-                vals = fmu.getBoolean(vrs)
-            else:
-                continue  # String outputs are not recorded
-            self.values[cols] = vals
+        for batch in self.reads[name]:
+            batch.get(self.values)
 
     def _write(self, name: str) -> None:
-        fmu = self.instances[name].fmu
-        for type_, vrs, cols in self.in_groups.get(name, ()):
-            _set(fmu, type_, vrs, self.values[cols].tolist())
+        for batch in self.writes.get(name, ()):
+            batch.set(self.values)
 
     def exchange(self, t: float) -> np.ndarray:
         for i, f in self.source_items:
@@ -463,7 +490,7 @@ class _ExchangePlan:
         # Gauss-Seidel: an instance's inputs come from the freshest outputs of its sources.
         fresh = set()
         for name in self.order:
-            for src in self._source_instances(name):
+            for src in self.sources_of[name]:
                 if src not in fresh:
                     self._read(src)
                     fresh.add(src)
@@ -474,15 +501,3 @@ class _ExchangePlan:
             if name not in fresh:
                 self._read(name)
         return self.values
-
-    def _source_instances(self, name: str) -> list[str]:
-        cache = self.__dict__.setdefault("_src_cache", {})
-        if name not in cache:
-            srcs = []
-            for src, dst in self.sim.connections:
-                if dst.partition(".")[0] == name:
-                    inst = src.partition(".")[0]
-                    if inst in self.instances and inst not in srcs:
-                        srcs.append(inst)
-            cache[name] = srcs
-        return cache[name]

@@ -51,7 +51,9 @@ class DescribedSlave(Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self.values: dict[str, Any] = {v.name: v.start for v in self.VARIABLES}
+        # Outputs read 0 until they are computed (always finite, also after a failed initialization).
+        self.values: dict[str, Any] = {v.name: (0 if v.causality == "output" else v.start)
+                                       for v in self.VARIABLES}
         self.spec: dict[str, Variable] = {}
         self._outputs_stale = True
         self.initialized = False
@@ -59,6 +61,10 @@ class DescribedSlave(Fmi2Slave):
         self.config_error: str | None = None
         for var in self.VARIABLES:
             self._register(var)
+        # Value references are the positions in VARIABLES (pythonfmu numbers them in order).
+        self._name_of = [v.name for v in self.VARIABLES]
+        self._type_of = [v.type for v in self.VARIABLES]
+        self._inputs = [v for v in self.VARIABLES if v.causality == "input"]
 
     # ------------------------------------------------------------------ variables
     def _register(self, var: Variable) -> None:
@@ -81,6 +87,10 @@ class DescribedSlave(Fmi2Slave):
         self.register_variable(_PY_TYPES[var.type](name, getter=getter, setter=setter, **kwargs))
 
     def _read_output(self, name: str) -> Any:
+        self._refresh_outputs()
+        return self.values[name]
+
+    def _refresh_outputs(self) -> None:
         if self._outputs_stale:
             problem = self.input_problem()
             if problem is None:
@@ -88,7 +98,31 @@ class DescribedSlave(Fmi2Slave):
             else:  # keep the last valid outputs; the next doStep is refused
                 self.log_discard(f"outputs held at their last valid values: {problem}")
             self._outputs_stale = False
-        return self.values[name]
+
+    # Fast paths for the per-step calls: one staleness check per call instead of
+    # one getter per variable (pythonfmu's generic loop dominates a step otherwise).
+    def _get(self, vrs: list[int], type_: str) -> list[Any]:
+        self._refresh_outputs()
+        names, types, values = self._name_of, self._type_of, self.values
+        out = []
+        for vr in vrs:
+            if types[vr] != type_:
+                raise TypeError(f"variable with valueReference={vr} is not of type {type_}")
+            out.append(values[names[vr]])
+        return out
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        return [float(v) for v in self._get(vrs, "Real")]
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        return [int(v) for v in self._get(vrs, "Integer")]
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        names, types = self._name_of, self._type_of
+        for vr, value in zip(vrs, values):
+            if types[vr] != "Real":
+                raise TypeError(f"variable with valueReference={vr} is not of type Real")
+            self._write(names[vr], value)
 
     def _write(self, name: str, value: Any) -> None:
         var = self.spec[name]
@@ -180,11 +214,11 @@ class DescribedSlave(Fmi2Slave):
 
     def input_problem(self) -> str | None:
         """A message naming the first input that is non-finite or outside its range, else ``None``."""
-        for var in self.VARIABLES:
-            if var.causality == "input":
-                problem = var.check(self.values[var.name])
-                if problem is not None:
-                    return "input " + problem
+        values = self.values
+        for var in self._inputs:
+            problem = var.check(values[var.name])
+            if problem is not None:
+                return "input " + problem
         return None
 
     def check_step_size(self, step_size: float, limit: float) -> str | None:

@@ -55,7 +55,8 @@ VARIABLES: tuple[Variable, ...] = (
     *PARAMETERS,
 )
 
-_OUTPUT_NAMES = tuple(v.name for v in VARIABLES if v.causality == "output")
+_W_NAMES = tuple(f"W_{i}" for i in range(1, MAX_WEIGHTS + 1))
+_STAT_NAMES = ("buffer_size", "train_count", "train_rejected", "train_loss")
 
 
 class SDMRACController(DescribedSlave):
@@ -70,8 +71,6 @@ class SDMRACController(DescribedSlave):
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self.core = None
-        for name in _OUTPUT_NAMES:
-            self.values[name] = 0
 
     def exit_initialization_mode(self) -> None:
         self.initialized = True
@@ -120,16 +119,12 @@ class SDMRACController(DescribedSlave):
         v["p_m"] = float(ev.x_m[1])
         v["e_phi"] = float(ev.e[0])
         v["e_p"] = float(ev.e[1])
-        w = core.W
+        w = core.W.tolist()
         v["W_norm"] = core.W_norm
         v["n_weights"] = len(w)
-        for i in range(MAX_WEIGHTS):
-            v[f"W_{i + 1}"] = float(w[i]) if i < len(w) else 0.0
+        v.update(zip(_W_NAMES, w))
         stats = core.learner_stats()
-        v["buffer_size"] = stats["buffer_size"]
-        v["train_count"] = stats["train_count"]
-        v["train_rejected"] = stats["train_rejected"]
-        v["train_loss"] = stats["train_loss"]
+        v.update((name, stats[name]) for name in _STAT_NAMES)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.core is None:

@@ -77,7 +77,11 @@ class WingRockPlant(DescribedSlave):
         self.state, self.W = (phi, p), W
 
     def compute_outputs(self) -> None:
+        if self.config_error:
+            return  # outputs keep their last (finite) values; every step is refused
         if not self.initialized:  # before initialization the state follows the parameters
+            if self.check_parameters() is not None:
+                return
             self.state = (self.values["phi0"], self.values["p0"])
             self.W = tuple(self.values[f"W{i}"] for i in range(6))
         phi, p = self.state
