@@ -35,22 +35,33 @@ def run_inprocess(scenario: Scenario, step_size: float, controller: Mapping[str,
     out = np.empty((n + 1, len(COLUMNS)))
     W = tuple(plant_weights)
     phi, p = scenario.x0
-    started = time.perf_counter()
+    controller_s, plant_s = np.zeros(n), np.zeros(n)  # wall time of each step [s]
+    trained = np.zeros(n, dtype=bool)  # a training round finished in this step
+    clock = time.perf_counter
+    started = clock()
     try:
         for k in range(n + 1):
             t = k * step_size
             r = scenario.command(t)
+            t0 = clock()
             ev = core.evaluate(phi, p, r)
+            t1 = clock()
             out[k] = (t, r, ev.delta_a, ev.u_ad, ev.u_ad_std, ev.x_m[0], ev.x_m[1], ev.e[0], ev.e[1],
                       core.W_norm, phi, p, wing_rock.uncertainty(W, phi, p))
             if k == n:
                 break
+            count = core.learner_stats()["train_count"]
+            t2 = clock()
             core.advance(phi, p, r, step_size)
+            t3 = clock()
             phi, p = wing_rock.integrate(W, phi, p, ev.delta_a, step_size, max_step)
+            plant_s[k] = clock() - t3
+            controller_s[k] = (t1 - t0) + (t3 - t2)
+            trained[k] = core.learner_stats()["train_count"] > count
     finally:
         core.close()
-    info = {"wall_time_s": time.perf_counter() - started, "W": core.W.copy(),
-            **core.learner_stats()}
+    info = {"wall_time_s": clock() - started, "W": core.W.copy(), **core.learner_stats(),
+            "timings": {"controller": controller_s, "plant": plant_s, "trained": trained}}
     data = np.zeros(n + 1, dtype=[(c, "f8") for c in COLUMNS])
     for i, c in enumerate(COLUMNS):
         data[c] = out[:, i]

@@ -72,6 +72,8 @@ class Result:
     data: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
     log: list[LogRecord] = field(default_factory=list)
+    #: Wall time [s] of each ``exchange`` and ``doStep.<instance>`` call of a completed run.
+    timings: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -234,12 +236,16 @@ class CoSimulation:
 
     # ------------------------------------------------------------------ run
     def run(self, stop_time: float, step_size: float, start_time: float = 0.0,
-            progress: Callable[[int, int], None] | None = None) -> Result:
+            progress: Callable[[int, int], None] | None = None, record_every: int = 1) -> Result:
         """Simulate from ``start_time`` to ``stop_time`` with communication step ``step_size``.
 
         The number of steps is ``round((stop - start) / h)``; ``stop - start``
-        must be a whole multiple of ``h`` (to 1e-9 relative).
+        must be a whole multiple of ``h`` (to 1e-9 relative).  Every
+        ``record_every``-th communication point is recorded (and always the
+        last), so long runs need not keep every row in memory.
         """
+        if not (isinstance(record_every, int) and record_every >= 1):
+            raise MasterError(f"record_every = {record_every!r} must be a positive integer")
         if not (step_size > 0 and math.isfinite(step_size)):
             raise MasterError(f"step size {step_size!r} must be a positive number")
         span = stop_time - start_time
@@ -284,28 +290,43 @@ class CoSimulation:
             steppers = [(name, instances[name].fmu._functions["fmi2DoStep"],
                          instances[name].fmu.component) for name in self.order]
             columns = ["time", *plan.record_names]
-            buffer = np.empty((n_steps + 1, len(columns)))
+            recorded = np.zeros(n_steps + 1, dtype=bool)
+            recorded[::record_every] = True
+            recorded[-1] = True
+            buffer = np.empty((int(recorded.sum()), len(columns)))
             phase = "step"
-            started = _time.perf_counter()
+            # Wall time of every exchange and doStep call (a few clock reads per step).
+            timings = {"exchange": np.zeros(n_steps + 1),
+                       **{f"doStep.{name}": np.zeros(n_steps) for name in self.order}}
+            step_timers = [timings[f"doStep.{name}"] for name in self.order]
+            clock = _time.perf_counter
+            started = clock()
             for k in range(n_steps + 1):
                 if interrupted.is_set:
                     raise KeyboardInterrupt
                 t = start_time + k * step_size
                 current = "exchange"
+                t0 = clock()
                 values = plan.exchange(t)
-                buffer[k, 0] = t
-                buffer[k, 1:] = values
-                rows = k + 1
+                if recorded[k]:
+                    buffer[rows, 0] = t
+                    buffer[rows, 1:] = values
+                    rows += 1
+                t1 = clock()
+                timings["exchange"][k] = t1 - t0
                 if k == n_steps:
                     break
-                for name, do_step, component in steppers:
+                for (name, do_step, component), timer in zip(steppers, step_timers):
                     current = name
                     status = do_step(component, t, step_size, fmi2True)
+                    t2 = clock()
+                    timer[k] = t2 - t1
+                    t1 = t2
                     if status > fmi2Warning:
                         raise FMICallException("fmi2DoStep", status)
                 if progress is not None:
                     progress(k + 1, n_steps)
-            elapsed = _time.perf_counter() - started
+            elapsed = clock() - started
         except FMICallException as exc:
             result = self._result(columns, buffer[:rows], start_time, step_size, stop_time)
             message = (f"{current} failed at t = {t:g} s during {phase}: "
@@ -322,8 +343,9 @@ class CoSimulation:
             for inst in instances.values():
                 self._release(inst)
             shutil.rmtree(workdir, ignore_errors=True)
-        result = self._result(columns, buffer, start_time, step_size, stop_time)
+        result = self._result(columns, buffer[:rows], start_time, step_size, stop_time)
         result.metadata["wall_time_s"] = elapsed
+        result.timings = timings
         return result
 
     def _check_init_errors(self, name: str) -> None:

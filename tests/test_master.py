@@ -74,3 +74,14 @@ def test_failure_mid_run_keeps_recorded_rows_and_frees_instances(fmus):
     # the instances were freed: the same system runs again in the same process
     ok = closed_loop(fmus, PAPER, {"mode": "baseline"}).run(1.0, 0.01)
     assert len(ok.data) == 101
+
+
+def test_record_every_keeps_a_subsample_of_the_same_trajectory(fmus):
+    full = closed_loop(fmus, PAPER, {"mode": "mrac"}).run(10.0, 0.01)
+    thin = closed_loop(fmus, PAPER, {"mode": "mrac"}).run(10.0, 0.01, record_every=7)
+    assert len(thin.data) == len(range(0, 1001, 7)) + 1  # plus the final point
+    assert np.array_equal(thin.data[:-1], full.data[::7])
+    assert np.array_equal(thin.data[-1], full.data[-1])
+    assert len(thin.timings["doStep.controller"]) == 1000 and np.all(thin.timings["exchange"] > 0)
+    with pytest.raises(MasterError, match="record_every"):
+        closed_loop(fmus, PAPER, {"mode": "mrac"}).run(1.0, 0.01, record_every=0)
