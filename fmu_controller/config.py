@@ -70,12 +70,12 @@ PARAMETERS: tuple[Variable, ...] = (
        min=1e-6, max=1e9),
     _p("train_steps", "Integer", 100, "Minibatch steps per training round", min=1, max=100000),
     _p("batch_size", "Integer", 100, "Minibatch size", min=1, max=100000),
-    _p("learning_rate", "Real", 0.01, "Adam learning rate", min=1e-12, max=10.0),
+    _p("learning_rate", "Real", 0.001, "Adam learning rate", min=1e-12, max=10.0),
     _p("l2_weight", "Real", 1e-4, "dmrac: L2 regularisation weight", min=0.0, max=1e6),
     _p("kl_weight", "Real", 1.0, "sdmrac: weight of the KL term of the ELBO", min=0.0, max=1e6),
     _p("prior_sigma", "Real", 1.0, "sdmrac: standard deviation of the Gaussian weight prior",
        min=1e-9, max=1e6),
-    _p("noise_sigma", "Real", 0.1, "sdmrac: standard deviation of the Gaussian likelihood "
+    _p("noise_sigma", "Real", 0.3, "sdmrac: standard deviation of the Gaussian likelihood "
        "(in units of u_ad)", unit="rad/s2", min=1e-9, max=1e6),
     _p("trainer", "String", "sync", "Where training runs: sync (inside doStep, deterministic) "
        "or async (background thread, swapped in at a communication point)", choices=TRAINERS),
@@ -115,11 +115,11 @@ class ControllerConfig:
     train_interval: float = 5.0
     train_steps: int = 100
     batch_size: int = 100
-    learning_rate: float = 0.01
+    learning_rate: float = 0.001
     l2_weight: float = 1e-4
     kl_weight: float = 1.0
     prior_sigma: float = 1.0
-    noise_sigma: float = 0.1
+    noise_sigma: float = 0.3
     trainer: str = "sync"
     weights_file: str = ""
     save_weights_file: str = ""

@@ -1,0 +1,167 @@
+"""Budgeted training buffer with the kernel independence test (Chowdhary et al. 2013).
+
+Points ``x = (phi [rad], p [rad/s])`` are compared through the RBF kernel
+
+    k(x, x') = exp(-|x - x'|^2 / (2 w^2))          (w = kernel_width, so k(x, x) = 1)
+
+For the stored points ``X = {x_1 .. x_M}`` with kernel matrix ``K_jl = k(x_j, x_l)``,
+the novelty of a new point ``x`` is the residual of its projection onto the span
+of the stored points in the kernel's feature space (the posterior variance of
+a GP conditioned on ``X``):
+
+    gamma(x) = k(x, x) - k_x^T (K + j I)^-1 k_x,    k_x = [k(x_1, x) .. k(x_M, x)]^T
+
+with a small jitter ``j`` for conditioning.  ``x`` is admitted when
+``gamma(x) > eps_tol``.  ``(K + j I)^-1`` is maintained incrementally, so a test
+costs ``O(M^2)`` and an insertion or deletion ``O(M^2)``:
+
+- insertion (Schur complement), ``a = K^-1 k_x``, ``g = 1 + j - k_x^T a``:
+  ``K'^-1 = [[K^-1 + a a^T / g, -a / g], [-a^T / g, 1 / g]]``;
+- deletion of point ``m`` with ``K^-1 = [[A, b], [b^T, d]]`` (``m`` last):
+  ``K_{-m}^-1 = A - b b^T / d``.
+
+Most steps are rejected in ``O(M)``: conditioning on more points never
+increases the residual, so the novelty with respect to all stored points is at
+most the novelty with respect to the nearest one,
+``gamma(x) <= 1 + j - max_m k(x_m, x)^2 / (1 + j)``; when that bound is already
+``<= eps_tol`` the quadratic form is skipped (an exact shortcut, not an
+approximation).
+
+Replacement when full (``M = p_max``): the new point is tentatively added and
+then the point with the smallest leave-one-out novelty ``1 / (K^-1)_mm`` (the
+point best explained by all the others) is removed, which may be the new
+point itself.  This keeps the stored set as spread out as the kernel measures
+it (the budgeted sparse-GP rule of Csato & Opper 2002, used in Chowdhary's
+budgeted GP-MRAC), so the buffer follows the visited state space instead of
+its recent history, unlike a FIFO.
+
+The MRGeN target ``y`` [rad/s^2] is stored with its point at admission.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+#: Diagonal jitter ``j`` added to the kernel matrix, relative to ``k(x, x) = 1``.
+JITTER = 1e-8
+
+
+class KernelBuffer:
+    """At most ``p_max`` points with targets, admitted by the kernel independence test."""
+
+    def __init__(self, p_max: int, eps_tol: float, kernel_width: float, dim: int = 2) -> None:
+        if p_max < 1:
+            raise ValueError(f"p_max must be >= 1, got {p_max}")
+        if kernel_width <= 0.0:
+            raise ValueError(f"kernel_width must be > 0, got {kernel_width}")
+        self.p_max = p_max
+        self.eps_tol = float(eps_tol)
+        self.kernel_width = float(kernel_width)
+        self._inv_2w2 = 1.0 / (2.0 * kernel_width ** 2)
+        self._diag = 1.0 + JITTER
+        self.size = 0
+        self._x = np.zeros((p_max + 1, dim))  # one spare row for the tentative point
+        self._y = np.zeros(p_max + 1)
+        self._kinv = np.zeros((p_max + 1, p_max + 1))
+
+    # ------------------------------------------------------------------ views
+    @property
+    def x(self) -> np.ndarray:
+        """Stored points, ``(M, dim)`` (a view)."""
+        return self._x[:self.size]
+
+    @property
+    def y(self) -> np.ndarray:
+        """Stored targets, ``(M,)`` (a view)."""
+        return self._y[:self.size]
+
+    @property
+    def kinv(self) -> np.ndarray:
+        """``(K + j I)^-1`` of the stored points, ``(M, M)`` (a view)."""
+        return self._kinv[:self.size, :self.size]
+
+    def kernel(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """``k(a_i, b_l)`` for point sets ``a`` ``(n, dim)`` and ``b`` ``(m, dim)``: ``(n, m)``."""
+        d2 = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=-1)
+        return np.exp(-d2 * self._inv_2w2)
+
+    def kernel_matrix(self) -> np.ndarray:
+        """``K + j I`` of the stored points, computed directly (for checks)."""
+        return self.kernel(self.x, self.x) + JITTER * np.eye(self.size)
+
+    # ------------------------------------------------------------------ test and update
+    def novelty(self, x: np.ndarray) -> float:
+        """``gamma(x)`` of the module docstring (``1 + j`` for an empty buffer)."""
+        if self.size == 0:
+            return self._diag
+        kx = self._kx(x)
+        return self._diag - float(kx @ (self.kinv @ kx))
+
+    def offer(self, x: np.ndarray, y: float) -> bool:
+        """Admit ``(x, y)`` if ``gamma(x) > eps_tol`` (replacing a point when full); True if stored."""
+        m = self.size
+        if m == 0:
+            self._x[0] = x
+            self._y[0] = y
+            self._kinv[0, 0] = 1.0 / self._diag
+            self.size = 1
+            return True
+        kx = self._kx(x)
+        if self._diag - float(kx.max()) ** 2 / self._diag <= self.eps_tol:
+            return False  # already explained by its nearest neighbour alone
+        a = self.kinv @ kx
+        g = self._diag - float(kx @ a)
+        if g <= self.eps_tol:
+            return False
+        kinv = self._kinv
+        kinv[:m, :m] += np.outer(a, a) / g
+        kinv[:m, m] = -a / g
+        kinv[m, :m] = -a / g
+        kinv[m, m] = 1.0 / g
+        self._x[m] = x
+        self._y[m] = y
+        self.size = m + 1
+        if self.size <= self.p_max:
+            return True
+        worst = int(np.argmin(1.0 / np.diag(self.kinv)))
+        self._remove(worst)
+        return worst != m
+
+    def _kx(self, x: np.ndarray) -> np.ndarray:
+        d = self.x - x
+        return np.exp(-(d * d).sum(axis=1) * self._inv_2w2)
+
+    def _remove(self, j: int) -> None:
+        """Delete point ``j``: move the last point into its slot, then drop the last row."""
+        last = self.size - 1
+        kinv = self._kinv
+        if j != last:
+            for arr in (self._x, self._y):
+                arr[[j, last]] = arr[[last, j]]
+            kinv[[j, last], :self.size] = kinv[[last, j], :self.size]
+            kinv[:self.size, [j, last]] = kinv[:self.size, [last, j]]
+        b = kinv[:last, last].copy()
+        d = kinv[last, last]
+        kinv[:last, :last] -= np.outer(b, b) / d
+        kinv[last, :self.size] = 0.0
+        kinv[:self.size, last] = 0.0
+        self._x[last] = 0.0
+        self._y[last] = 0.0
+        self.size = last
+
+    # ------------------------------------------------------------------ state
+    def get_state(self) -> dict[str, Any]:
+        """A copy of everything that determines the buffer's future behaviour."""
+        return {"size": self.size, "x": self._x.copy(), "y": self._y.copy(),
+                "kinv": self._kinv.copy()}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`get_state` result of a buffer with the same ``p_max``."""
+        if state["x"].shape != self._x.shape:
+            raise ValueError(f"buffer state for p_max = {state['x'].shape[0] - 1}, "
+                             f"this buffer has p_max = {self.p_max}")
+        self.size = int(state["size"])
+        self._x[...] = state["x"]
+        self._y[...] = state["y"]
+        self._kinv[...] = state["kinv"]

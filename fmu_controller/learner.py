@@ -1,0 +1,275 @@
+"""The deep learner of DMRAC / S-DMRAC: features for the MRAC law, data buffer, training.
+
+The controller (:mod:`fmu_controller.controller`) adapts the output-layer
+weights ``W`` (``k + 1`` entries, the last for the constant feature) every
+step; this module supplies the features and learns them between steps:
+
+- :class:`DeepFeatures` is the controller's basis.  For ``sdmrac`` it returns
+  ``N = mc_samples`` draws ``Phi_i(x)`` of the stochastic features, computed in
+  one batched pass: the input row is broadcast against ``N`` rows of
+  local-reparameterisation noise per layer, noise that is fixed between two
+  :meth:`~DeepFeatures.resample` calls (so repeated evaluations within a step
+  agree) and redrawn after every step.  The controller uses the mean of the
+  draws in ``W_dot`` and draw 1 in ``u_ad``.  For ``dmrac`` the features are
+  deterministic (one draw).
+- :meth:`DeepLearner.observe` offers ``(x_k, y_k)`` to the kernel buffer, with
+  the MRGeN target ``y_k = W^T mean_i Phi_i(x_k)`` [rad/s^2] (the network's
+  own estimate of ``Delta``, Joshi et al. 2019), and every ``train_interval``
+  seconds of simulated time runs a training round (:mod:`fmu_controller.trainer`).
+
+Swapping in a trained network: the round starts with the head set to the
+current ``W`` and fits head and inner layers to the targets, which were
+generated as ``W^T Phi_old``.  The new inner layers become the features and
+the trained head becomes the new ``W``, so ``u_ad = W_new^T Phi_new(x)`` stays
+close to ``W_old^T Phi_old(x)`` on the visited data: the estimate does not jump
+at the switch, whereas keeping the old ``W`` with new features would make
+``u_ad`` jump arbitrarily (the new features are a different basis).  ``W_new``
+is then scaled into the projection ball ``|W| <= W_max`` if needed, because the
+MRAC law's projection (and its Lyapunov argument) assumes ``W`` starts inside
+it.  In ``async`` mode the adaptation of ``W`` made while the round ran is
+replaced by the head trained from the snapshot's ``W``.
+
+Randomness comes only from ``config.seed``: a ``torch.Generator`` seeded from
+``(seed, 0)`` initialises the network, round ``n`` uses one seeded from
+``(seed, n)``, and a numpy ``Generator`` seeded from ``(seed, NOISE_STREAM)``
+draws the per-step feature noise.  Nothing touches the global RNGs.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import numpy as np
+import torch
+
+from .buffer import KernelBuffer
+from .config import ControllerConfig
+from .network import Architecture, FeatureNetwork, NumpyFeatures, load_network, save_network
+from .trainer import (RoundResult, Trainer, load_optimizer_arrays, make_optimizer,
+                      optimizer_arrays, round_seed)
+
+#: Key of the numpy stream of per-step feature noise (the trainer uses other keys).
+NOISE_STREAM = 0x6E6F697365
+#: How long :meth:`DeepLearner.close` waits for a background round to stop [s].
+CLOSE_TIMEOUT = 5.0
+#: How long :meth:`DeepLearner.get_state` waits for a background round to finish [s].
+STATE_TIMEOUT = 120.0
+#: Relative tolerance on the simulated time when a training round falls due.
+_TIME_TOL = 1e-9
+STATE_VERSION = 1
+
+
+class DeepFeatures:
+    """Basis of the deep modes: ``features(phi, p)`` is ``(draws, k + 1)``, last column 1."""
+
+    def __init__(self, net: NumpyFeatures, size: int, noise_widths: tuple[int, ...], draws: int,
+                 rng: np.random.Generator) -> None:
+        self.size = size
+        self.draws = draws
+        self._net = net
+        self._rng = rng
+        self._noise = np.empty(draws * sum(noise_widths))
+        self.noises: list[np.ndarray] = []  # views into _noise, (draws, n_l) per layer
+        offset = 0
+        for width in noise_widths:
+            self.noises.append(self._noise[offset:offset + draws * width].reshape(draws, width))
+            offset += draws * width
+        self.resample()
+
+    def set_network(self, net: NumpyFeatures) -> None:
+        self._net = net
+
+    def features(self, phi: float, p: float) -> np.ndarray:
+        """``[Phi_i(x), 1]`` for the current noise; a pure function of it and ``(phi, p)``."""
+        h = self._net(np.array([[phi, p]]), self.noises)
+        out = np.empty((self.draws, self.size))
+        out[:, :-1] = h
+        out[:, -1] = 1.0
+        return out
+
+    def resample(self) -> None:
+        """Draw the noise ``eps ~ N(0, I)`` of the next step."""
+        self._rng.standard_normal(out=self._noise)
+
+    def get_state(self) -> dict[str, Any]:
+        return {"rng": copy.deepcopy(self._rng.bit_generator.state), "noise": self._noise.copy()}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self._rng.bit_generator.state = copy.deepcopy(state["rng"])
+        self._noise[...] = state["noise"]
+
+
+class DeepLearner:
+    """Features, buffer and training of ``dmrac`` / ``sdmrac`` (see the module docstring)."""
+
+    def __init__(self, config: ControllerConfig) -> None:
+        self.config = config
+        self.arch = Architecture.from_config(config)
+        self._loaded = bool(config.weights_file)
+        if self._loaded:
+            self.net = load_network(config.weights_file, self.arch, config.prior_sigma)
+        else:
+            generator = torch.Generator().manual_seed(round_seed(config.seed, 0))
+            self.net = FeatureNetwork(self.arch, config.prior_sigma, generator)
+        self.optimizer = make_optimizer(self.net, config.learning_rate)
+        self.buffer = KernelBuffer(config.p_max, config.eps_tol, config.kernel_width)
+        self.trainer = Trainer(config)
+        draws = config.mc_samples if self.arch.bayesian else 1
+        self.features = DeepFeatures(self.net.numpy_copy(), config.features + 1,
+                                     self.net.noise_widths(), draws,
+                                     np.random.default_rng([config.seed, NOISE_STREAM]))
+        self._W = np.zeros(self.features.size)
+        self._next_round = 1  # a round is due once t >= _next_round * train_interval
+        self._train_count = 0
+        self._train_rejected = 0
+        self._train_loss = 0.0
+        self._bad_data_reported = False
+        self._messages: list[tuple[str, str]] = []
+        self._closed = False
+
+    # ------------------------------------------------------------------ controller interface
+    def initial_weights(self, W0: np.ndarray) -> np.ndarray:
+        """``W0`` for a fresh network; the head of a loaded one (scaled into ``|W| <= W_max``)."""
+        W = self._into_ball(self.net.head_weights()) if self._loaded else np.array(W0, dtype=float)
+        self._W = W.copy()
+        return W
+
+    def observe(self, t: float, x: np.ndarray, target: float, W: np.ndarray) -> np.ndarray | None:
+        """Record the step ending at ``t`` [s]; return new ``W`` if trained features were swapped in."""
+        self._W = np.array(W, dtype=float)
+        if math.isfinite(target) and bool(np.isfinite(x).all()):
+            self.buffer.offer(x, target)
+        elif not self._bad_data_reported:
+            self._bad_data_reported = True
+            self._messages.append(("warning", f"non-finite data point at t = {t:g} s (x = {x}, "
+                                   f"target = {target}) not stored; further ones are not reported"))
+        new_w = None
+        if self.trainer.asynchronous:
+            result = self.trainer.poll()
+            if result is not None:
+                new_w = self._finish(result, t)
+        interval = self.config.train_interval
+        t_tol = t + _TIME_TOL * max(1.0, abs(t))
+        if t_tol >= self._next_round * interval:
+            self._next_round = math.floor(t_tol / interval) + 1
+            new_w = self._start_round(t, new_w) if self.buffer.size else new_w
+        return new_w
+
+    def stats(self) -> dict[str, Any]:
+        return {"buffer_size": self.buffer.size, "train_count": self._train_count,
+                "train_rejected": self._train_rejected, "train_loss": self._train_loss}
+
+    def drain_messages(self) -> list[tuple[str, str]]:
+        messages, self._messages = self._messages, []
+        return messages
+
+    def close(self, save: bool = True) -> None:
+        """Stop a background round (waiting at most ``CLOSE_TIMEOUT``); save the network if
+        ``save`` and ``save_weights_file`` is set.
+
+        The saved head is the current ``W``, so loading the file resumes with
+        the features and weights in use at the end.  A failed save is reported
+        as a warning message, not raised (this runs at FMI terminate).
+        """
+        if self._closed:
+            return
+        self._closed = True
+        if not self.trainer.close(CLOSE_TIMEOUT):
+            self._messages.append(("warning", f"the training thread did not stop within "
+                                   f"{CLOSE_TIMEOUT:g} s and was abandoned"))
+        path = self.config.save_weights_file
+        if save and path:
+            self.net.set_head(self._W)
+            try:
+                save_network(path, self.net)
+            except (OSError, RuntimeError) as exc:
+                self._messages.append(("warning", f"could not save the network to {path!r}: {exc}"))
+            else:
+                self._messages.append(("info", f"network saved to {path!r}"))
+
+    # ------------------------------------------------------------------ state
+    def get_state(self) -> dict[str, Any]:
+        """A copy of everything that determines the future outputs, as plain data.
+
+        Only dicts, lists, strings, numbers and numpy arrays (what
+        :mod:`fmu_common.state_codec` serialises); no tensors or objects.
+
+        With the ``async`` trainer, a round in flight is first waited for (at
+        most ``STATE_TIMEOUT``); its result, not yet swapped in, is part of the
+        state and is swapped in at the next :meth:`observe` both here and after
+        :meth:`set_state`, so both continue identically.
+        """
+        if not self.trainer.wait(STATE_TIMEOUT):
+            raise RuntimeError(f"the training round did not finish within {STATE_TIMEOUT:g} s; "
+                               f"cannot capture the learner state")
+        return {
+            "version": STATE_VERSION,
+            "architecture": self.arch.as_dict(),
+            "net": self.net.state_arrays(),
+            "optimizer": optimizer_arrays(self.optimizer),
+            "buffer": self.buffer.get_state(),
+            "features": self.features.get_state(),
+            "trainer": self.trainer.get_state(),
+            "W": self._W.copy(),
+            "next_round": self._next_round,
+            "train_count": self._train_count,
+            "train_rejected": self._train_rejected,
+            "train_loss": self._train_loss,
+            "bad_data_reported": self._bad_data_reported,
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`get_state` result of a learner with the same configuration."""
+        if state.get("version") != STATE_VERSION or state.get("architecture") != self.arch.as_dict():
+            raise ValueError(f"learner state of version {state.get('version')!r} for "
+                             f"{state.get('architecture')!r} does not fit {self.arch.describe()}")
+        if not self.trainer.wait(STATE_TIMEOUT):
+            raise RuntimeError("a training round is still running; cannot restore the state")
+        self.net.load_state_arrays(state["net"])
+        load_optimizer_arrays(self.optimizer, state["optimizer"])
+        self.buffer.set_state(state["buffer"])
+        self.features.set_network(self.net.numpy_copy())
+        self.features.set_state(state["features"])
+        self.trainer.set_state(state["trainer"])
+        self._W = state["W"].copy()
+        self._next_round = int(state["next_round"])
+        self._train_count = int(state["train_count"])
+        self._train_rejected = int(state["train_rejected"])
+        self._train_loss = float(state["train_loss"])
+        self._bad_data_reported = bool(state["bad_data_reported"])
+
+    # ------------------------------------------------------------------ rounds
+    def _start_round(self, t: float, new_w: np.ndarray | None) -> np.ndarray | None:
+        if not self.trainer.idle:
+            self._messages.append(("info", f"training round due at t = {t:g} s skipped: the "
+                                   f"previous round is still running"))
+            return new_w
+        result = self.trainer.start(self.net, self.optimizer, self._W, self.buffer.x,
+                                    self.buffer.y, t)
+        return new_w if result is None else self._finish(result, t)
+
+    def _finish(self, result: RoundResult, t: float) -> np.ndarray | None:
+        """Swap in an accepted round (returning the new ``W``) or count a rejected one."""
+        when = f"at t = {result.started_at:g} s"
+        if result.started_at != t:
+            when += f" (applied at t = {t:g} s)"
+        if result.error is not None or result.net is None or result.optimizer is None:
+            self._train_rejected += 1
+            self._messages.append(("warning", f"training round {result.index} {when} rejected: "
+                                   f"{result.error}; the previous features stay in use"))
+            return None
+        self.net, self.optimizer = result.net, result.optimizer
+        self.features.set_network(self.net.numpy_copy())
+        self._W = self._into_ball(self.net.head_weights())
+        self._train_count += 1
+        self._train_loss = result.loss
+        self._messages.append(("info", f"training round {result.index} {when}: loss "
+                               f"{result.loss:.4g}, {self.config.train_steps} steps, buffer "
+                               f"{result.points} points"))
+        return self._W.copy()
+
+    def _into_ball(self, W: np.ndarray) -> np.ndarray:
+        """``W`` scaled onto ``|W| = W_max`` if it lies outside the projection ball."""
+        norm = float(np.linalg.norm(W))
+        return W * (self.config.W_max / norm) if norm > self.config.W_max else W

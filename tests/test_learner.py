@@ -1,0 +1,284 @@
+"""DeepLearner: features, file round trip, determinism, state, rejected rounds, async trainer."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import torch
+
+import fmu_controller.trainer as trainer_module
+from cosim.inprocess import run_inprocess
+from fmu_common.scenarios import get_scenario
+from fmu_common.state_codec import decode_state, encode_state
+from fmu_controller.config import ConfigError, ControllerConfig
+from fmu_controller.controller import build_controller
+from fmu_controller.learner import DeepLearner
+from fmu_controller.network import (Architecture, FeatureNetwork, WeightsFileError, load_network,
+                                    save_network)
+
+PAPER = get_scenario("paper")
+SMALL = {"hidden_sizes": "16,16", "features": 6, "train_steps": 20, "batch_size": 32}
+
+
+def _learner(**params) -> DeepLearner:
+    return DeepLearner(ControllerConfig.from_values({**SMALL, **params}))
+
+
+def _feed(learner: DeepLearner, n: int, h: float = 0.01) -> np.ndarray:
+    """Observe n steps of a smooth trajectory with targets 1 + phi p (a stand-in for MRGeN
+    targets), keeping W as the controller would; return the last W."""
+    W = np.zeros(learner.features.size)
+    s = np.linspace(0.0, 6.0, n)
+    for i, (phi, p) in enumerate(zip(np.sin(s), 2.0 * np.cos(1.3 * s))):
+        new = learner.observe((i + 1) * h, np.array([phi, p]), 1.0 + phi * p, W)
+        W = W if new is None else new
+        learner.features.resample()
+    return W
+
+
+# ------------------------------------------------------------------ features
+@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("activation", ["tanh", "relu"])
+def test_numpy_inference_path_agrees_with_torch_to_1e_12(mode, activation):
+    config = ControllerConfig(mode=mode, activation=activation)
+    net = FeatureNetwork(Architecture.from_config(config), 1.0, torch.Generator().manual_seed(1))
+    fast = net.numpy_copy()
+    rng = np.random.default_rng(2)
+    n = 10 if mode == "sdmrac" else 1
+    for phi, p in rng.uniform(-2.0, 2.0, (20, 2)):
+        noises = [rng.standard_normal((n, w)) for w in net.noise_widths()]
+        x = np.array([[phi, p]])
+        with torch.no_grad():
+            ref = net.features(torch.from_numpy(x), [torch.from_numpy(e) for e in noises]
+                               if noises else None).numpy()
+        got = fast(x, noises)
+        assert got.shape == (n, 10)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+
+
+def test_features_are_fixed_between_resamples_and_change_after():
+    learner = _learner(mode="sdmrac", mc_samples=7)
+    f = learner.features
+    a = f.features(0.3, -0.4)
+    assert a.shape == (7, 7) and f.size == 7 and f.draws == 7
+    np.testing.assert_array_equal(a[:, -1], 1.0)
+    np.testing.assert_array_equal(f.features(0.3, -0.4), a)
+    assert np.ptp(a[:, 0]) > 0  # the draws differ from each other
+    f.resample()
+    assert not np.array_equal(f.features(0.3, -0.4), a)
+
+
+def test_dmrac_features_are_one_deterministic_draw():
+    learner = _learner(mode="dmrac", mc_samples=7)
+    f = learner.features
+    a = f.features(0.3, -0.4)
+    f.resample()
+    assert f.draws == 1 and a.shape == (1, 7)
+    np.testing.assert_array_equal(f.features(0.3, -0.4), a)
+
+
+# ------------------------------------------------------------------ files
+@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+def test_saved_network_loads_back_bit_identically(tmp_path, mode):
+    path = str(tmp_path / "net.pt")
+    a = _learner(mode=mode, train_interval=0.5, save_weights_file=path)
+    last_w = _feed(a, 120)
+    assert a.stats()["train_count"] >= 1
+    a.close()
+    b = _learner(mode=mode, weights_file=path)
+    np.testing.assert_array_equal(b.initial_weights(np.zeros(7)), last_w)
+    rng = np.random.default_rng(3)
+    for phi, p in rng.uniform(-2, 2, (10, 2)):
+        noises = [rng.standard_normal((4, w)) for w in a.net.noise_widths()]
+        x = np.array([[phi, p]])
+        np.testing.assert_array_equal(b.net.numpy_copy()(x, noises), a.net.numpy_copy()(x, noises))
+    for (ka, va), (kb, vb) in zip(a.net.state_dict().items(), b.net.state_dict().items()):
+        assert ka == kb and torch.equal(va, vb)
+
+
+def test_mismatched_architecture_names_the_file_and_the_difference(tmp_path):
+    path = str(tmp_path / "dmrac.pt")
+    config = ControllerConfig(mode="dmrac", hidden_sizes="16,16", features=6)
+    save_network(path, FeatureNetwork(Architecture.from_config(config), 1.0,
+                                      torch.Generator().manual_seed(0)))
+    for other in ({"mode": "sdmrac"}, {"hidden_sizes": "16,32"}, {"activation": "relu"}):
+        wanted = ControllerConfig(**{**config.as_dict(), **other})
+        with pytest.raises(WeightsFileError) as err:
+            load_network(path, Architecture.from_config(wanted), 1.0)
+        message = str(err.value)
+        assert path in message and "16-16-6" in message and "needs" in message
+    with pytest.raises(ConfigError, match="16-32-6"):  # through the learner, as the FMU sees it
+        _learner(mode="dmrac", hidden_sizes="16,32", weights_file=path)
+
+
+def test_missing_or_garbage_weights_file_is_a_clear_error(tmp_path):
+    missing = str(tmp_path / "nope.pt")
+    with pytest.raises(WeightsFileError, match="no such file") as err:
+        _learner(mode="sdmrac", weights_file=missing)
+    assert missing in str(err.value)
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a torch file")
+    with pytest.raises(WeightsFileError, match="not a readable network file"):
+        _learner(mode="sdmrac", weights_file=str(garbage))
+    assert issubclass(WeightsFileError, ValueError)
+
+
+def test_failed_save_is_a_warning_not_an_exception(tmp_path):
+    learner = _learner(mode="dmrac", save_weights_file=str(tmp_path / "no" / "dir" / "x.pt"))
+    learner.close()
+    levels = [level for level, text in learner.drain_messages() if "could not save" in text]
+    assert levels == ["warning"]
+
+
+# ------------------------------------------------------------------ determinism and state
+@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+def test_same_seed_gives_bit_identical_sync_runs(mode):
+    params = {"mode": mode, "seed": 3}
+    a, info_a = run_inprocess(PAPER, 0.01, params, stop_time=15.0)
+    b, info_b = run_inprocess(PAPER, 0.01, params, stop_time=15.0)
+    c, _ = run_inprocess(PAPER, 0.01, {**params, "seed": 4}, stop_time=5.0)
+    assert info_a["train_count"] == 3 and info_b["train_count"] == 3  # at t = 5, 10, 15 s
+    assert a.tobytes() == b.tobytes()
+    assert not np.array_equal(a["controller.u_ad"][:500], c["controller.u_ad"][:500])
+
+
+def _closed_loop(core, k0: int, k1: int, phi: float, p: float, h: float = 0.01):
+    """Step controller and plant from step k0 to k1; return recorded outputs and the end state."""
+    from fmu_plant import wing_rock
+    rows = []
+    for k in range(k0, k1):
+        r = PAPER.command(k * h)
+        ev = core.evaluate(phi, p, r)
+        rows.append((ev.delta_a, ev.u_ad, ev.u_ad_std, *core.W))
+        core.advance(phi, p, r, h)
+        phi, p = wing_rock.integrate(wing_rock.PAPER_WEIGHTS, phi, p, ev.delta_a, h, 5e-3)
+    return np.array(rows), phi, p
+
+
+@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+def test_set_state_of_get_state_reproduces_the_future_exactly(mode):
+    """Through the FMU state codec (plain data only), with training rounds in the future window."""
+    config = ControllerConfig.from_values({**SMALL, "mode": mode, "train_interval": 1.0})
+    a = build_controller(config)
+    _, phi, p = _closed_loop(a, 0, 2150, *PAPER.x0)  # into the +1 rad step
+    blob = encode_state(a.get_state())
+    future_a, _, _ = _closed_loop(a, 2150, 2600, phi, p)
+    b = build_controller(config)
+    b.set_state(decode_state(blob))
+    future_b, _, _ = _closed_loop(b, 2150, 2600, phi, p)
+    assert a.learner.stats()["train_count"] >= 25
+    assert a.learner.stats() == b.learner.stats()
+    assert future_a.tobytes() == future_b.tobytes()
+
+
+def test_async_state_holds_a_finished_round_that_both_copies_swap_in_identically():
+    a = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
+    _feed(a, 60)  # crosses t = 0.5 s: a round starts on a background thread
+    state = a.get_state()  # waits for it
+    assert state["trainer"]["pending"] is not None
+    b = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
+    b.set_state(decode_state(encode_state(state)))
+    x, W = np.array([0.1, 0.2]), np.zeros(7)
+    wa = a.observe(0.61, x, 1.0, W)
+    wb = b.observe(0.61, x, 1.0, W)
+    assert wa is not None and np.array_equal(wa, wb)
+    np.testing.assert_array_equal(a.features.features(0.1, 0.2), b.features.features(0.1, 0.2))
+    a.close()
+    b.close()
+
+
+# ------------------------------------------------------------------ rounds
+def test_round_carries_w_over_as_the_trained_head_and_keeps_u_ad_close():
+    """Targets W^T Phi_old(x_i) with the current W: after the round, W_new^T Phi_new(x_i)
+    reproduces them to a small fraction of their spread (the estimate does not jump)."""
+    learner = _learner(mode="dmrac", train_interval=1.0, learning_rate=1e-3, train_steps=50)
+    W = np.linspace(-1.0, 1.0, 7)
+    rng = np.random.default_rng(5)
+    xs = rng.uniform(-1.5, 1.5, (300, 2))
+    targets = np.array([float(learner.features.features(*x)[0] @ W) for x in xs])
+    for x, y in zip(xs, targets):
+        assert learner.observe(0.5, x, y, W) is None
+    new_w = learner.observe(1.0, xs[0], targets[0], W)  # the round due at t = 1 s
+    assert new_w is not None and learner.stats()["train_count"] == 1
+    after = np.array([float(learner.features.features(*x)[0] @ new_w) for x in learner.buffer.x])
+    before = learner.buffer.y
+    assert np.sqrt(np.mean((after - before) ** 2)) < 0.05 * np.std(before)
+
+
+def test_new_w_is_scaled_into_the_projection_ball():
+    learner = _learner(mode="dmrac", train_interval=0.5, W_max=0.05)
+    W = np.full(7, 0.5)
+    swapped = []
+    s = np.linspace(0, 3, 80)
+    for i, (phi, p) in enumerate(zip(np.sin(s), np.cos(s))):
+        new = learner.observe((i + 1) * 0.01, np.array([phi, p]), 3.0, W)
+        if new is not None:
+            swapped.append(new)
+    assert swapped and all(np.linalg.norm(w) <= 0.05 * (1 + 1e-12) for w in swapped)
+
+
+def test_round_with_a_nan_target_is_rejected_counted_and_control_continues():
+    config = ControllerConfig.from_values({**SMALL, "mode": "sdmrac", "train_interval": 1.0})
+    core = build_controller(config)
+    _, phi, p = _closed_loop(core, 0, 150, *PAPER.x0)  # one accepted round at t = 1 s
+    assert core.learner_stats()["train_count"] == 1
+    core.drain_messages()
+    core.learner.buffer.y[0] = np.nan  # corrupt the stored data (a target that overflowed)
+    net_before = core.learner.net
+    rows, phi, p = _closed_loop(core, 150, 450, phi, p)  # rounds due at t = 2, 3, 4 s
+    stats = core.learner_stats()
+    assert stats["train_rejected"] == 3 and stats["train_count"] == 1
+    assert core.learner.net is net_before  # the previous features stay
+    warnings = [text for level, text in core.drain_messages() if level == "warning"]
+    assert len(warnings) == 3 and all("non-finite loss" in w for w in warnings)
+    assert np.isfinite(rows).all() and abs(phi) < 0.5
+
+
+def test_non_finite_data_point_is_not_stored_and_reported_once():
+    learner = _learner(mode="dmrac")
+    for t in (0.01, 0.02):
+        learner.observe(t, np.array([np.nan, 0.0]), 1.0, np.zeros(7))
+    learner.observe(0.03, np.array([0.0, 0.0]), np.inf, np.zeros(7))
+    assert learner.buffer.size == 0
+    assert [level for level, _ in learner.drain_messages()] == ["warning"]
+
+
+def test_async_trainer_completes_a_round_and_swaps_it_in_at_a_later_step():
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
+    _feed(learner, 55)  # the round starts at t = 0.5 s on the background thread
+    assert learner.stats()["train_count"] == 0
+    assert learner.trainer.wait(30.0)
+    new_w = learner.observe(0.56, np.array([0.0, 0.0]), 1.0, np.zeros(7))
+    assert new_w is not None and learner.stats()["train_count"] == 1
+    info = [text for level, text in learner.drain_messages() if level == "info"]
+    assert any("at t = 0.5 s (applied at t = 0.56 s)" in text for text in info)
+    started = time.perf_counter()
+    learner.close()
+    assert time.perf_counter() - started < 1.0
+
+
+def test_close_stops_a_long_async_round_promptly():
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_steps=100_000)
+    _feed(learner, 55)
+    assert learner.trainer.busy
+    started = time.perf_counter()
+    learner.close()
+    assert time.perf_counter() - started < 1.0
+    assert not learner.trainer.busy
+
+
+def test_exception_in_the_async_thread_is_a_rejected_round(monkeypatch):
+    def boom(*args, **kwargs):
+        raise RuntimeError("simulated failure")
+
+    monkeypatch.setattr(trainer_module, "train_round", boom)
+    learner = _learner(mode="dmrac", trainer="async", train_interval=0.5)
+    _feed(learner, 55)
+    assert learner.trainer.wait(10.0)
+    assert learner.observe(0.6, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is None
+    stats = learner.stats()
+    assert stats["train_rejected"] == 1 and stats["train_count"] == 0
+    warnings = [text for level, text in learner.drain_messages() if level == "warning"]
+    assert len(warnings) == 1 and "RuntimeError: simulated failure" in warnings[0]
+    learner.close()
