@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 
 main: $(STAMP)
 	$(BIN)/sdmrac build
-	$(BIN)/sdmrac run --mode mrac --scenario paper --out results/paper-mrac
+	$(BIN)/sdmrac paper --out results/paper
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

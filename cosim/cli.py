@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -16,7 +17,9 @@ from fmu_controller.config import BASES, MODES, ConfigError, ControllerConfig
 
 from .archive import ArchiveError
 from .build import DEFAULT_BUILD_DIR, RECIPES, build_fmu
-from .master import ALGORITHMS, MasterError, SimulationError
+from .experiments.commands import add_commands as add_experiment_commands
+from .master import ALGORITHMS, CoSimulation, MasterError, SimulationError
+from .ssp import SspError
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -90,24 +93,76 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return EXIT_FAILED if failed else 0
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from .plots import plot_run
-    from .progress import progress_bar
-    from .results import write_csv, write_json
-    from .system import closed_loop, print_problems
+#: Defaults of the options that describe the loop (with ``run --ssp`` they come from the file).
+_LOOP_DEFAULTS: dict[str, Any] = {"mode": "mrac", "basis": "wing_rock", "scenario": "paper", "seed": 0}
+_DEFAULT_STEP = 0.01
 
+
+def _loop(args: argparse.Namespace) -> tuple[Any, dict[str, Any], dict[str, Any], float, float]:
+    """``(scenario, controller, plant, step, stop)`` from the loop options, defaults filled in."""
+    for name, value in _LOOP_DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, value)
     scenario = _scenario(args.scenario)
     values = parse_assignments(args.set)
     controller = {"mode": args.mode, "basis": args.basis, "seed": args.seed, **values["controller"]}
     ControllerConfig.from_values(controller)  # report bad values before building anything
+    step = _DEFAULT_STEP if args.step is None else args.step
+    stop = scenario.stop_time if args.stop_time is None else args.stop_time
+    return scenario, controller, values["plant"], step, stop
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .system import closed_loop, print_problems
+
+    if args.ssp is not None:
+        return _run_ssp(args)
+    scenario, controller, plant, step, stop = _loop(args)
     fmus = _build(args)
     out = Path(args.out or f"results/{scenario.name}-{args.mode}")
-    sim = closed_loop(fmus, scenario, controller, values["plant"], args.algorithm,
-                      echo_log=print_problems)
-    stop = scenario.stop_time if args.stop_time is None else args.stop_time
+    sim = closed_loop(fmus, scenario, controller, plant, args.algorithm, echo_log=print_problems)
+    return _simulate_and_write(sim, 0.0, stop, step, out, f"{args.mode} {scenario.name}",
+                               f"{args.mode} on scenario '{scenario.name}'", {"scenario": scenario.name})
+
+
+def _run_ssp(args: argparse.Namespace) -> int:
+    """``run --ssp FILE``: the system, parameters and default experiment come from the archive."""
+    from .ssp import load_ssp
+    from .system import print_problems
+
+    given = [f"--{name}" for name in _LOOP_DEFAULTS if getattr(args, name) is not None]
+    if args.set:
+        given.append("--set")
+    if given:
+        raise UsageError(f"--ssp cannot be combined with {', '.join(given)}: the SSP's parameter "
+                         f"bindings define the system (--step and --stop-time may override its "
+                         f"default experiment)")
+    path = Path(args.ssp)
+    with tempfile.TemporaryDirectory(prefix="sdmrac-ssp-") as tmp:
+        fmus, connections, parameters, experiment = load_ssp(path, tmp)
+        step = experiment.step_size if args.step is None else args.step
+        stop = experiment.stop_time if args.stop_time is None else args.stop_time
+        if step is None or stop is None:
+            raise UsageError(f"{path}: the SSP's DefaultExperiment gives no "
+                             f"{'step size' if step is None else 'stop time'}; give "
+                             f"{'--step' if step is None else '--stop-time'}")
+        sim = CoSimulation(fmus, connections, parameters, algorithm=args.algorithm,
+                           echo_log=print_problems)
+        return _simulate_and_write(sim, experiment.start_time, stop, step,
+                                   Path(args.out or f"results/{path.stem}"), path.stem,
+                                   f"SSP '{path.name}'", {"ssp": str(path)})
+
+
+def _simulate_and_write(sim: CoSimulation, start: float, stop: float, step: float, out: Path,
+                        label: str, title: str, metadata: dict[str, Any]) -> int:
+    """Run ``sim`` with a progress bar; write CSV, metadata and (if it is the loop) the plot."""
+    from .plots import plot_run
+    from .progress import progress_bar
+    from .results import write_csv, write_json
+
     try:
-        with progress_bar(stop, f"{args.mode} {scenario.name}") as bar:
-            result = sim.run(stop, args.step, progress=bar)
+        with progress_bar(stop - start, label) as bar:
+            result = sim.run(stop, step, start_time=start, progress=bar)
         status = 0
     except SimulationError as exc:
         result = exc.result
@@ -115,12 +170,25 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"writing the {len(result.data)} rows recorded so far", file=sys.stderr)
         status = EXIT_INTERRUPTED if exc.interrupted else EXIT_FAILED
     written = [write_csv(out / "results.csv", result.data),
-               write_json(out / "metadata.json", {**result.metadata, "scenario": scenario.name})]
+               write_json(out / "metadata.json", {**result.metadata, **metadata})]
     if status == 0:
-        written.append(plot_run(result.data, f"{args.mode} on scenario '{scenario.name}' "
-                                f"(h = {args.step:g} s, {args.algorithm})", out / "run.png"))
+        try:
+            written.append(plot_run(result.data, f"{title} (h = {step:g} s, {sim.algorithm})",
+                                    out / "run.png"))
+        except ValueError as exc:  # a system other than the project's loop: no such columns
+            print(f"sdmrac: no plot: {exc}", file=sys.stderr)
     print("wrote " + ", ".join(str(p) for p in written))
     return status
+
+
+def cmd_export_ssp(args: argparse.Namespace) -> int:
+    from .ssp import export_ssp
+
+    scenario, controller, plant, step, stop = _loop(args)
+    mode = controller.pop("mode")
+    path = export_ssp(args.out, mode, scenario, controller, plant, _build(args), step, stop_time=stop)
+    print(f"wrote {path}")
+    return 0
 
 
 def _scenario(name: str):
@@ -148,19 +216,34 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("fmus", nargs="*", help="FMU files (default: the project's FMUs, built if needed)")
     p.set_defaults(func=cmd_validate)
 
-    p = sub.add_parser("run", help="co-simulate one scenario with one controller mode")
+    def with_loop(p: argparse.ArgumentParser) -> None:
+        d = _LOOP_DEFAULTS
+        p.add_argument("--mode", choices=MODES, help=f"controller mode (default {d['mode']})")
+        p.add_argument("--basis", choices=BASES, help=f"basis of mode mrac (default {d['basis']})")
+        p.add_argument("--scenario", choices=sorted(SCENARIOS), help=f"default {d['scenario']}")
+        p.add_argument("--seed", type=int, help=f"default {d['seed']}")
+        p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VAR=VALUE",
+                       help="set a parameter, e.g. controller.Gamma=5 or plant.W0=2 (repeatable)")
+        p.add_argument("--step", type=float, help=f"communication step [s] (default {_DEFAULT_STEP:g})")
+        p.add_argument("--stop-time", type=float, default=None, help="override the scenario's horizon [s]")
+
+    p = sub.add_parser("run", help="co-simulate one scenario with one controller mode, or an SSP file")
     with_build_dir(p)
-    p.add_argument("--mode", choices=MODES, default="mrac")
-    p.add_argument("--basis", choices=BASES, default="wing_rock", help="basis of mode mrac")
-    p.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
-    p.add_argument("--step", type=float, default=0.01, help="communication step [s]")
-    p.add_argument("--stop-time", type=float, default=None, help="override the scenario's horizon [s]")
+    with_loop(p)
+    p.add_argument("--ssp", type=Path, default=None, metavar="FILE",
+                   help="run this SSP archive instead (its parameter bindings and default experiment; "
+                        "--step and --stop-time override the latter)")
     p.add_argument("--algorithm", choices=ALGORITHMS, default="gauss-seidel")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VAR=VALUE",
-                   help="set a parameter, e.g. controller.Gamma=5 or plant.W0=2 (repeatable)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default results/SCENARIO-MODE)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output folder (default results/SCENARIO-MODE, or results/SSP-NAME)")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("export-ssp", help="write the loop (all three FMUs) as an SSP 1.0 archive")
+    with_build_dir(p)
+    with_loop(p)
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.ssp", help="archive to write")
+    p.set_defaults(func=cmd_export_ssp)
+    add_experiment_commands(sub)
     return parser
 
 
@@ -168,7 +251,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = make_parser().parse_args(argv)
         return args.func(args)
-    except (UsageError, MasterError, ConfigError, ArchiveError, FileNotFoundError) as exc:
+    except (UsageError, MasterError, ConfigError, ArchiveError, SspError, FileNotFoundError) as exc:
         print(f"sdmrac: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

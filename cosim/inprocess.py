@@ -18,7 +18,8 @@ from fmu_controller.config import ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_plant import wing_rock
 
-COLUMNS = ("time", "command.r", "controller.delta_a", "controller.u_ad", "controller.u_ad_std",
+COLUMNS = ("time", "command.r", "controller.delta_a", "controller.u_ad", "controller.u_ad_mean",
+           "controller.u_ad_std",
            "controller.phi_m", "controller.p_m", "controller.e_phi", "controller.e_p",
            "controller.W_norm", "plant.phi", "plant.p", "plant.Delta")
 
@@ -46,7 +47,7 @@ def run_inprocess(scenario: Scenario, step_size: float, controller: Mapping[str,
             t0 = clock()
             ev = core.evaluate(phi, p, r)
             t1 = clock()
-            out[k] = (t, r, ev.delta_a, ev.u_ad, ev.u_ad_std, ev.x_m[0], ev.x_m[1], ev.e[0], ev.e[1],
+            out[k] = (t, r, ev.delta_a, ev.u_ad, ev.u_ad_mean, ev.u_ad_std, ev.x_m[0], ev.x_m[1], ev.e[0], ev.e[1],
                       core.W_norm, phi, p, wing_rock.uncertainty(W, phi, p))
             if k == n:
                 break

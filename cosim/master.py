@@ -16,6 +16,10 @@ Exchange orders:
   libcosim's fixed-step algorithm and fmpy.ssp.  Every feedthrough path then
   carries one communication step of delay, ``u_k = g(x_{k-1})``.
 
+Before the first step, values are exchanged once in initialization mode (as
+libcosim, Ecos and FMU containers do), so every input starts from its
+source's initial value: with Jacobi, ``u_0 = g(x_0)``.
+
 The recorded row at ``t_k`` holds the values that were exchanged at ``t_k``.
 Instances are always terminated and freed, also when a call fails; a failure
 raises :class:`SimulationError` carrying the results recorded so far.
@@ -280,13 +284,17 @@ class CoSimulation:
             for name in self.order:
                 current = name
                 instances[name].fmu.enterInitializationMode()
+            plan = _ExchangePlan(self, instances)
+            # One exchange in initialization mode, as libcosim, Ecos and FMU containers do:
+            # every input then holds its source's initial value, also with Jacobi at t_0.
+            current = "exchange"
+            plan.exchange(start_time)
             for name in self.order:
                 current = name
                 instances[name].fmu.exitInitializationMode()
                 instances[name].initialized = True
                 self._check_init_errors(name)
 
-            plan = _ExchangePlan(self, instances)
             steppers = [(name, instances[name].fmu._functions["fmi2DoStep"],
                          instances[name].fmu.component) for name in self.order]
             columns = ["time", *plan.record_names]

@@ -68,6 +68,7 @@ SSD_NAME = "SystemStructure.ssd"
 MAX_SSD_BYTES = 16 * 1024 ** 2
 _FMU_TYPE = "application/x-fmu-sharedlibrary"
 _VALUE_TYPES = ("Real", "Integer", "Boolean", "String")
+_VALUE_TAGS = {f"{{{NS['ssv']}}}{t}" for t in _VALUE_TYPES}
 
 
 class SspError(ValueError):
@@ -91,7 +92,7 @@ def _q(prefixed: str) -> str:
 def _xml_value(type_: str, value: Any) -> str:
     if type_ == "Real":
         return repr(float(value))  # shortest text that reads back to the same double
-    if type_ in ("Integer", "Enumeration"):
+    if type_ == "Integer":
         return str(int(value))
     if type_ == "Boolean":
         return "true" if value else "false"
@@ -158,8 +159,14 @@ def _ssd(paths: Mapping[str, Path], parameters: Mapping[str, Mapping[str, Any]],
             plist = SubElement(pset, _q("ssv:Parameters"))
             for var, value in values.items():
                 type_ = variables[var].type
+                if type_ not in _VALUE_TYPES:
+                    raise SspError(f"{role}.{var}: {type_} parameters cannot be exported")
+                try:
+                    text = _xml_value(type_, value)
+                except (TypeError, ValueError):
+                    raise SspError(f"{role}.{var} = {value!r} is not a valid {type_}") from None
                 SubElement(SubElement(plist, _q("ssv:Parameter"), name=var), _q(f"ssv:{type_}"),
-                           value=_xml_value(type_, value))
+                           value=text)
     connections = SubElement(system, _q("ssd:Connections"))
     for src, dst in CONNECTIONS:
         (se, sc), (ee, ec) = src.split(".", 1), dst.split(".", 1)
@@ -218,7 +225,8 @@ def load_ssp(path: str | Path, extract_to: str | Path | None = None
     for conn in system.findall("ssd:Connections/ssd:Connection", NS):
         if any(child.tag != _q("ssc:Annotations") for child in conn):
             raise SspError(f"{path}: connection transformations are not supported")
-        ends = [_attr(conn, a, path) for a in ("startElement", "startConnector", "endElement", "endConnector")]
+        ends = [_attr(conn, a, path)
+                for a in ("startElement", "startConnector", "endElement", "endConnector")]
         connections.append((f"{ends[0]}.{ends[1]}", f"{ends[2]}.{ends[3]}"))
     return fmus, connections, parameters, _experiment(root, path)
 
@@ -277,12 +285,11 @@ def _bindings(comp: Element, component: str, archive: Path) -> dict[str, Any]:
                            f"are not supported")
         for par in binding.findall("ssd:ParameterValues/ssv:ParameterSet/ssv:Parameters/ssv:Parameter", NS):
             name = _attr(par, "name", archive)
-            typed = [c for c in par if _local(c.tag) in _VALUE_TYPES and c.tag.startswith(f"{{{NS['ssv']}}}")]
-            if len(typed) != 1:
-                raise SspError(f"{archive}: parameter {component}.{name} needs one of ssv:"
-                               f"{', ssv:'.join(_VALUE_TYPES)}")
-            values[name] = _value(_local(typed[0].tag), _attr(typed[0], "value", archive)
-                                  if _local(typed[0].tag) != "String" else typed[0].get("value", ""),
+            typed = [c for c in par if c.tag in _VALUE_TAGS]
+            if len(typed) != 1 or typed[0].get("value") is None:
+                raise SspError(f"{archive}: parameter {component}.{name} needs one value element "
+                               f"ssv:{', ssv:'.join(_VALUE_TYPES)} with a 'value' attribute")
+            values[name] = _value(_local(typed[0].tag), typed[0].get("value"),
                                   f"{component}.{name}", archive)
     return values
 

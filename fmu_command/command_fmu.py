@@ -70,7 +70,9 @@ class ScenarioCommand(DescribedSlave):
         self.time = float(state)
 
     def compute_outputs(self) -> None:
-        self.values["r"] = SCENARIOS[self.values["scenario"]].command(self.time)
+        scenario = SCENARIOS.get(self.values["scenario"])
+        if scenario is not None:  # an unknown name is reported at initialization; r holds
+            self.values["r"] = scenario.command(self.time)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.config_error:

@@ -61,7 +61,8 @@ PARAMETERS: tuple[Variable, ...] = (
     _p("features", "Integer", 10, "Deep features: width k of the feature layer "
        "(W has k + 1 entries, the last for a constant feature)", min=1, max=MAX_WEIGHTS - 1),
     _p("activation", "String", "tanh", "Deep features: activation function", choices=ACTIVATIONS),
-    _p("mc_samples", "Integer", 10, "sdmrac: number N of feature draws per step", min=1, max=1000),
+    _p("mc_samples", "Integer", 5, "sdmrac: number N of feature draws per step (5 as in the "
+       "authors' code)", min=1, max=1000),
     _p("p_max", "Integer", 200, "Data buffer budget (points)", min=1, max=100000),
     _p("eps_tol", "Real", 0.1, "Kernel independence test threshold", min=0.0, max=1.0),
     _p("kernel_width", "Real", 0.5, "Bandwidth of the RBF kernel of the independence test "
@@ -108,7 +109,7 @@ class ControllerConfig:
     hidden_sizes: str = "100,200"
     features: int = 10
     activation: str = "tanh"
-    mc_samples: int = 10
+    mc_samples: int = 5
     p_max: int = 200
     eps_tol: float = 0.1
     kernel_width: float = 0.5

@@ -4,6 +4,7 @@ Control law (the design's sign convention; the paper writes ``k = -Kx``)::
 
     u     = -Kx x + kr r - u_ad                       [rad/s^2]
     u_ad  = W^T Phi_1(x)                              (a draw of the features)
+    u_ad_mean = W^T mean_i(Phi_i(x)),  u_ad_std = std_i(W^T Phi_i(x))  (sample std, N - 1)
     e     = x - x_m
     W_dot = Proj(Gamma mean_i(Phi_i(x)) e^T P B, W)  (B = [0, 1]^T)
 
@@ -38,13 +39,14 @@ from .reference_model import ReferenceModel
 class Evaluation:
     """Everything the controller computes at one communication point."""
 
-    __slots__ = ("x", "r", "phi_mean", "u_ad", "u_ad_std", "e", "delta_a", "x_m")
+    __slots__ = ("x", "r", "phi_mean", "u_ad", "u_ad_mean", "u_ad_std", "e", "delta_a", "x_m")
 
-    def __init__(self, x, r, phi_mean, u_ad, u_ad_std, e, delta_a, x_m) -> None:
+    def __init__(self, x, r, phi_mean, u_ad, u_ad_mean, u_ad_std, e, delta_a, x_m) -> None:
         self.x = x
         self.r = r
         self.phi_mean = phi_mean
         self.u_ad = u_ad
+        self.u_ad_mean = u_ad_mean
         self.u_ad_std = u_ad_std
         self.e = e
         self.delta_a = delta_a
@@ -99,20 +101,23 @@ class AdaptiveController:
         x = np.array([phi, p])
         x_m = self.ref.x_m if self.started else x
         if self.basis is None:
-            phi_mean, u_ad, u_ad_std = None, 0.0, 0.0
+            phi_mean, u_ad, u_ad_mean, u_ad_std = None, 0.0, 0.0, 0.0
         else:
             draws = self.basis.features(phi, p)
             values = draws @ self.W
             u_ad = float(values[0])
-            if draws.shape[0] > 1:
-                phi_mean = draws.mean(axis=0)
-                u_ad_std = float(values.std(ddof=1))
+            n = draws.shape[0]
+            if n > 1:
+                phi_mean = draws.sum(axis=0) / n
+                u_ad_mean = float(phi_mean @ self.W)  # = mean of the draws' values
+                dev = values - u_ad_mean
+                u_ad_std = float(np.sqrt((dev @ dev) / (n - 1)))
             else:
                 phi_mean = draws[0]
-                u_ad_std = 0.0
+                u_ad_mean, u_ad_std = u_ad, 0.0
         e = x - x_m
         delta_a = float(-self.Kx @ x + self.config.kr * r - u_ad)
-        self._last = Evaluation(x, r, phi_mean, u_ad, u_ad_std, e, delta_a, x_m)
+        self._last = Evaluation(x, r, phi_mean, u_ad, u_ad_mean, u_ad_std, e, delta_a, x_m)
         return self._last
 
     def advance(self, phi: float, p: float, r: float, h: float) -> str | None:

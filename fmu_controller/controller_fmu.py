@@ -35,6 +35,9 @@ VARIABLES: tuple[Variable, ...] = (
              "command), to hold over the coming step", unit="rad/s2", depends_on=_XR),
     Variable("u_ad", "Real", "output", "Adaptive element W^T Phi(x), the estimate of Delta "
              "(one feature draw in sdmrac)", unit="rad/s2", depends_on=_X),
+    Variable("u_ad_mean", "Real", "output", "Mean estimate W^T mean_i(Phi_i(x)) over the feature "
+             "draws, the centre of the confidence band (= u_ad for deterministic modes)",
+             unit="rad/s2", depends_on=_X),
     Variable("u_ad_std", "Real", "output", "Standard deviation of W^T Phi_i over the feature "
              "draws (0 for deterministic modes)", unit="rad/s2", min=0.0, depends_on=_X),
     Variable("phi_m", "Real", "output", "Reference model roll angle", unit="rad"),
@@ -114,6 +117,7 @@ class SDMRACController(DescribedSlave):
         ev = core.evaluate(v["phi"], v["p"], v["r"])
         v["delta_a"] = ev.delta_a
         v["u_ad"] = ev.u_ad
+        v["u_ad_mean"] = ev.u_ad_mean
         v["u_ad_std"] = ev.u_ad_std
         v["phi_m"] = float(ev.x_m[0])
         v["p_m"] = float(ev.x_m[1])

@@ -6,10 +6,8 @@ import pytest
 
 from cosim.inprocess import run_inprocess
 from cosim.system import closed_loop
+from tests.interop import jacobi_loop
 from fmu_common.scenarios import get_scenario
-from fmu_controller.config import ControllerConfig
-from fmu_controller.controller import build_controller
-from fmu_plant import wing_rock
 
 PAPER = get_scenario("paper")
 H = 0.01
@@ -64,30 +62,10 @@ def test_fmu_cosimulation_equals_the_inprocess_loop_bit_for_bit(runs, params):
         assert np.array_equal(runs[key][col], data[col]), col
 
 
-def _delayed_loop(params: dict) -> np.ndarray:
-    """In-process loop with one step of delay in u: u_k = g(x_{k-1}, r_{k-1}), what Jacobi means."""
-    core = build_controller(ControllerConfig.from_values(params))
-    n = round(PAPER.stop_time / H)
-    phi, p = PAPER.x0
-    prev = (0.0, 0.0, 0.0)  # the controller's input start values
-    out = []
-    for k in range(n + 1):
-        t = k * H
-        u = core.evaluate(*prev).delta_a
-        out.append((phi, p, u))
-        if k == n:
-            break
-        r = PAPER.command(t)
-        core.advance(phi, p, r, H)
-        prev = (phi, p, r)
-        phi, p = wing_rock.integrate(wing_rock.PAPER_WEIGHTS, phi, p, u, H)
-    return np.array(out)
-
-
 def test_jacobi_differs_from_gauss_seidel_exactly_by_one_step_of_delay(fmus, runs):
     jac = closed_loop(fmus, PAPER, {"mode": "mrac"}, algorithm="jacobi").run(PAPER.stop_time, H)
     gs = runs["mrac"]
-    ref = _delayed_loop({"mode": "mrac"})
+    ref = jacobi_loop(PAPER, H, {"mode": "mrac"})  # u_k = g(x_{k-1}, r_{k-1}), u_0 = g(x_0, r_0)
     assert np.abs(jac["plant.phi"] - ref[:, 0]).max() < 1e-12
     assert np.abs(jac["controller.delta_a"] - ref[:, 2]).max() < 1e-12
     # and the delay is a small perturbation of the Gauss-Seidel run

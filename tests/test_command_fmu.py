@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fmpy.validation import validate_fmu
 
 from cosim.master import CoSimulation, SimulationError
 from cosim.system import CONNECTIONS, closed_loop
@@ -71,3 +72,7 @@ def test_position_of_the_command_fmu_in_the_order_does_not_matter(fmus):
     last = run(["controller", "plant", "command"])
     for col in first.columns:
         assert np.array_equal(first[col], last[col]), col
+
+
+def test_fmpy_validate_reports_no_problems(fmus):
+    assert validate_fmu(str(fmus["command"])) == []

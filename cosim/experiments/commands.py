@@ -1,0 +1,138 @@
+"""The ``sdmrac paper`` and ``sdmrac sweep`` commands.
+
+:func:`add_commands` registers both on the ``sdmrac`` command line's
+subparsers.  User mistakes raise :class:`cosim.cli.UsageError` (one line,
+exit code 2); if some runs failed the outputs are still written and the exit
+code is 1; an interrupt keeps the finished runs and propagates to the CLI
+(exit code 130), and the same command resumes.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..build import DEFAULT_BUILD_DIR, RECIPES, build_fmu
+
+#: The FMU roles an experiment runs.
+ROLES = ("plant", "controller")
+
+
+def _usage_error(message: str) -> Exception:
+    from ..cli import UsageError  # imported here: cli imports this module
+
+    return UsageError(message)
+
+
+def _build(build_dir: Path) -> dict[str, Path]:
+    return {role: build_fmu(RECIPES[role], build_dir)[0] for role in ROLES}
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
+    return value
+
+
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} must be 0 (run in this process) or more")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value:g} must be positive")
+    return value
+
+
+def _report(failures: list[str], written: list[Path], out: Path, executed: int, skipped: int) -> int:
+    """Print what was done and written; exit code 1 if any run failed."""
+    print(f"{executed} run(s) executed, {skipped} already done; results in {out}")
+    print("wrote " + ", ".join(str(p) for p in written))
+    if failures:
+        print(f"{len(failures)} run(s) failed (see {out / 'index.json'}):")
+        for line in failures:
+            print(f"  {line}")
+        return 1
+    return 0
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    from .execute import ExecutionError
+    from .paper import PaperDesign, run_paper
+    from .spec import SpecError
+
+    try:
+        design = PaperDesign(seeds=args.seeds, stop_time=args.stop_time)
+    except SpecError as exc:
+        raise _usage_error(str(exc)) from None
+    fmus = _build(args.build_dir)
+    print(f"paper experiment: {len(design.specs())} runs ({design.seeds_note()})")
+    try:
+        outcome = run_paper(design, args.out, fmus, workers=args.workers, scheduler=args.scheduler)
+    except ExecutionError as exc:
+        raise _usage_error(str(exc)) from None
+    for v in outcome.verdicts:
+        print(f"claim {v.claim}: {v.status} — {v.statement}")
+    return _report(outcome.failures, outcome.written, args.out, len(outcome.report.executed),
+                   len(outcome.report.skipped))
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .execute import ExecutionError
+    from .sweep import SweepFileError, load_sweep, run_sweep
+
+    try:
+        plan = load_sweep(args.file)
+    except SweepFileError as exc:
+        raise _usage_error(str(exc)) from None
+    out = args.out if args.out is not None else Path("results") / f"sweep-{Path(args.file).stem}"
+    fmus = _build(args.build_dir)
+    print(f"sweep {args.file}: {len(plan.specs)} runs")
+    try:
+        outcome = run_sweep(plan, out, fmus, workers=args.workers, scheduler=args.scheduler)
+    except ExecutionError as exc:
+        raise _usage_error(str(exc)) from None
+    return _report(outcome.failures, outcome.written, out, len(outcome.report.executed),
+                   len(outcome.report.skipped))
+
+
+def _executor_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=_workers, default=2,
+                   help="Dask worker processes of the embedded cluster (default 2; 0: run in this process)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="use this existing Dask cluster instead of an embedded one")
+    p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR,
+                   help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR})")
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``paper`` and ``sweep`` on the ``sdmrac`` subparsers."""
+    p = subparsers.add_parser("paper", help="the paper's comparison over many seeds (S-DMRAC vs "
+                                            "DMRAC, MRAC, baseline): figures, tables, verdicts")
+    p.add_argument("--seeds", type=_positive_int, default=5,
+                   help="seeds 0..N-1 of the deep modes (default 5)")
+    p.add_argument("--out", type=Path, default=Path("results") / "paper",
+                   help="output folder (default results/paper)")
+    p.add_argument("--stop-time", type=_positive_float, default=None,
+                   help="shorter horizon for a quick check [s] (default: the scenario's 100 s)")
+    _executor_options(p)
+    p.set_defaults(func=cmd_paper)
+
+    p = subparsers.add_parser("sweep", help="a parameter grid from a TOML file, over seeds")
+    p.add_argument("file", help="sweep TOML file")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default results/sweep-FILESTEM)")
+    _executor_options(p)
+    p.set_defaults(func=cmd_sweep)

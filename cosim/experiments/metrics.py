@@ -1,0 +1,146 @@
+"""Per-run metrics of a recorded closed-loop run.
+
+Input: the master's structured array with the columns ``time`` [s],
+``plant.phi`` [rad], ``plant.p`` [rad/s], ``plant.Delta`` [rad/s^2],
+``controller.phi_m`` [rad], ``controller.p_m`` [rad/s], ``controller.u_ad`` (the
+applied estimate, one feature draw in S-DMRAC), ``controller.u_ad_mean`` (the
+mean over the draws, the centre of the band), ``controller.u_ad_std``,
+``controller.delta_a`` [rad/s^2],
+``controller.W_1..W_n`` with ``n = controller.n_weights``,
+``controller.train_count`` and ``command.r`` [rad], one row per
+communication point ``t_k`` (``k = 0..K``).
+
+Definitions (sums and means run over the recorded rows ``k``; "second half"
+is the rows with ``t_k >= (t_0 + t_K) / 2``; ``RMS(x) = sqrt(mean(x_k^2))``;
+``TV(x) = sum_k |x_{k+1} - x_k|`` over consecutive rows):
+
+* tracking errors ``e_phi = phi - phi_m`` [rad] and ``e_p = p - p_m`` [rad/s];
+* ``oscillation`` of a tracking error is its total variation ``TV(e)``: a
+  sine of amplitude ``A`` and frequency ``f`` adds about ``4 A f`` per
+  second, a well-damped error only its net excursions;
+* ``noise`` of an uncertainty estimate is ``RMS(u_{k+1} - u_k)``
+  [rad/s^2 per communication step], so it compares runs at the same step;
+  it is computed for the applied ``u_ad`` and for ``u_ad_mean``;
+* the total variation of the weights is ``sum_k ||W_{k+1} - W_k||_1`` over
+  consecutive rows of the second half;
+* the confidence band ``u_ad_std`` is averaged over the *active* windows
+  ``[t_c, t_c + ACTIVE_WINDOW_S)`` after each change ``t_c`` of the recorded
+  command ``r`` and over the *quiet* windows, the rest of the run after the
+  first change; both are NaN if ``r`` never changes (or no quiet row is left).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Length of the window after a command change counted as excited [s]: the
+#: reference model's 2 % settling time 4 / (zeta omega_n) = 4 s, rounded up.
+ACTIVE_WINDOW_S = 5.0
+
+
+@dataclass(frozen=True)
+class Metric:
+    name: str
+    unit: str
+    definition: str
+
+
+#: Every per-run metric, in table order (see the module docstring).
+METRICS: tuple[Metric, ...] = (
+    Metric("rms_e_phi", "rad", "RMS of e_phi = phi - phi_m over the run"),
+    Metric("max_e_phi", "rad", "max |e_phi| over the run"),
+    Metric("rms_e_p", "rad/s", "RMS of e_p = p - p_m over the run"),
+    Metric("max_e_p", "rad/s", "max |e_p| over the run"),
+    Metric("tv_e_phi", "rad", "oscillation: total variation of e_phi over the run"),
+    Metric("tv_e_p", "rad/s", "oscillation: total variation of e_p over the run"),
+    Metric("rms_uad_error_2nd_half", "rad/s^2", "RMS of u_ad - Delta over the second half"),
+    Metric("rms_uad_mean_error_2nd_half", "rad/s^2",
+           "RMS of u_ad_mean - Delta over the second half"),
+    Metric("noise_u_ad", "rad/s^2", "RMS of the first difference of u_ad (per step)"),
+    Metric("noise_u_ad_mean", "rad/s^2", "RMS of the first difference of u_ad_mean (per step)"),
+    Metric("tv_W_2nd_half", "units of W", "sum over steps of ||W_{k+1} - W_k||_1, second half"),
+    Metric("rms_delta_a", "rad/s^2", "control effort: RMS of delta_a over the run"),
+    Metric("trainings", "-", "completed training rounds (final train_count)"),
+    Metric("band_active", "rad/s^2", f"mean u_ad_std in the {ACTIVE_WINDOW_S:g} s after each "
+           "command change"),
+    Metric("band_quiet", "rad/s^2", "mean u_ad_std in the rest of the run after the first "
+           "command change"),
+)
+
+METRIC_NAMES: tuple[str, ...] = tuple(m.name for m in METRICS)
+
+
+def rms(x: np.ndarray) -> float:
+    """``sqrt(mean(x^2))`` (NaN for an empty array)."""
+    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else float("nan")
+
+
+def total_variation(x: np.ndarray) -> float:
+    """``sum_k |x_{k+1} - x_k|`` (0 for fewer than two samples)."""
+    return float(np.sum(np.abs(np.diff(x))))
+
+
+def second_half(t: np.ndarray) -> np.ndarray:
+    """Mask of the rows with ``t_k >= (t_0 + t_K) / 2``."""
+    return t >= 0.5 * (t[0] + t[-1])
+
+
+def weights(data: np.ndarray) -> np.ndarray:
+    """The ``(rows, n)`` matrix of ``W_1..W_n``, ``n`` the largest recorded ``n_weights``."""
+    n = int(np.max(data["controller.n_weights"])) if len(data) else 0
+    return np.column_stack([data[f"controller.W_{i}"] for i in range(1, n + 1)]) if n else \
+        np.zeros((len(data), 0))
+
+
+def weight_variation(W: np.ndarray) -> float:
+    """``sum_k ||W_{k+1} - W_k||_1`` over consecutive rows of ``W``."""
+    return float(np.sum(np.abs(np.diff(W, axis=0))))
+
+
+def command_windows(t: np.ndarray, r: np.ndarray,
+                    window: float = ACTIVE_WINDOW_S) -> tuple[np.ndarray, np.ndarray]:
+    """Masks ``(active, quiet)``: rows within ``window`` s after a change of ``r``, and the
+    other rows from the first change on (both all-False if ``r`` never changes).
+
+    A change at row ``k`` means ``r_k != r_{k-1}``; its window is ``[t_k, t_k + window)``.
+    """
+    changes = t[1:][np.diff(r) != 0]
+    active = np.zeros(len(t), dtype=bool)
+    for tc in changes:
+        active |= (t >= tc) & (t < tc + window)
+    quiet = ~active & (t >= changes[0]) if len(changes) else np.zeros(len(t), dtype=bool)
+    return active, quiet
+
+
+def _mean_or_nan(x: np.ndarray) -> float:
+    return float(np.mean(x)) if len(x) else float("nan")
+
+
+def run_metrics(data: np.ndarray) -> dict[str, float]:
+    """All :data:`METRICS` of one run (see the module docstring for the definitions)."""
+    t = data["time"]
+    e_phi = data["plant.phi"] - data["controller.phi_m"]
+    e_p = data["plant.p"] - data["controller.p_m"]
+    late = second_half(t)
+    u_ad = data["controller.u_ad"]
+    u_mean = data["controller.u_ad_mean"]
+    std = data["controller.u_ad_std"]
+    active, quiet = command_windows(t, data["command.r"])
+    return {
+        "rms_e_phi": rms(e_phi),
+        "max_e_phi": float(np.max(np.abs(e_phi))),
+        "rms_e_p": rms(e_p),
+        "max_e_p": float(np.max(np.abs(e_p))),
+        "tv_e_phi": total_variation(e_phi),
+        "tv_e_p": total_variation(e_p),
+        "rms_uad_error_2nd_half": rms(u_ad[late] - data["plant.Delta"][late]),
+        "rms_uad_mean_error_2nd_half": rms(u_mean[late] - data["plant.Delta"][late]),
+        "noise_u_ad": rms(np.diff(u_ad)),
+        "noise_u_ad_mean": rms(np.diff(u_mean)),
+        "tv_W_2nd_half": weight_variation(weights(data)[late]),
+        "rms_delta_a": rms(data["controller.delta_a"]),
+        "trainings": float(data["controller.train_count"][-1]),
+        "band_active": _mean_or_nan(std[active]),
+        "band_quiet": _mean_or_nan(std[quiet]),
+    }
