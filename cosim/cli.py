@@ -74,6 +74,20 @@ def cmd_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import format_table, run_bench
+    from .results import write_json
+
+    _scenario(args.scenario)
+    values = parse_assignments(args.set)
+    controller = {"mode": args.mode, **values["controller"]}
+    ControllerConfig.from_values(controller)  # report bad values before running anything
+    report = run_bench(_build(args), controller, args.scenario, args.step)
+    print(format_table(report))
+    print(f"wrote {write_json(args.json, report)}")
+    return 0
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
     from fmpy.validation import validate_fmu
 
@@ -243,6 +257,18 @@ def make_parser() -> argparse.ArgumentParser:
     with_loop(p)
     p.add_argument("--out", type=Path, required=True, metavar="FILE.ssp", help="archive to write")
     p.set_defaults(func=cmd_export_ssp)
+    p = sub.add_parser("bench", help="where the time of one run goes: FMI co-simulation vs the "
+                       "same cores in-process, side by side")
+    with_build_dir(p)
+    p.add_argument("--mode", choices=MODES, default="sdmrac")
+    p.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
+    p.add_argument("--step", type=float, default=0.01, help="communication step [s]")
+    p.add_argument("--set", action="append", default=[], metavar="controller.VAR=VALUE",
+                   help="controller parameter, e.g. controller.trainer=async (repeatable)")
+    p.add_argument("--json", type=Path, default=Path("results/bench.json"),
+                   help="where to write the figures (default results/bench.json)")
+    p.set_defaults(func=cmd_bench)
+
     add_experiment_commands(sub)
     return parser
 

@@ -23,7 +23,8 @@ noise of the local reparameterisation) comes from a ``torch.Generator``
 seeded from ``(seed, n)``, so a round's result depends only on its inputs,
 whichever thread runs it and whenever.
 
-``async`` runs the round on a daemon thread while stepping continues; at most
+``async`` runs the round on a daemon thread while stepping continues (with a
+shorter interpreter switch interval, see :class:`_FastThreadSwitching`); at most
 one round is in flight; :meth:`Trainer.poll` hands over the finished result.
 Training uses one intra-op thread (:func:`single_thread`, restored after the
 round): on the 2-core development machine, repeated 100-step rounds of the
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import sys
 import threading
 from dataclasses import dataclass
 from typing import Any, Iterator
@@ -140,6 +142,43 @@ def train_round(net: FeatureNetwork, optimizer: torch.optim.Adam, x: np.ndarray,
     return total / steps if steps else float("nan")
 
 
+#: CPython's thread switch interval while a background round runs [s] (the default is 5 ms).
+ASYNC_SWITCH_INTERVAL = 1e-4
+
+
+class _FastThreadSwitching:
+    """Lowers the interpreter's thread switch interval while background rounds run.
+
+    The stepping thread runs Python almost all the time, and the training
+    thread needs the GIL for the Python between two torch operations (which
+    release it).  At CPython's default 5 ms interval each side then waits up
+    to 5 ms for the other: the trainer crawls, and a control step that has
+    to wait stalls for milliseconds.  At 0.1 ms both progress and a step is
+    delayed by at most about that much.  The interval is process-wide, so it
+    is reference-counted over all learners and restored when the last round
+    ends.
+    """
+
+    _lock = threading.Lock()
+    _active = 0
+    _saved = 0.005
+
+    @classmethod
+    def enter(cls) -> None:
+        with cls._lock:
+            if cls._active == 0:
+                cls._saved = sys.getswitchinterval()
+                sys.setswitchinterval(min(cls._saved, ASYNC_SWITCH_INTERVAL))
+            cls._active += 1
+
+    @classmethod
+    def leave(cls) -> None:
+        with cls._lock:
+            cls._active -= 1
+            if cls._active == 0:
+                sys.setswitchinterval(cls._saved)
+
+
 class Trainer:
     """Runs training rounds on copies of a network, in the caller's thread or a background one."""
 
@@ -180,7 +219,12 @@ class Trainer:
         self._stop.clear()
         self._thread = threading.Thread(target=self._run_into_slot, args=args,
                                         name="s-dmrac-trainer", daemon=True)
-        self._thread.start()
+        _FastThreadSwitching.enter()
+        try:
+            self._thread.start()
+        except BaseException:
+            _FastThreadSwitching.leave()
+            raise
         return None
 
     def poll(self) -> RoundResult | None:
@@ -256,4 +300,7 @@ class Trainer:
         return RoundResult(index, t, len(y), net, optimizer, loss, error)
 
     def _run_into_slot(self, *args: Any) -> None:
-        self._result = self._run(*args)
+        try:
+            self._result = self._run(*args)
+        finally:
+            _FastThreadSwitching.leave()

@@ -1,6 +1,7 @@
 """DeepLearner: features, file round trip, determinism, state, rejected rounds, async trainer."""
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
@@ -266,6 +267,17 @@ def test_close_stops_a_long_async_round_promptly():
     learner.close()
     assert time.perf_counter() - started < 1.0
     assert not learner.trainer.busy
+
+
+def test_async_round_shortens_the_switch_interval_only_while_it_runs():
+    """The training thread and the stepping thread share the GIL; see _FastThreadSwitching."""
+    before = sys.getswitchinterval()
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_steps=100_000)
+    _feed(learner, 55)
+    assert learner.trainer.busy
+    assert sys.getswitchinterval() == pytest.approx(trainer_module.ASYNC_SWITCH_INTERVAL)
+    learner.close()
+    assert sys.getswitchinterval() == pytest.approx(before)
 
 
 def test_exception_in_the_async_thread_is_a_rejected_round(monkeypatch):
