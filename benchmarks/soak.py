@@ -4,7 +4,8 @@ Runs the closed loop (controller and plant FMUs, Gauss-Seidel, h = 0.01 s) on
 a command that keeps exciting the plant (the paper scenario's 100 s pattern
 repeated), records only every 100th communication point, and samples the
 process's resident memory once per simulated minute.  Prints the resident
-memory at the start and the end, the median controller step time in the
+memory at the start and the end (and how much of the growth is the master's
+timing arrays and record buffer, which become resident as they are written), the median controller step time in the
 first and the last simulated minute, the buffer size against its budget and
 the training counters.  Not a test: it prints figures.
 
@@ -74,12 +75,16 @@ def main() -> None:
     step_total = ctrl + exch + result.timings["doStep.plant"]
     first, last = step_total[:steps_per_minute], step_total[-steps_per_minute:]
     rss = np.array([m for _, m in samples])
+    filled_bytes = sum(a.nbytes for a in result.timings.values()) + result.data.nbytes
     budget = controller.get("p_max", 200)
     figures = {
         "simulated_s": stop, "wall_s": wall, "real_time_factor": stop / wall,
         "rss_start_mb": float(rss[0]), "rss_after_first_minute_mb": float(rss[1]),
         "rss_end_mb": float(rss[-1]), "rss_max_mb": float(rss.max()),
         "rss_growth_after_first_10_min_mb": float(rss[-1] - rss[min(10, len(rss) - 1)]),
+        # The master's per-call timing arrays and its record buffer are allocated up front and
+        # become resident page by page as they are written: growth that is not a leak.
+        "preallocated_filled_after_10_min_mb": filled_bytes * (1 - 10 * 60 / stop) / 2 ** 20,
         "step_median_first_minute_us": float(np.median(first) * 1e6),
         "step_median_last_minute_us": float(np.median(last) * 1e6),
         "step_p99_first_minute_us": float(np.percentile(first, 99) * 1e6),

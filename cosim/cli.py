@@ -16,7 +16,7 @@ from fmu_common.scenarios import SCENARIOS, get_scenario
 from fmu_controller.config import BASES, MODES, ConfigError, ControllerConfig
 
 from .archive import ArchiveError
-from .build import DEFAULT_BUILD_DIR, RECIPES, build_fmu
+from .build import DEFAULT_BUILD_DIR, FMI_VERSIONS, build_fmu, recipes
 from .experiments.commands import add_commands as add_experiment_commands
 from .master import ALGORITHMS, CoSimulation, MasterError, SimulationError
 from .ssp import SspError
@@ -60,7 +60,7 @@ def parse_assignments(items: Sequence[str]) -> dict[str, dict[str, Any]]:
 
 def _build(args: argparse.Namespace) -> dict[str, Path]:
     paths = {}
-    for role, recipe in RECIPES.items():
+    for role, recipe in recipes(getattr(args, "fmi", 2)).items():
         path, rebuilt = build_fmu(recipe, args.build_dir, force=getattr(args, "force", False))
         if getattr(args, "verbose_build", False):
             print(f"{'built ' if rebuilt else 'up to date'} {path}")
@@ -147,9 +147,11 @@ def _run_ssp(args: argparse.Namespace) -> int:
     given = [f"--{name}" for name in _LOOP_DEFAULTS if getattr(args, name) is not None]
     if args.set:
         given.append("--set")
+    if args.fmi != 2:
+        given.append("--fmi")
     if given:
-        raise UsageError(f"--ssp cannot be combined with {', '.join(given)}: the SSP's parameter "
-                         f"bindings define the system (--step and --stop-time may override its "
+        raise UsageError(f"--ssp cannot be combined with {', '.join(given)}: the SSP's FMUs and "
+                         f"parameter bindings define the system (--step and --stop-time may override its "
                          f"default experiment)")
     path = Path(args.ssp)
     with tempfile.TemporaryDirectory(prefix="sdmrac-ssp-") as tmp:
@@ -220,13 +222,19 @@ def make_parser() -> argparse.ArgumentParser:
         p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR,
                        help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR})")
 
+    def with_fmi(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--fmi", type=int, choices=FMI_VERSIONS, default=2,
+                       help="FMI version of the FMUs (default 2; 3 builds NAME-fmi3.fmu)")
+
     p = sub.add_parser("build", help="build the FMUs (reused while the sources are unchanged)")
     with_build_dir(p)
+    with_fmi(p)
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.set_defaults(func=cmd_build)
 
     p = sub.add_parser("validate", help="check FMUs with fmpy's validation")
     with_build_dir(p)
+    with_fmi(p)
     p.add_argument("fmus", nargs="*", help="FMU files (default: the project's FMUs, built if needed)")
     p.set_defaults(func=cmd_validate)
 
@@ -243,6 +251,7 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="co-simulate one scenario with one controller mode, or an SSP file")
     with_build_dir(p)
+    with_fmi(p)
     with_loop(p)
     p.add_argument("--ssp", type=Path, default=None, metavar="FILE",
                    help="run this SSP archive instead (its parameter bindings and default experiment; "

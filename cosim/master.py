@@ -1,4 +1,4 @@
-"""Fixed-step co-simulation master on fmpy's low-level FMI 2.0 API.
+"""Fixed-step co-simulation master on fmpy's low-level FMI 2.0 and FMI 3.0 APIs.
 
 A system is a set of named FMU instances, time-signal sources and
 connections ``"src_instance.output" -> "dst_instance.input"``.  At every
@@ -23,9 +23,19 @@ source's initial value: with Jacobi, ``u_0 = g(x_0)``.
 The recorded row at ``t_k`` holds the values that were exchanged at ``t_k``.
 Instances are always terminated and freed, also when a call fails; a failure
 raises :class:`SimulationError` carrying the results recorded so far.
+
+FMI 2.0 and FMI 3.0 co-simulation FMUs can be mixed in one system: each
+instance talks its own version (``fmi2SetupExperiment`` or the start time of
+``fmi3EnterInitializationMode``, ``fmi2GetReal`` or ``fmi3GetFloat64``, ...),
+and values are exchanged through one float64 array, so a Real output can
+feed a Float64 input.  An FMI 3.0 instance runs without event mode and
+early return; a step that asks to terminate the simulation ends the run.
+The per-step calls of both versions go straight to the C functions over
+preallocated ctypes arrays.
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import shutil
 import signal
@@ -37,10 +47,12 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
+from fmpy import fmi3
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2Boolean, fmi2CallbackFunctions,
                         fmi2CallbackLoggerTYPE, fmi2Integer, fmi2Real, fmi2True,
                         fmi2ValueReference, fmi2Warning)
+from fmpy.fmi3 import FMU3Slave
 
 from .archive import read_model_description, safe_extract
 
@@ -96,28 +108,38 @@ class _Port:
 
 
 class _Instance:
-    """One FMU instance: its fmpy handle, variables and value-reference arrays."""
+    """One FMU instance: its fmpy handle, variables and the calls that differ between FMI versions."""
 
-    def __init__(self, name: str, path: Path, unzip_dir: Path, logger) -> None:
+    def __init__(self, name: str, path: Path, unzip_dir: Path, logger,
+                 on_log: Callable[..., None]) -> None:
         self.name = name
         self.path = path
         md = read_model_description(str(path))
         if md.coSimulation is None:
             raise MasterError(f"{path}: not a co-simulation FMU")
-        if md.fmiVersion != "2.0":
-            raise MasterError(f"{path}: FMI {md.fmiVersion} is not supported by this master (2.0 only)")
+        if md.fmiVersion not in ("2.0", "3.0"):
+            raise MasterError(f"{path}: FMI {md.fmiVersion} is not supported by this master (2.0, 3.0)")
         self.md = md
+        self.fmi3 = md.fmiVersion == "3.0"
         self.variables = {v.name: v for v in md.modelVariables}
         self.inputs = [v for v in md.modelVariables if v.causality == "input"]
         self.outputs = [v for v in md.modelVariables if v.causality == "output"]
         self.feedthrough = any(u.dependencies is None or len(u.dependencies) > 0 for u in md.outputs)
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip_dir),
+        fmu_class = FMU3Slave if self.fmi3 else FMU2Slave
+        self.fmu = fmu_class(guid=md.guid, unzipDirectory=str(unzip_dir),
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = logger
-        # FMI requires memory callbacks even if the FMU does not use them.
-        self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
-        self.callbacks.freeMemory = defaultCallbacks.freeMemory
+        if self.fmi3:
+            # FMI 3.0 callbacks carry no instance name: one closure per instance supplies it.
+            name_bytes = name.encode()
+            self.log_message = lambda env, status, category, message: on_log(
+                env, name_bytes, status, category, message)
+        else:
+            self.callbacks = fmi2CallbackFunctions()
+            self.callbacks.logger = logger
+            # FMI requires memory callbacks even if the FMU does not use them.
+            self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
+            self.callbacks.freeMemory = defaultCallbacks.freeMemory
+        self.prefix = "fmi3" if self.fmi3 else "fmi2"
         self.instantiated = False
         self.initialized = False
 
@@ -127,16 +149,51 @@ class _Instance:
         except KeyError:
             raise MasterError(f"instance '{self.name}' has no variable '{name}' ({self.path.name})") from None
 
+    def instantiate(self, logging_on: bool) -> None:
+        if self.fmi3:
+            self.fmu.instantiate(loggingOn=logging_on, logMessage=self.log_message)
+        else:
+            self.fmu.instantiate(loggingOn=logging_on, callbacks=self.callbacks)
+        self.instantiated = True
 
-def _set(fmu: FMU2Slave, type_: str, vrs: list[int], values: list[Any]) -> None:
-    if type_ == "Real":
-        fmu.setReal(vrs, [float(v) for v in values])
-    elif type_ in ("Integer", "Enumeration"):
-        fmu.setInteger(vrs, [int(v) for v in values])
-    elif type_ == "Boolean":
-        fmu.setBoolean(vrs, [bool(v) for v in values])
-    else:
-        fmu.setString(vrs, [str(v) for v in values])
+    def setup_experiment(self, start_time: float, stop_time: float) -> None:
+        """FMI 2.0 only; FMI 3.0 takes the times in :meth:`enter_initialization_mode`."""
+        if not self.fmi3:
+            self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+
+    def enter_initialization_mode(self, start_time: float, stop_time: float) -> None:
+        if self.fmi3:
+            self.fmu.enterInitializationMode(startTime=start_time, stopTime=stop_time)
+        else:
+            self.fmu.enterInitializationMode()
+
+    def set(self, type_: str, vrs: list[int], values: list[Any]) -> None:
+        """Set values of one type through fmpy (parameters and start values, not per step)."""
+        setter, cast = (_SETTERS3 if self.fmi3 else _SETTERS2)[type_]
+        getattr(self.fmu, setter)(vrs, [cast(v) for v in values])
+
+    def exchangeable(self, type_: str) -> bool:
+        """Whether values of ``type_`` go through the master's float64 exchange."""
+        return type_ in (_C_TYPE3 if self.fmi3 else _C_TYPE)
+
+    def batch(self, get: bool, type_: str, vrs: list[int], cols: list[int]) -> "_Batch":
+        return (_Batch3 if self.fmi3 else _Batch)(self.fmu, get, type_, vrs, cols)
+
+    def stepper(self) -> Callable[..., int]:
+        """``doStep(component, t, h, noSetFMUStatePriorToCurrentPoint) -> status``: for FMI 2.0
+        the C function itself, for FMI 3.0 a wrapper with its output arguments preallocated."""
+        return _Step3(self.fmu) if self.fmi3 else self.fmu._functions["fmi2DoStep"]
+
+
+#: fmpy setter and value cast by modelDescription type, per FMI version.
+_SETTERS2 = {"Real": ("setReal", float), "Integer": ("setInteger", int),
+             "Enumeration": ("setInteger", int), "Boolean": ("setBoolean", bool),
+             "String": ("setString", str)}
+_SETTERS3 = {**{t: (f"set{t}", float) for t in ("Float32", "Float64")},
+             **{t: (f"set{t}", int) for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32",
+                                              "Int64", "UInt64")},
+             "Enumeration": ("setInt64", int), "Boolean": ("setBoolean", bool),
+             "String": ("setString", str)}
 
 
 class CoSimulation:
@@ -272,18 +329,17 @@ class CoSimulation:
                 current = name
                 unzip = workdir / name
                 safe_extract(path, unzip)
-                instances[name] = _Instance(name, path, unzip, self._logger)
+                instances[name] = _Instance(name, path, unzip, self._logger, self._on_log)
             for name in self.order:
                 current = name
                 inst = instances[name]
-                inst.fmu.instantiate(loggingOn=self.logging_on, callbacks=inst.callbacks)
-                inst.instantiated = True
-                inst.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+                inst.instantiate(self.logging_on)
+                inst.setup_experiment(start_time, stop_time)
                 self._apply_parameters(inst)
             phase = "initialize"
             for name in self.order:
                 current = name
-                instances[name].fmu.enterInitializationMode()
+                instances[name].enter_initialization_mode(start_time, stop_time)
             plan = _ExchangePlan(self, instances)
             # One exchange in initialization mode, as libcosim, Ecos and FMU containers do:
             # every input then holds its source's initial value, also with Jacobi at t_0.
@@ -293,10 +349,10 @@ class CoSimulation:
                 current = name
                 instances[name].fmu.exitInitializationMode()
                 instances[name].initialized = True
-                self._check_init_errors(name)
+                self._check_init_errors(instances[name])
 
-            steppers = [(name, instances[name].fmu._functions["fmi2DoStep"],
-                         instances[name].fmu.component) for name in self.order]
+            steppers = [(name, instances[name].stepper(), instances[name].fmu.component)
+                        for name in self.order]
             columns = ["time", *plan.record_names]
             recorded = np.zeros(n_steps + 1, dtype=bool)
             recorded[::record_every] = True
@@ -330,8 +386,8 @@ class CoSimulation:
                     t2 = clock()
                     timer[k] = t2 - t1
                     t1 = t2
-                    if status > fmi2Warning:
-                        raise FMICallException("fmi2DoStep", status)
+                    if status > fmi2Warning:  # fmi3Warning is the same number
+                        raise FMICallException(f"{instances[name].prefix}DoStep", status)
                 if progress is not None:
                     progress(k + 1, n_steps)
             elapsed = clock() - started
@@ -356,10 +412,10 @@ class CoSimulation:
         result.timings = timings
         return result
 
-    def _check_init_errors(self, name: str) -> None:
-        errors = [r.message for r in self.log if r.instance == name and r.status in ("error", "fatal")]
+    def _check_init_errors(self, inst: _Instance) -> None:
+        errors = [r.message for r in self.log if r.instance == inst.name and r.status in ("error", "fatal")]
         if errors:
-            raise FMICallException("fmi2ExitInitializationMode (error logged)", 3)
+            raise FMICallException(f"{inst.prefix}ExitInitializationMode (error logged)", 3)
 
     def _apply_parameters(self, inst: _Instance) -> None:
         groups: dict[str, tuple[list[int], list[Any]]] = {}
@@ -369,7 +425,7 @@ class CoSimulation:
             vrs.append(v.valueReference)
             vals.append(value)
         for type_, (vrs, vals) in groups.items():
-            _set(inst.fmu, type_, vrs, vals)
+            inst.set(type_, vrs, vals)
 
     def _release(self, inst: _Instance) -> None:
         if not inst.instantiated:
@@ -423,20 +479,31 @@ class _InterruptFlag:
             self._previous = None
 
 
+_FMI_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
+_C_TYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Enumeration": fmi2Integer, "Boolean": fmi2Boolean}
+#: FMI 3.0 types exchanged through the float64 array: C function suffix and ctypes type.
+_NUMERIC3 = ("Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")
+_FMI_TYPE3 = {**{t: t for t in _NUMERIC3}, "Enumeration": "Int64", "Boolean": "Boolean"}
+_C_TYPE3 = {t: getattr(fmi3, f"fmi3{f}") for t, f in _FMI_TYPE3.items()}
+
+
 class _Batch:
-    """One fmi2Get/Set call of one type over preallocated ctypes arrays.
+    """One fmi2Get/Set call of one type over preallocated ctypes arrays (FMI 2.0 form).
 
     Calls the FMU's C function directly (fmpy has set its argtypes), which
     avoids building ctypes arrays and Python lists at every step.
     """
 
-    def __init__(self, fmu: FMU2Slave, get: bool, type_: str, vrs: list[int], cols: list[int]) -> None:
-        self.fname = f"fmi2{'Get' if get else 'Set'}{_FMI_TYPE[type_]}"
+    PREFIX, FUNCTION_TYPE, C_TYPE = "fmi2", _FMI_TYPE, _C_TYPE
+
+    def __init__(self, fmu: FMU2Slave | FMU3Slave, get: bool, type_: str, vrs: list[int],
+                 cols: list[int]) -> None:
+        self.fname = f"{self.PREFIX}{'Get' if get else 'Set'}{self.FUNCTION_TYPE[type_]}"
         self.func = fmu._functions[self.fname]
         self.component = fmu.component
         self.n = len(vrs)
-        self.vr = (fmi2ValueReference * self.n)(*vrs)
-        self.buf = (_C_TYPE[type_] * self.n)()
+        self.vr = (fmi2ValueReference * self.n)(*vrs)  # fmi3ValueReference is the same type
+        self.buf = (self.C_TYPE[type_] * self.n)()
         self.view = np.ctypeslib.as_array(self.buf)
         self.cols = np.asarray(cols, dtype=np.intp)
 
@@ -453,8 +520,44 @@ class _Batch:
             raise FMICallException(self.fname, status)
 
 
-_FMI_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
-_C_TYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Enumeration": fmi2Integer, "Boolean": fmi2Boolean}
+class _Batch3(_Batch):
+    """The FMI 3.0 form: ``fmi3GetFloat64(instance, vr, nvr, values, nValues)`` and the like."""
+
+    PREFIX, FUNCTION_TYPE, C_TYPE = "fmi3", _FMI_TYPE3, _C_TYPE3
+
+    def get(self, values: np.ndarray) -> None:
+        status = self.func(self.component, self.vr, self.n, self.buf, self.n)
+        if status > fmi3.fmi3Warning:
+            raise FMICallException(self.fname, status)
+        values[self.cols] = self.view
+
+    def set(self, values: np.ndarray) -> None:
+        self.view[:] = values[self.cols]
+        status = self.func(self.component, self.vr, self.n, self.buf, self.n)
+        if status > fmi3.fmi3Warning:
+            raise FMICallException(self.fname, status)
+
+
+class _Step3:
+    """``fmi3DoStep`` called like ``fmi2DoStep(component, t, h, noSetPrior)``.
+
+    ``noSetFMUStatePriorToCurrentPoint`` is always true, as the master passes for
+    FMI 2.0; the output arguments are preallocated.  Event handling and early
+    return are off (instantiated so), so of the outputs only
+    ``terminateSimulation`` matters: the run ends with an error naming it.
+    """
+
+    def __init__(self, fmu: FMU3Slave) -> None:
+        self.func = fmu._functions["fmi3DoStep"]
+        self.terminate = fmi3.fmi3Boolean()
+        self.outputs = (ctypes.pointer(fmi3.fmi3Boolean()), ctypes.pointer(self.terminate),
+                        ctypes.pointer(fmi3.fmi3Boolean()), ctypes.pointer(fmi3.fmi3Float64()))
+
+    def __call__(self, component, t: float, h: float, no_set_prior) -> int:
+        status = self.func(component, t, h, True, *self.outputs)
+        if self.terminate.value and status <= fmi3.fmi3Warning:
+            raise FMICallException("fmi3DoStep (terminateSimulation requested)", status)
+        return status
 
 
 class _ExchangePlan:
@@ -470,26 +573,26 @@ class _ExchangePlan:
         for name in self.order:
             by_type: dict[str, tuple[list[int], list[int]]] = {}
             for v in instances[name].outputs:
-                if v.type not in _C_TYPE:
-                    continue  # String outputs are not recorded
+                if not instances[name].exchangeable(v.type):
+                    continue  # String (and Binary, Clock) outputs are not recorded
                 out_index[f"{name}.{v.name}"] = len(self.record_names)
                 vrs, cols = by_type.setdefault(v.type, ([], []))
                 vrs.append(v.valueReference)
                 cols.append(len(self.record_names))
                 self.record_names.append(f"{name}.{v.name}")
-            self.reads[name] = [_Batch(instances[name].fmu, True, t, vrs, cols)
+            self.reads[name] = [instances[name].batch(True, t, vrs, cols)
                                 for t, (vrs, cols) in by_type.items()]
         inputs: dict[str, dict[str, tuple[list[int], list[int]]]] = {}
         for src, dst in sim.connections:
             inst_name, _, var = dst.partition(".")
             v = instances[inst_name].variables[var]
-            if v.type not in _C_TYPE or src not in out_index:
-                raise MasterError(f"connection {src} -> {dst}: only Real, Integer and Boolean "
+            if not instances[inst_name].exchangeable(v.type) or src not in out_index:
+                raise MasterError(f"connection {src} -> {dst}: only numeric and Boolean "
                                   f"values can be exchanged")
             vrs, cols = inputs.setdefault(inst_name, {}).setdefault(v.type, ([], []))
             vrs.append(v.valueReference)
             cols.append(out_index[src])
-        self.writes = {name: [_Batch(instances[name].fmu, False, t, vrs, cols)
+        self.writes = {name: [instances[name].batch(False, t, vrs, cols)
                               for t, (vrs, cols) in groups.items()]
                        for name, groups in inputs.items()}
         self.sources_of = {name: [] for name in self.order}

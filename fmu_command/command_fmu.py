@@ -1,85 +1,17 @@
 """FMI 2.0 co-simulation FMU of a scenario's reference command (pythonfmu script).
 
-The output ``r`` [rad] is ``Scenario.command(t)`` of the scenario named by the
-String parameter ``scenario`` -- the same definition the master feeds from its
-``command.r`` source, so a system with this FMU in place of the source
-computes the same numbers.  After initialisation ``r`` is ``r(t_0)`` with
-``t_0`` the start time given to ``fmi2SetupExperiment``; after
-``doStep(t_k, h)`` it is ``r(t_k + h)``.
-
-The FMU's clock is taken from the master at every step (``t_k + h`` from the
-communication point the master passes), never accumulated inside the FMU, so
-it cannot drift from the master's clock; a master whose own clock is a
-floating-point sum (ecos) or a product ``t_0 + k h`` (this project's master)
-lands within rounding of the switching times, which
-:meth:`Scenario.command` matches with a relative tolerance.
-
-``r`` depends on time only (no inputs, no direct feedthrough), so its value
-at a communication point does not depend on where the FMU is in a master's
-stepping order -- as long as the master reads it after the FMU has stepped to
-that point (see the README for stepping orders that advance the FMU before
-its consumer within one step).
+The behaviour is :class:`fmu_command.command_behaviour.ScenarioCommandBehaviour`,
+shared with the FMI 3.0 FMU (:mod:`fmu_command.command_fmu3`); this script
+only puts it on the FMI 2.0 adapter.
 """
 from __future__ import annotations
 
-from pythonfmu import DefaultExperiment
-
-from fmu_common.scenarios import SCENARIOS
-from fmu_common.slave_base import DescribedSlave
-from fmu_common.variables import Variable
-
-#: Largest communication step the FMU accepts [s].
-MAX_COMMUNICATION_STEP = 1000.0
-
-VARIABLES: tuple[Variable, ...] = (
-    Variable("r", "Real", "output", "Reference command r(t) of the chosen scenario for the "
-             "roll angle", unit="rad"),
-    Variable("scenario", "String", "parameter", "Scenario whose command r(t) is produced: "
-             + "; ".join(f"{s.name}: {s.description}" for s in SCENARIOS.values()),
-             start="paper", choices=tuple(SCENARIOS)),
-)
+from fmu_command.command_behaviour import ScenarioCommandBehaviour
+from fmu_common.slave_base import DescribedSlave, keep_namespace
 
 
-class ScenarioCommand(DescribedSlave):
-    """Piecewise-constant reference command r(t) of a named scenario."""
+class ScenarioCommand(DescribedSlave, ScenarioCommandBehaviour):
+    """The scenario command r(t) as an FMI 2.0 slave."""
 
-    author = "S-DMRAC project"
-    description = "Reference command r(t) of a named S-DMRAC scenario (paper, steps, regulation)"
-    VARIABLES = VARIABLES
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.01)
 
-    def __init__(self, **kwargs) -> None:
-        super().__init__(**kwargs)
-        self.time = 0.0
-
-    def setup_experiment(self, start_time: float, stop_time, tolerance) -> None:
-        self.time = float(start_time)
-        self.mark_outputs_stale()
-
-    def exit_initialization_mode(self) -> None:
-        self.config_error = self.check_parameters()
-        if self.config_error:
-            self.log_error(f"initialization failed: {self.config_error}")
-        self.initialized = True
-        self.mark_outputs_stale()
-
-    def core_state(self) -> float:
-        return self.time
-
-    def restore_core_state(self, state: float, values: dict) -> None:
-        self.time = float(state)
-
-    def compute_outputs(self) -> None:
-        scenario = SCENARIOS.get(self.values["scenario"])
-        if scenario is not None:  # an unknown name is reported at initialization; r holds
-            self.values["r"] = scenario.command(self.time)
-
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.config_error:
-            return self.refuse_step(f"not initialized: {self.config_error}")
-        problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP)
-        if problem:
-            return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
-        self.time = current_time + step_size
-        self.mark_outputs_stale()
-        return True
+keep_namespace(globals())  # pythonfmu 0.7.0 releases one reference per instantiation

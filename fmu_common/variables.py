@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-#: FMI 2.0 unit definitions: unit name -> SI base-unit exponents.
+#: Unit definitions (FMI 2.0 and 3.0 alike): unit name -> SI base-unit exponents.
 UNITS: dict[str, dict[str, int]] = {
     "rad": {"rad": 1},
     "rad/s": {"rad": 1, "s": -1},

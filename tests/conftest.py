@@ -15,6 +15,12 @@ def fmus(tmp_path_factory) -> dict[str, Path]:
 
 
 @pytest.fixture(scope="session")
+def fmus3(fmus) -> dict[str, Path]:
+    """The FMI 3.0 variants by the same roles, built into the same folder (``<name>-fmi3.fmu``)."""
+    return build_all(fmus["plant"].parent, fmi_version=3)
+
+
+@pytest.fixture(scope="session")
 def interop_ssp(fmus, tmp_path_factory) -> Path:
     """The interoperability loop (see ``tests/interop.py``) exported as an SSP archive."""
     from cosim.ssp import export_ssp

@@ -1,4 +1,4 @@
-"""A minimal direct fmpy driver for tests that call an FMU step by step."""
+"""A minimal direct fmpy driver for tests that call an FMU step by step (FMI 2.0 or 3.0)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,9 +7,14 @@ from typing import Any
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi3 import FMU3Slave
 
 STATUS = ("ok", "warning", "discard", "error", "fatal")
 _EXTRACTED: dict[str, str] = {}
+#: fmpy's get/set method suffix by modelDescription type.
+_SUFFIX = {"Real": "Real", "Integer": "Integer", "Float64": "Float64", "Int32": "Int32",
+           "Boolean": "Boolean", "String": "String"}
+_CAST = {"Real": float, "Float64": float, "Integer": int, "Int32": int, "Boolean": bool, "String": str}
 
 
 def _unzipped(path: Path) -> str:
@@ -30,16 +35,25 @@ class Driven:
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.dir = _unzipped(path)
         self.messages: list[tuple[str, str, str]] = []  # (status, category, text)
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
-        self.callbacks.freeMemory = defaultCallbacks.freeMemory
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(loggingOn=logging_on, callbacks=self.callbacks)
+        self.start_time = start_time
+        self.fmi3 = self.md.fmiVersion == "3.0"
+        ident = self.md.coSimulation.modelIdentifier
+        if self.fmi3:
+            self.fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=self.dir, modelIdentifier=ident,
+                                 instanceName=name)
+            self.fmu.instantiate(loggingOn=logging_on, logMessage=self._log3)
+        else:
+            self.callbacks = fmi2CallbackFunctions()
+            self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+            self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
+            self.callbacks.freeMemory = defaultCallbacks.freeMemory
+            self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir, modelIdentifier=ident,
+                                 instanceName=name)
+            self.fmu.instantiate(loggingOn=logging_on, callbacks=self.callbacks)
         if categories is not None:
             self.fmu.setDebugLogging(True, categories)
-        self.fmu.setupExperiment(startTime=start_time)
+        if not self.fmi3:
+            self.fmu.setupExperiment(startTime=start_time)
         self.set(**(parameters or {}))
         if initialize:
             self.initialize()
@@ -47,25 +61,24 @@ class Driven:
     def _log(self, env, instance, status, category, message) -> None:
         self.messages.append((STATUS[status], category.decode(), message.decode()))
 
+    def _log3(self, env, status, category, message) -> None:  # FMI 3.0: no instance name
+        self._log(env, None, status, category, message)
+
     def initialize(self) -> None:
-        self.fmu.enterInitializationMode()
+        if self.fmi3:
+            self.fmu.enterInitializationMode(startTime=self.start_time)
+        else:
+            self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
 
     def set(self, **values: Any) -> None:
         for name, value in values.items():
             v = self.vars[name]
-            if v.type == "Real":
-                self.fmu.setReal([v.valueReference], [float(value)])
-            elif v.type == "Integer":
-                self.fmu.setInteger([v.valueReference], [int(value)])
-            elif v.type == "Boolean":
-                self.fmu.setBoolean([v.valueReference], [bool(value)])
-            else:
-                self.fmu.setString([v.valueReference], [str(value)])
+            getattr(self.fmu, f"set{_SUFFIX[v.type]}")([v.valueReference], [_CAST[v.type](value)])
 
-    def get(self, *names: str) -> list[float]:
-        return [self.fmu.getReal([self.vars[n].valueReference])[0] if self.vars[n].type == "Real"
-                else self.fmu.getInteger([self.vars[n].valueReference])[0] for n in names]
+    def get(self, *names: str) -> list[Any]:
+        return [getattr(self.fmu, f"get{_SUFFIX[self.vars[n].type]}")([self.vars[n].valueReference])[0]
+                for n in names]
 
     def step(self, t: float, h: float) -> None:
         self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
@@ -77,6 +90,22 @@ class Driven:
         except FMICallException as exc:
             return STATUS[exc.status]
         return "ok"
+
+    # FMU state, in either version's spelling.
+    def get_state(self):
+        return self.fmu.getFMUState() if self.fmi3 else self.fmu.getFMUstate()
+
+    def set_state(self, state) -> None:
+        if self.fmi3:
+            self.fmu.setFMUState(state)
+        else:
+            self.fmu.setFMUstate(state)
+
+    def serialize(self, state) -> bytes:
+        return self.fmu.serializeFMUState(state) if self.fmi3 else self.fmu.serializeFMUstate(state)
+
+    def deserialize(self, blob: bytes):
+        return self.fmu.deserializeFMUState(blob) if self.fmi3 else self.fmu.deSerializeFMUstate(blob)
 
     def close(self) -> None:
         self.fmu.terminate()

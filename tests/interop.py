@@ -59,6 +59,8 @@ LINKS = (("plant", "phi", "controller", "phi"), ("plant", "p", "controller", "p"
 #: Start values of the loop's parameters, by FMU role.
 START_VALUES = {"command": {"scenario": SCENARIO.name}, "controller": dict(CONTROLLER),
                 "plant": {"phi0": SCENARIO.x0[0], "p0": SCENARIO.x0[1]}}
+#: Ecos names of ``(phi, p, u)``: the plant's input read back after the transfer holds ``u_k``.
+ECOS_LOOP = ("plant::phi", "plant::p", "plant::delta_a")
 
 
 def _new_core():
@@ -109,6 +111,23 @@ def sequential_reference() -> np.ndarray:
         out[k, 2] = u
         phi, p = wing_rock.integrate(wing_rock.PAPER_WEIGHTS, phi, p, u, H)
     return out
+
+
+def ecos_run(sim, parameter_set: str, names: tuple[str, ...] = ECOS_LOOP) -> np.ndarray:
+    """Initialise an ``ecospy.EcosSimulation`` with ``parameter_set`` and step it to :data:`STOP`.
+
+    Rows ``0..n``: the values of ``names`` after initialisation, then after every step.
+    """
+    from ecospy import EcosLib
+
+    assert sim.init(parameter_set=parameter_set), EcosLib.get_last_error()
+    rows = np.empty((N_STEPS + 1, len(names)))
+    rows[0] = [sim.get_real(n) for n in names]
+    for k in range(1, N_STEPS + 1):
+        sim.step(1)  # not step_until: ecos sums the steps in floating point
+        rows[k] = [sim.get_real(n) for n in names]
+    assert abs(sim.get_time() - STOP) < 1e-9 * STOP
+    return rows
 
 
 def master_trajectory(result) -> np.ndarray:

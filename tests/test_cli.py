@@ -22,6 +22,8 @@ def sdmrac(*args: str, cwd=None) -> subprocess.CompletedProcess:
     (["run", "--set", "controller.Gama=3"], "unknown controller parameter(s): Gama"),
     (["run", "--set", "ctrl.Gamma=3"], "unknown instance 'ctrl'"),
     (["validate", "missing.fmu"], "FMU not found: missing.fmu"),
+    (["build", "--fmi", "4"], "invalid choice: 4"),
+    (["run", "--ssp", "loop.ssp", "--fmi", "3"], "--ssp cannot be combined with --fmi"),
     (["frobnicate"], "invalid choice: 'frobnicate'"),
 ])
 def test_user_mistakes_give_one_line_and_exit_code_2(args, fragment):
@@ -48,6 +50,14 @@ def test_run_writes_csv_metadata_and_plot(fmus, tmp_path):
 def test_validate_passes_on_the_built_fmus(fmus):
     proc = sdmrac("validate", str(fmus["plant"]), str(fmus["controller"]))
     assert proc.returncode == 0 and proc.stdout.count("no problems") == 2
+
+
+def test_build_and_validate_the_fmi3_fmus(fmus3):
+    build = str(fmus3["plant"].parent)
+    proc = sdmrac("build", "--fmi", "3", "--build-dir", build)
+    assert proc.returncode == 0 and proc.stdout.count("-fmi3.fmu") == proc.stdout.count("up to date") == 3
+    proc = sdmrac("validate", "--fmi", "3", "--build-dir", build)
+    assert proc.returncode == 0 and proc.stdout.count("-fmi3.fmu: no problems") == 3
 
 
 def test_failed_run_writes_partial_results_and_exits_1(fmus, tmp_path):

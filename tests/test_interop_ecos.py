@@ -19,28 +19,16 @@ from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure
 
 from cosim.native_host import ecos_simulate_args, native_env
 from cosim.ssp import PARAMETER_SET
-from tests.interop import (CSV_TOLERANCE, H, LINKS, N_STEPS, START_VALUES, STOP, TOLERANCE,
-                           jacobi_reference, master_trajectory, max_differences, record)
+from tests.interop import (CSV_TOLERANCE, ECOS_LOOP, H, LINKS, N_STEPS, START_VALUES, STOP,
+                           TOLERANCE, ecos_run, jacobi_reference, master_trajectory,
+                           max_differences, record)
 
 EcosLib.set_log_level("warn")
-XU = ("plant::phi", "plant::p", "plant::delta_a")  # inputs read back after the transfer: u_k
 
 
 @pytest.fixture(autouse=True)
 def own_tmpdir(tmp_path, monkeypatch):
     monkeypatch.setenv("TMPDIR", str(tmp_path))
-
-
-def _run(sim: EcosSimulation, parameter_set: str, names=XU) -> np.ndarray:
-    """Rows ``0..n``: the values after initialisation, then after every step."""
-    assert sim.init(parameter_set=parameter_set), EcosLib.get_last_error()
-    rows = np.empty((N_STEPS + 1, len(names)))
-    rows[0] = [sim.get_real(n) for n in names]
-    for k in range(1, N_STEPS + 1):
-        sim.step(1)  # not step_until: ecos sums the steps in floating point
-        rows[k] = [sim.get_real(n) for n in names]
-    assert sim.get_time() == pytest.approx(STOP)
-    return rows
 
 
 def test_ecos_api_with_a_parameter_set_including_strings(fmus):
@@ -52,7 +40,7 @@ def test_ecos_api_with_a_parameter_set_including_strings(fmus):
     ss.add_parameter_set("start", {f"{role}::{var}": value for role, values in START_VALUES.items()
                                    for var, value in values.items()})
     with EcosSimulation(structure=ss, step_size=H) as sim:
-        got = _run(sim, "start")
+        got = ecos_run(sim, "start")
         assert sim.get_string("controller::mode") == "mrac"
         sim.terminate()
     diff = max_differences(got, jacobi_reference())
@@ -62,7 +50,7 @@ def test_ecos_api_with_a_parameter_set_including_strings(fmus):
 
 def test_ecos_runs_the_exported_ssp_with_its_named_parameter_set(interop_ssp, interop_master):
     with EcosSimulation(ssp_path=str(interop_ssp), step_size=H) as sim:
-        got = _run(sim, PARAMETER_SET)  # without the name, ecos applies no binding at all
+        got = ecos_run(sim, PARAMETER_SET)  # without the name, ecos applies no binding at all
         assert sim.get_string("command::scenario") == "paper"
         sim.terminate()
     diff = max_differences(got, jacobi_reference())
@@ -79,7 +67,7 @@ def test_native_ecos_cli_runs_the_exported_ssp(interop_ssp, tmp_path):
     with open(tmp_path / f"{interop_ssp.stem}.csv", newline="") as f:
         rows = list(csv.reader(f, skipinitialspace=True))
     header = [h.split("[")[0] for h in rows[0]]  # "plant::phi[REAL]" -> "plant::phi"
-    data = np.array([[row[header.index(n)] for n in ("time", *XU)] for row in rows[1:]], dtype=float)
+    data = np.array([[row[header.index(n)] for n in ("time", *ECOS_LOOP)] for row in rows[1:]], dtype=float)
     assert len(data) == N_STEPS + 1 and data[-1, 0] == pytest.approx(STOP)
     got = data[:, 1:]
     diff = max_differences(got, jacobi_reference())
@@ -92,7 +80,7 @@ def test_ecos_runs_an_fmi3_container_of_the_loop(fmi3_container):
     ss.add_model("loop", str(fmi3_container))
     ss.add_parameter_set("start", {"loop::sdmraccontroller.mode": "mrac"})
     with EcosSimulation(structure=ss, step_size=H) as sim:
-        got = _run(sim, "start", ("loop::plant.phi", "loop::plant.p", "loop::controller.delta_a"))
+        got = ecos_run(sim, "start", ("loop::plant.phi", "loop::plant.p", "loop::controller.delta_a"))
         sim.terminate()
     diff = max_differences(got, jacobi_reference())
     record("ecos (ecospy API, FMI 3.0 container)", **diff)

@@ -255,3 +255,14 @@ def test_ctrl_c_during_a_run_keeps_the_results_so_far(fmus, tmp_path):
     data = read_csv(out / "results.csv")
     assert 100 < len(data) < 2_000_001 and np.all(np.isfinite(data["plant.phi"]))
     assert "interrupted" in (out / "metadata.json").read_text()
+
+
+def test_the_fmi2_scripts_namespace_survives_repeated_instantiation(fmus):
+    """pythonfmu 0.7.0 releases a reference to the script's namespace at every fmi2Instantiate;
+    ``keep_namespace`` in the (thin) script takes it, so the count stays put."""
+    Driven(fmus["plant"], "first").close()
+    namespace = sys.modules["plant_fmu"].__dict__
+    before = sys.getrefcount(namespace)
+    for i in range(5):
+        Driven(fmus["plant"], f"again{i}").close()
+    assert sys.getrefcount(namespace) == before

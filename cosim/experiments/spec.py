@@ -22,7 +22,7 @@ from typing import Any, Mapping
 
 from fmu_common.scenarios import SCENARIOS
 from fmu_controller.config import MODES, PARAMETERS
-from fmu_plant.plant_fmu import VARIABLES as PLANT_VARIABLES
+from fmu_plant.plant_behaviour import VARIABLES as PLANT_VARIABLES
 from fmu_plant.wing_rock import PAPER_WEIGHTS
 
 from ..master import ALGORITHMS

@@ -1,0 +1,289 @@
+"""The FMI-version-independent part of the project's FMU slaves (imports no pythonfmu).
+
+Every FMU is written once, as a *behaviour* class on :class:`SlaveCore`
+(``fmu_plant/plant_behaviour.py``, ...), and combined with one thin adapter
+per FMI version into the class a builder packages:
+
+* FMI 2.0: :class:`fmu_common.slave_base.DescribedSlave` on ``pythonfmu.Fmi2Slave``;
+* FMI 3.0: :class:`fmu_common.slave_base3.DescribedSlave3` on ``pythonfmu3.Fmi3Slave``.
+
+The adapter comes first in the bases (``class WingRockPlant(DescribedSlave3,
+WingRockPlantBehaviour, ...)``), so it can wrap the behaviour's hooks; the
+method resolution order is then adapter, behaviour, :class:`SlaveCore`,
+pythonfmu base.
+
+What lives here, for both versions:
+
+* the :class:`Variable` list, ``self.values`` (parameters and inputs from
+  their start values, outputs computed lazily by :meth:`compute_outputs`
+  before the first read after an input or the state changed);
+* parameter checks against the declared ranges, input checks for
+  non-finite or out-of-range values;
+* log helpers with FMI categories (the status enumeration is the adapter's
+  :attr:`STATUS`; FMI 2 and FMI 3 number the statuses alike);
+* the FMU state (``values`` plus the behaviour's :meth:`core_state`),
+  serialised with the safe codec of :mod:`fmu_common.state_codec`;
+* what the adapters add to the modelDescription in both versions: the used
+  units (:meth:`SlaveCore.used_units`) and ``min``/``max``
+  (:func:`range_attributes`); each adapter writes its version's
+  ``ModelStructure`` from ``Variable.depends_on``.
+
+Error reporting follows what pythonfmu can express: a Python exception in any
+callback becomes ``Fatal`` and destroys the instance, so expected problems are
+logged (``logStatusError``/``logStatusWarning``) and ``do_step`` returns
+``False`` (``Discard``), which leaves the instance usable.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any, Callable, ClassVar
+
+from .state_codec import StateFormatError, decode_state, encode_state, snapshot
+from .variables import Variable
+
+_CAST: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+
+Getter = Callable[[], Any]
+Setter = Callable[[Any], None]
+
+
+@dataclass(frozen=True)
+class DefaultExperiment:
+    """The modelDescription's DefaultExperiment; both pythonfmu versions read these attributes."""
+
+    start_time: float | None = None
+    stop_time: float | None = None
+    step_size: float | None = None
+    tolerance: float | None = None
+
+
+class SlaveCore:
+    """Base of the behaviour classes: declare ``VARIABLES``, implement :meth:`compute_outputs`.
+
+    Behaviours keep parameter and input values in ``self.values`` (filled
+    from the declared start values) and write their outputs to
+    ``self.values`` in :meth:`compute_outputs`.  An adapter supplies
+    :attr:`STATUS` and :meth:`_declare` (the pythonfmu variable of a
+    :class:`Variable`); pythonfmu supplies ``log``.
+    """
+
+    VARIABLES: ClassVar[tuple[Variable, ...]] = ()
+    #: The adapter's FMI status enumeration (``Fmi2Status`` or ``Fmi3Status``).
+    STATUS: ClassVar[type[IntEnum]]
+    #: modelDescription attributes, set by the behaviour as class attributes.
+    author: str | None = None
+    description: str | None = None
+    default_experiment: DefaultExperiment | None = None
+
+    log_categories = {
+        "logStatusWarning": "Warnings: the FMU continues, results may be affected.",
+        "logStatusDiscard": "A step was discarded: bad input or state; the instance is unchanged.",
+        "logStatusError": "Errors: invalid parameters or a failed step.",
+        "logStatusFatal": "Fatal errors.",
+        "logEvents": "Informational events: training rounds, buffer changes.",
+        "logAll": "All messages.",
+    }
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        # Outputs read 0 until they are computed (always finite, also after a failed initialization).
+        self.values: dict[str, Any] = {v.name: (0 if v.causality == "output" else v.start)
+                                       for v in self.VARIABLES}
+        self.spec: dict[str, Variable] = {}
+        self._outputs_stale = True
+        self.initialized = False
+        #: Set when initialization failed; every later step is refused with it.
+        self.config_error: str | None = None
+        for var in self.VARIABLES:
+            self._register(var)
+        # Value references are the positions in VARIABLES (pythonfmu numbers them in order).
+        self._name_of = [v.name for v in self.VARIABLES]
+        self._type_of = [v.type for v in self.VARIABLES]
+        self._inputs = [v for v in self.VARIABLES if v.causality == "input"]
+
+    # ------------------------------------------------------------------ variables
+    def _register(self, var: Variable) -> None:
+        self.spec[var.name] = var
+        name = var.name
+        if var.causality == "output":
+            self._declare(var, "calculated", lambda: self._read_output(name), None)
+        else:
+            self._declare(var, var.initial, lambda: self.values[name],
+                          lambda value: self._write(name, value))
+
+    def _declare(self, var: Variable, initial: str | None, getter: Getter, setter: Setter | None) -> None:
+        """Register ``var`` with pythonfmu (adapter); ``initial`` is its FMI ``initial`` or ``None``."""
+        raise NotImplementedError
+
+    def _read_output(self, name: str) -> Any:
+        self._refresh_outputs()
+        return self.values[name]
+
+    def _refresh_outputs(self) -> None:
+        if self._outputs_stale:
+            problem = self.input_problem()
+            if problem is None:
+                self.compute_outputs()
+            else:  # keep the last valid outputs; the next doStep is refused
+                self.log_discard(f"outputs held at their last valid values: {problem}")
+            self._outputs_stale = False
+
+    # Fast paths for the per-step get/set calls of the adapters: one staleness check per
+    # call instead of one getter per variable (pythonfmu's generic loop dominates a step otherwise).
+    def _get(self, vrs: list[int], type_: str) -> list[Any]:
+        self._refresh_outputs()
+        names, types, values = self._name_of, self._type_of, self.values
+        out = []
+        for vr in vrs:
+            if types[vr] != type_:
+                raise TypeError(f"variable with valueReference={vr} is not of type {type_}")
+            out.append(values[names[vr]])
+        return out
+
+    def _set(self, vrs: list[int], values: list[Any], type_: str) -> None:
+        names, types = self._name_of, self._type_of
+        for vr, value in zip(vrs, values):
+            if types[vr] != type_:
+                raise TypeError(f"variable with valueReference={vr} is not of type {type_}")
+            self._write(names[vr], value)
+
+    def _write(self, name: str, value: Any) -> None:
+        var = self.spec[name]
+        value = _CAST[var.type](value)
+        if var.causality == "input":
+            self.values[name] = value
+            self._outputs_stale = True
+            return
+        if not self.initialized:
+            # Checked as a whole at exitInitializationMode, which refuses to run on a bad value.
+            self.values[name] = value
+            return
+        if var.effective_variability != "tunable":
+            self.log_error(f"{name} is a fixed parameter and cannot be changed after initialization")
+            return
+        problem = var.check(value)
+        if problem is not None:
+            self.log_error(problem + "; the previous value is kept")
+            return
+        self.values[name] = value
+        self._outputs_stale = True
+        if self.initialized:
+            self.on_tunable_change(name)
+
+    def mark_outputs_stale(self) -> None:
+        """Force :meth:`compute_outputs` before the next output read."""
+        self._outputs_stale = True
+
+    # ------------------------------------------------------------------ hooks
+    def compute_outputs(self) -> None:
+        """Write all outputs into ``self.values`` from the current state and inputs."""
+
+    def on_tunable_change(self, name: str) -> None:
+        """Called after a tunable parameter changed during simulation."""
+
+    def core_state(self) -> Any:
+        """Everything beyond ``self.values`` that a saved FMU state must hold."""
+        return None
+
+    def restore_core_state(self, state: Any, values: dict[str, Any]) -> None:
+        """Inverse of :meth:`core_state`, for parameter ``values``; raise to refuse (nothing changed)."""
+
+    # ------------------------------------------------------------------ FMU state
+    # pythonfmu and pythonfmu3 call these for Get/Set/Serialize/DeSerializeFMUstate.  They
+    # must not raise (that would be Fatal): a foreign state is logged and ignored.
+    def _get_fmu_state(self) -> dict[str, Any]:
+        return {"values": dict(self.values), "initialized": self.initialized,
+                "config_error": self.config_error, "core": snapshot(self.core_state())}
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        if not isinstance(state, dict) or "values" not in state:
+            problem = state.get("invalid") if isinstance(state, dict) else None
+            self.log_error(f"FMU state not restored: {problem or 'not a state of this FMU'}")
+            return
+        if set(state["values"]) != set(self.values):
+            self.log_error("FMU state not restored: it was saved by a different FMU")
+            return
+        values = dict(state["values"])
+        try:
+            self.restore_core_state(snapshot(state["core"]), values)
+        except (ValueError, KeyError, TypeError, OSError) as exc:
+            self.log_error(f"FMU state not restored: {exc}")
+            return
+        self.values = values
+        self.initialized = state["initialized"]
+        self.config_error = state["config_error"]
+        self.mark_outputs_stale()
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        return encode_state(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
+        try:
+            return decode_state(data)
+        except StateFormatError as exc:
+            return {"invalid": str(exc)}
+
+    # ------------------------------------------------------------------ checks
+    def check_parameters(self) -> str | None:
+        """First parameter that violates its declared range, as a message, else ``None``."""
+        for var in self.VARIABLES:
+            if var.causality == "parameter":
+                problem = var.check(self.values[var.name])
+                if problem is not None:
+                    return problem
+        return None
+
+    def input_problem(self) -> str | None:
+        """A message naming the first input that is non-finite or outside its range, else ``None``."""
+        values = self.values
+        for var in self._inputs:
+            problem = var.check(values[var.name])
+            if problem is not None:
+                return "input " + problem
+        return None
+
+    def check_step_size(self, step_size: float, limit: float) -> str | None:
+        """A message if the communication step is not in (0, ``limit``] seconds."""
+        if not math.isfinite(step_size) or step_size <= 0.0 or step_size > limit:
+            return (f"communication step size {step_size!r} s is not valid; "
+                    f"expected 0 < h <= {limit:g} s")
+        return None
+
+    # ------------------------------------------------------------------ logging
+    def log_error(self, msg: str) -> None:
+        self.log(msg, self.STATUS.error, "logStatusError")
+
+    def log_warning(self, msg: str) -> None:
+        self.log(msg, self.STATUS.warning, "logStatusWarning")
+
+    def log_discard(self, msg: str) -> None:
+        self.log(msg, self.STATUS.discard, "logStatusDiscard")
+
+    def log_event(self, msg: str) -> None:
+        self.log(msg, self.STATUS.ok, "logEvents")
+
+    def refuse_step(self, msg: str) -> bool:
+        """Log ``msg`` as a discarded step and return ``False`` (``Discard``)."""
+        self.log_discard(msg)
+        return False
+
+    # ------------------------------------------------------------------ modelDescription
+    def used_units(self) -> list[str]:
+        """Names of the units the variables use, sorted (their ``UnitDefinitions``)."""
+        return sorted({v.unit for v in self.VARIABLES if v.unit})
+
+
+def range_attributes(var: Variable) -> dict[str, str]:
+    """``min``/``max`` of a Real or Integer variable as modelDescription attributes."""
+    if var.type not in ("Real", "Integer"):
+        return {}
+    return {key: _xml_number(value, var.type) for key, value in (("min", var.min), ("max", var.max))
+            if value is not None}
+
+
+def _xml_number(value: float, type_: str) -> str:
+    return str(int(value)) if type_ == "Integer" else f"{value:.16g}"

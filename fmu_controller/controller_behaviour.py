@@ -1,0 +1,159 @@
+"""The S-DMRAC controller FMU's behaviour, for FMI 2.0 and FMI 3.0 alike (no pythonfmu import).
+
+Maps FMI variables to :class:`fmu_controller.controller.AdaptiveController`
+and back; all control math lives in the core.  ``delta_a``, ``u_ad``,
+``u_ad_std`` and the tracking errors depend directly on the inputs at the
+same communication point (declared in ``ModelStructure``): set ``phi``, ``p``
+and ``r`` at ``t_k``, read ``delta_a`` and apply it to the plant over
+``[t_k, t_k + h]`` (Gauss-Seidel), or read it with the previous inputs in a
+Jacobi master (one step of delay).  ``doStep(t_k, h)`` then adapts the
+weights with the inputs of ``t_k``.
+
+The FMU scripts combine :class:`SDMRACControllerBehaviour` with an FMI
+adapter: :mod:`fmu_controller.controller_fmu` (FMI 2.0) and
+:mod:`fmu_controller.controller_fmu3` (FMI 3.0).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+from fmu_common.slave_core import DefaultExperiment, SlaveCore
+from fmu_common.variables import Variable
+from fmu_controller.config import MAX_WEIGHTS, PARAMETERS, ConfigError, ControllerConfig
+from fmu_controller.controller import build_controller
+
+#: Largest communication step the FMU accepts [s].
+MAX_COMMUNICATION_STEP = 10.0
+
+_X = ("phi", "p")
+_XR = ("phi", "p", "r")
+
+VARIABLES: tuple[Variable, ...] = (
+    Variable("phi", "Real", "input", "Measured roll angle", start=0.0, unit="rad", min=-100.0, max=100.0),
+    Variable("p", "Real", "input", "Measured roll rate", start=0.0, unit="rad/s", min=-1e3, max=1e3),
+    Variable("r", "Real", "input", "Reference command for the roll angle", start=0.0, unit="rad",
+             min=-100.0, max=100.0),
+    Variable("delta_a", "Real", "output", "Control u = -Kx x + kr r - u_ad (roll acceleration "
+             "command), to hold over the coming step", unit="rad/s2", depends_on=_XR),
+    Variable("u_ad", "Real", "output", "Adaptive element W^T Phi(x), the estimate of Delta "
+             "(one feature draw in sdmrac)", unit="rad/s2", depends_on=_X),
+    Variable("u_ad_mean", "Real", "output", "Mean estimate W^T mean_i(Phi_i(x)) over the feature "
+             "draws, the centre of the confidence band (= u_ad for deterministic modes)",
+             unit="rad/s2", depends_on=_X),
+    Variable("u_ad_std", "Real", "output", "Standard deviation of W^T Phi_i over the feature "
+             "draws (0 for deterministic modes)", unit="rad/s2", min=0.0, depends_on=_X),
+    Variable("phi_m", "Real", "output", "Reference model roll angle", unit="rad"),
+    Variable("p_m", "Real", "output", "Reference model roll rate", unit="rad/s"),
+    Variable("e_phi", "Real", "output", "Tracking error phi - phi_m", unit="rad", depends_on=("phi",)),
+    Variable("e_p", "Real", "output", "Tracking error p - p_m", unit="rad/s", depends_on=("p",)),
+    Variable("W_norm", "Real", "output", "Euclidean norm of the output-layer weights W", min=0.0),
+    Variable("n_weights", "Integer", "output", f"Number of meaningful W_i outputs (<= {MAX_WEIGHTS})",
+             min=0, max=MAX_WEIGHTS),
+    *(Variable(f"W_{i}", "Real", "output", f"Output-layer weight {i} (0 beyond n_weights)")
+      for i in range(1, MAX_WEIGHTS + 1)),
+    Variable("buffer_size", "Integer", "output", "Data points in the training buffer", min=0),
+    Variable("train_count", "Integer", "output", "Completed (accepted) training rounds", min=0),
+    Variable("train_rejected", "Integer", "output", "Training rounds rejected for non-finite "
+             "loss or weights", min=0),
+    Variable("train_loss", "Real", "output", "Loss of the last accepted training round "
+             "(0 before the first)", min=0.0),
+    *PARAMETERS,
+)
+
+_W_NAMES = tuple(f"W_{i}" for i in range(1, MAX_WEIGHTS + 1))
+_STAT_NAMES = ("buffer_size", "train_count", "train_rejected", "train_loss")
+
+
+class SDMRACControllerBehaviour(SlaveCore):
+    """Stochastic deep MRAC (with DMRAC, MRAC and the linear baseline as modes)."""
+
+    author = "S-DMRAC project"
+    description = ("Model reference adaptive controller for phi_dot = p, p_dot = u + Delta(x): "
+                   "modes baseline, mrac, dmrac, sdmrac")
+    VARIABLES = VARIABLES
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.01)
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.core = None
+
+    def exit_initialization_mode(self) -> None:
+        self.initialized = True
+        self.mark_outputs_stale()
+        try:
+            config = ControllerConfig.from_values(
+                {v.name: self.values[v.name] for v in PARAMETERS})
+            self.core = build_controller(config)
+        except (ConfigError, OSError, RuntimeError) as exc:
+            self.config_error = str(exc)
+            self.log_error(f"initialization failed: {exc}")
+            return
+        if config.gain_mismatch() > 1e-9:
+            self.log_warning(
+                f"gains Kx = ({config.Kx_phi:g}, {config.Kx_p:g}), kr = {config.kr:g} do not match "
+                f"the reference model (omega_n = {config.omega_n:g}, zeta = {config.zeta:g}) for "
+                f"the double integrator; the mismatch is left to the adaptive element")
+
+    def core_state(self) -> dict | None:
+        return self.core.get_state() if self.core is not None else None
+
+    def restore_core_state(self, state: dict | None, values: dict) -> None:
+        core = None
+        if state is not None:  # a new core, so a failure leaves the current one untouched
+            core = build_controller(ControllerConfig.from_values(
+                {v.name: values[v.name] for v in PARAMETERS}))
+            core.set_state(state)
+        if self.core is not None:
+            self.core.close(save=False)
+        self.core = core
+
+    def on_tunable_change(self, name: str) -> None:
+        if self.core is not None:
+            self.core.config = replace(self.core.config, **{name: self.values[name]})
+
+    def compute_outputs(self) -> None:
+        core = self.core
+        if core is None:
+            return
+        v = self.values
+        ev = core.evaluate(v["phi"], v["p"], v["r"])
+        v["delta_a"] = ev.delta_a
+        v["u_ad"] = ev.u_ad
+        v["u_ad_mean"] = ev.u_ad_mean
+        v["u_ad_std"] = ev.u_ad_std
+        v["phi_m"] = float(ev.x_m[0])
+        v["p_m"] = float(ev.x_m[1])
+        v["e_phi"] = float(ev.e[0])
+        v["e_p"] = float(ev.e[1])
+        w = core.W.tolist()
+        v["W_norm"] = core.W_norm
+        v["n_weights"] = len(w)
+        v.update(zip(_W_NAMES, w))
+        stats = core.learner_stats()
+        v.update((name, stats[name]) for name in _STAT_NAMES)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.core is None:
+            return self.refuse_step(f"not initialized: {self.config_error or 'no configuration'}")
+        problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP) or self.input_problem()
+        if problem:
+            return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
+        v = self.values
+        problem = self.core.advance(v["phi"], v["p"], v["r"], step_size)
+        self._log_core_messages()
+        if problem:
+            return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
+        self.mark_outputs_stale()
+        return True
+
+    def _log_core_messages(self) -> None:
+        for level, msg in self.core.drain_messages():
+            if level == "warning":
+                self.log_warning(msg)
+            else:
+                self.log_event(msg)
+
+    def terminate(self) -> None:
+        if self.core is not None:
+            self.core.close()
+            self._log_core_messages()
