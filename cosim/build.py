@@ -2,7 +2,8 @@
 
 Each FMU is a pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0) script plus the
 project packages it imports, copied into the FMU's ``resources/`` so the FMU
-needs only numpy, scipy and torch from the host's Python.  Both versions of
+needs only numpy, scipy and torch from the host's Python; ``bundle.json``
+records the digest of each bundled package (see :mod:`fmu_common.provenance`).  Both versions of
 an FMU share one behaviour class (see :mod:`fmu_common.slave_core`); their
 scripts differ only in the adapter.  The FMI 3.0 FMUs go into the same
 folder as ``<name>-fmi3.fmu``.  A build is reused when the SHA-256 over the
@@ -20,6 +21,8 @@ from typing import Any
 
 import pythonfmu
 from pythonfmu.builder import FmuBuilder
+
+from fmu_common.provenance import BUNDLE_FILE, write_bundle
 
 ROOT = Path(__file__).resolve().parent.parent
 FMI_VERSIONS = (2, 3)
@@ -114,16 +117,18 @@ def build_fmu(recipe: FmuRecipe, build_dir: Path = DEFAULT_BUILD_DIR, force: boo
         return fmu, False
     with tempfile.TemporaryDirectory(prefix="sdmrac-build-", dir=build_dir) as tmp:
         builder = _builder(recipe.fmi_version)[1]
+        bundle = write_bundle(recipe.packages, Path(tmp) / BUNDLE_FILE)
+        project_files = [*recipe.packages, bundle]
         if recipe.fmi_version == 2:
             built = builder.build_FMU(recipe.script, dest=Path(tmp) / fmu.name,
-                                      project_files=list(recipe.packages), **dict(recipe.options))
+                                      project_files=project_files, **dict(recipe.options))
         else:
             # pythonfmu3 executes a temporary copy of the script with the copy first on sys.path,
             # so the project packages it imports would stay bound to that deleted copy (and the
             # next build would miss their other modules).  Import the script from the sources
             # first, as pythonfmu does for FMI 2.0; pythonfmu3 names the file after the model.
             importlib.import_module(f"{recipe.script.parent.name}.{recipe.script.stem}")
-            built = builder.build_FMU(recipe.script, dest=tmp, project_files=list(recipe.packages),
+            built = builder.build_FMU(recipe.script, dest=tmp, project_files=project_files,
                                       **dict(recipe.options))
         os.replace(built, fmu)  # atomic: a half-written FMU never carries the final name
     stamp.write_text(digest + "\n")

@@ -40,8 +40,12 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Callable, ClassVar
 
+from .provenance import foreign_packages
 from .state_codec import StateFormatError, decode_state, encode_state, snapshot
 from .variables import Variable
+
+#: Marker of an input check that has to be redone.
+_UNCHECKED = object()
 
 _CAST: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 
@@ -102,6 +106,10 @@ class SlaveCore:
         self._name_of = [v.name for v in self.VARIABLES]
         self._type_of = [v.type for v in self.VARIABLES]
         self._inputs = [v for v in self.VARIABLES if v.causality == "input"]
+        self._names_for: dict[tuple, list[str]] = {}
+        self._input_check: str | None | object = _UNCHECKED  # cached input_problem()
+        for problem in foreign_packages(kwargs.get("resources")):
+            self.log_warning(problem)
 
     # ------------------------------------------------------------------ variables
     def _register(self, var: Variable) -> None:
@@ -134,13 +142,15 @@ class SlaveCore:
     # call instead of one getter per variable (pythonfmu's generic loop dominates a step otherwise).
     def _get(self, vrs: list[int], type_: str) -> list[Any]:
         self._refresh_outputs()
-        names, types, values = self._name_of, self._type_of, self.values
-        out = []
-        for vr in vrs:
-            if types[vr] != type_:
-                raise TypeError(f"variable with valueReference={vr} is not of type {type_}")
-            out.append(values[names[vr]])
-        return out
+        key = (type_, *vrs)  # a master asks for the same references at every step
+        names = self._names_for.get(key)
+        if names is None:
+            for vr in vrs:
+                if self._type_of[vr] != type_:
+                    raise TypeError(f"variable with valueReference={vr} is not of type {type_}")
+            names = self._names_for[key] = [self._name_of[vr] for vr in vrs]
+        values = self.values
+        return [values[n] for n in names]
 
     def _set(self, vrs: list[int], values: list[Any], type_: str) -> None:
         names, types = self._name_of, self._type_of
@@ -155,6 +165,7 @@ class SlaveCore:
         if var.causality == "input":
             self.values[name] = value
             self._outputs_stale = True
+            self._input_check = _UNCHECKED
             return
         if not self.initialized:
             # Checked as a whole at exitInitializationMode, which refuses to run on a bad value.
@@ -214,6 +225,7 @@ class SlaveCore:
         self.values = values
         self.initialized = state["initialized"]
         self.config_error = state["config_error"]
+        self._input_check = _UNCHECKED
         self.mark_outputs_stale()
 
     @staticmethod
@@ -238,13 +250,19 @@ class SlaveCore:
         return None
 
     def input_problem(self) -> str | None:
-        """A message naming the first input that is non-finite or outside its range, else ``None``."""
-        values = self.values
-        for var in self._inputs:
-            problem = var.check(values[var.name])
-            if problem is not None:
-                return "input " + problem
-        return None
+        """A message naming the first input that is non-finite or outside its range, else ``None``.
+
+        Cached until an input is written or a state restored (it is asked for at every
+        output refresh and every step)."""
+        if self._input_check is _UNCHECKED:
+            values = self.values
+            self._input_check = None
+            for var in self._inputs:
+                problem = var.check(values[var.name])
+                if problem is not None:
+                    self._input_check = "input " + problem
+                    break
+        return self._input_check
 
     def check_step_size(self, step_size: float, limit: float) -> str | None:
         """A message if the communication step is not in (0, ``limit``] seconds."""

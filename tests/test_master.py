@@ -85,3 +85,16 @@ def test_record_every_keeps_a_subsample_of_the_same_trajectory(fmus):
     assert len(thin.timings["doStep.controller"]) == 1000 and np.all(thin.timings["exchange"] > 0)
     with pytest.raises(MasterError, match="record_every"):
         closed_loop(fmus, PAPER, {"mode": "mrac"}).run(1.0, 0.01, record_every=0)
+
+
+def test_result_files_are_written_atomically_with_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    from cosim.results import atomic_write_text
+
+    path = atomic_write_text(tmp_path / "a.txt", "x")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
+    assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]  # no temporary file left behind
