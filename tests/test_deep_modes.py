@@ -9,7 +9,6 @@ from cosim.master import SimulationError
 from cosim.system import closed_loop
 from fmu_common.scenarios import get_scenario
 from tests.fmi_driver import Driven
-from tests.test_fmu_state import Loop
 
 PAPER = get_scenario("paper")
 H = 0.01
@@ -78,35 +77,6 @@ def test_fmu_equals_the_inprocess_core(runs):
 
 
 SMALL = {"mode": "sdmrac", "hidden_sizes": "16,16", "features": 6, "train_interval": 2.0}
-
-
-def test_sdmrac_state_restore_replays_identically(fmus):
-    """Synchronous training (the default) is deterministic, so a replay is bit-identical.
-
-    With the asynchronous trainer, when a round completes depends on wall-clock
-    scheduling, so a replay is not reproducible in general (documented)."""
-    loop = Loop(fmus, SMALL)
-    loop.run(30.0)
-    saved = loop.get_state()
-    first = loop.run(60.0)
-    loop.set_state(saved)
-    second = loop.run(60.0)
-    loop.close()
-    assert np.array_equal(first, second)
-
-
-def test_sdmrac_serialized_state_continues_in_a_fresh_instance(fmus):
-    loop = Loop(fmus, SMALL)
-    loop.run(30.0)
-    blobs = [f.fmu.serializeFMUstate(f.fmu.getFMUstate()) for f in (loop.ctrl, loop.plant)]
-    reference = loop.run(40.0)
-    loop.close()
-    fresh = Loop(fmus, SMALL, name="fresh")
-    for f, blob in zip((fresh.ctrl, fresh.plant), blobs):
-        f.fmu.setFMUstate(f.fmu.deSerializeFMUstate(blob))
-    fresh.k = 3000
-    assert np.array_equal(fresh.run(40.0), reference)
-    fresh.close()
 
 
 def test_trained_network_saved_at_terminate_is_loaded_by_the_next_run(fmus, tmp_path):

@@ -47,8 +47,16 @@ class Loop:
         self.plant.close()
 
 
-@pytest.mark.parametrize("params", [{"mode": "mrac"}, {"mode": "mrac", "basis": "rbf"}])
+#: A small S-DMRAC network that trains every 2 s, so the windows below include training rounds.
+SMALL_SDMRAC = {"mode": "sdmrac", "hidden_sizes": "16,16", "features": 6, "train_interval": 2.0}
+
+
+@pytest.mark.parametrize("params", [{"mode": "mrac"}, {"mode": "mrac", "basis": "rbf"}, SMALL_SDMRAC])
 def test_restore_at_30s_replays_30_to_60s_identically(fmus, params):
+    """Synchronous training (the default) is deterministic, so a replay is bit-identical.
+
+    With the asynchronous trainer, when a round completes depends on wall-clock
+    scheduling, so a replay is not reproducible in general (documented)."""
     loop = Loop(fmus, params)
     loop.run(30.0)
     saved = loop.get_state()
@@ -60,7 +68,7 @@ def test_restore_at_30s_replays_30_to_60s_identically(fmus, params):
     assert np.ptp(first[:, 2]) > 0.5  # the window has real activity (the -1 rad step at 60 s is excluded)
 
 
-@pytest.mark.parametrize("params", [{"mode": "mrac"}])
+@pytest.mark.parametrize("params", [{"mode": "mrac"}, SMALL_SDMRAC])
 def test_serialized_state_continues_identically_in_a_fresh_instance(fmus, params):
     loop = Loop(fmus, params)
     loop.run(30.0)

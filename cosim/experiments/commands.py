@@ -27,24 +27,21 @@ def _build(build_dir: Path) -> dict[str, Path]:
     return {role: build_fmu(RECIPES[role], build_dir)[0] for role in ROLES}
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
-    return value
+def _int_at_least(minimum: int, meaning: str):
+    """An argparse type: an integer ``>= minimum``; ``meaning`` completes the error message."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} must be {meaning}")
+        return value
+    return parse
 
 
-def _workers(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} must be 0 (run in this process) or more")
-    return value
+_positive_int = _int_at_least(1, "at least 1")
+_workers = _int_at_least(0, "0 (run in this process) or more")
 
 
 def _positive_float(text: str) -> float:
