@@ -7,10 +7,11 @@ results recorded so far, says where it failed, and exits with code 1.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, NoReturn, Sequence
 
 from fmu_common.scenarios import SCENARIOS, get_scenario
 from fmu_controller.config import BASES, MODES, ConfigError, ControllerConfig
@@ -294,5 +295,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
 
 
+def exit_without_teardown(code: int) -> NoReturn:
+    """Flush stdout/stderr and end the process with ``code``, skipping interpreter teardown.
+
+    After pythonfmu FMUs have been used in a process, the interpreter's
+    teardown occasionally corrupts the heap ("corrupted double-linked list",
+    about one exit in a hundred here, with every FMU already freed), turning a
+    finished command into exit code -6.  Every result file is written
+    atomically and fsync'ed before this point, so nothing is lost by skipping
+    the teardown.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def entry_point() -> NoReturn:
+    """The ``sdmrac`` console script."""
+    exit_without_teardown(main())
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry_point()

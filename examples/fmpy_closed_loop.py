@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import os
 import shutil
 import sys
 
@@ -128,4 +129,9 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    # After pythonfmu FMUs have run, the interpreter's teardown occasionally corrupts the
+    # heap (about one exit in a hundred); the results are written, so skip the teardown.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
