@@ -31,6 +31,14 @@ def _first(candidate: Run, reference: Run) -> np.ndarray | None:
     return candidate.data if candidate.data is not None else reference.data
 
 
+def _finish(fig, axes, title: str, path: str | Path) -> Path:
+    """Title on top, time axis below, saved as PNG."""
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time [s]")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
 def plot_states(candidate: Run, reference: Run, title: str, path: str | Path) -> Path:
     """Figure 1: roll angle and roll rate, with the reference model and the command."""
     fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
@@ -49,10 +57,7 @@ def plot_states(candidate: Run, reference: Run, title: str, path: str | Path) ->
         ax.set_ylabel(unit)
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", ncol=4, fontsize=8)
-    axes[0].set_title(title)
-    axes[1].set_xlabel("time [s]")
-    fig.tight_layout()
-    return save_figure(fig, path)
+    return _finish(fig, axes, title, path)
 
 
 def plot_uncertainty(candidate: Run, reference: Run, title: str, path: str | Path) -> Path:
@@ -75,10 +80,7 @@ def plot_uncertainty(candidate: Run, reference: Run, title: str, path: str | Pat
         ax.set_ylabel(r"[rad/s$^2$]")
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", ncol=3, fontsize=8)
-    axes[0].set_title(title)
-    axes[1].set_xlabel("time [s]")
-    fig.tight_layout()
-    return save_figure(fig, path)
+    return _finish(fig, axes, title, path)
 
 
 def plot_weights(candidate: Run, reference: Run, title: str, path: str | Path) -> Path:
@@ -92,7 +94,4 @@ def plot_weights(candidate: Run, reference: Run, title: str, path: str | Path) -
         ax.plot(data["time"], W, lw=0.8)
         ax.set_ylabel(f"{label}: $W_i$ ({W.shape[1]})")
         ax.grid(alpha=0.3)
-    axes[0].set_title(title)
-    axes[1].set_xlabel("time [s]")
-    fig.tight_layout()
-    return save_figure(fig, path)
+    return _finish(fig, axes, title, path)
