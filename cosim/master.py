@@ -505,7 +505,9 @@ class _Batch:
         self.vr = (fmi2ValueReference * self.n)(*vrs)  # fmi3ValueReference is the same type
         self.buf = (self.C_TYPE[type_] * self.n)()
         self.view = np.ctypeslib.as_array(self.buf)
-        self.cols = np.asarray(cols, dtype=np.intp)
+        self.cols: Any = np.asarray(cols, dtype=np.intp)
+        if cols and cols == list(range(cols[0], cols[0] + self.n)):  # outputs are read into
+            self.cols = slice(cols[0], cols[0] + self.n)  # consecutive columns: a slice is faster
 
     def get(self, values: np.ndarray) -> None:
         status = self.func(self.component, self.vr, self.n, self.buf)
@@ -602,35 +604,43 @@ class _ExchangePlan:
                 self.sources_of[dst_inst].append(inst)
         self.values = np.zeros(len(self.record_names))
         self.source_items = list(enumerate(sim.sources.values()))
+        self.schedule = self._schedule()
 
-    def _read(self, name: str) -> None:
-        for batch in self.reads[name]:
-            batch.get(self.values)
+    def _schedule(self) -> list[Callable[[np.ndarray], None]]:
+        """The exchange's get/set calls in order (the same at every communication point)."""
+        ops: list[Callable[[np.ndarray], None]] = []
 
-    def _write(self, name: str) -> None:
-        for batch in self.writes.get(name, ()):
-            batch.set(self.values)
+        def read(name: str) -> None:
+            ops.extend(batch.get for batch in self.reads[name])
 
-    def exchange(self, t: float) -> np.ndarray:
-        for i, f in self.source_items:
-            self.values[i] = f(t)
+        def write(name: str) -> None:
+            ops.extend(batch.set for batch in self.writes.get(name, ()))
+
         if self.sim.algorithm == "jacobi":
             for name in self.order:
-                self._read(name)
+                read(name)
             for name in self.order:
-                self._write(name)
-            return self.values
+                write(name)
+            return ops
         # Gauss-Seidel: an instance's inputs come from the freshest outputs of its sources.
-        fresh = set()
+        fresh: set[str] = set()
         for name in self.order:
             for src in self.sources_of[name]:
                 if src not in fresh:
-                    self._read(src)
+                    read(src)
                     fresh.add(src)
-            self._write(name)
+            write(name)
             if self.instances[name].feedthrough:
                 fresh.discard(name)
         for name in self.order:
             if name not in fresh:
-                self._read(name)
-        return self.values
+                read(name)
+        return ops
+
+    def exchange(self, t: float) -> np.ndarray:
+        values = self.values
+        for i, f in self.source_items:
+            values[i] = f(t)
+        for op in self.schedule:
+            op(values)
+        return values

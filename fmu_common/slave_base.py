@@ -65,7 +65,8 @@ class DescribedSlave(SlaveCore, Fmi2Slave):
         self.register_variable(_PY_TYPES[var.type](var.name, getter=getter, setter=setter, **kwargs))
 
     def get_real(self, vrs: list[int]) -> list[float]:
-        return [float(v) for v in self._get(vrs, "Real")]
+        # Real values are stored as floats; pythonfmu converts with PyFloat_AsDouble.
+        return self._get(vrs, "Real")
 
     def get_integer(self, vrs: list[int]) -> list[int]:
         return [int(v) for v in self._get(vrs, "Integer")]

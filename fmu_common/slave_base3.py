@@ -81,7 +81,7 @@ class DescribedSlave3(SlaveCore, Fmi3Slave):
     def get_float64(self, vrs: list[int]) -> list[float]:
         if self._time_vr in vrs:  # not in self.values: pythonfmu3's path through the getters
             return super().get_float64(vrs)
-        return [float(v) for v in self._get(vrs, "Real")]
+        return self._get(vrs, "Real")  # stored as floats; converted by PyFloat_AsDouble
 
     def get_int32(self, vrs: list[int]) -> list[int]:
         return [int(v) for v in self._get(vrs, "Integer")]

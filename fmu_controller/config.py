@@ -17,6 +17,7 @@ MODES = ("baseline", "mrac", "dmrac", "sdmrac")
 BASES = ("wing_rock", "rbf")
 TRAINERS = ("sync", "async")
 ACTIVATIONS = ("tanh", "relu")
+PRECISIONS = ("float32", "float64")
 
 #: Number of ``W_i`` outputs of the FMU; entries beyond the basis size read 0.
 MAX_WEIGHTS = 32
@@ -78,6 +79,8 @@ PARAMETERS: tuple[Variable, ...] = (
        min=1e-9, max=1e6),
     _p("noise_sigma", "Real", 0.3, "sdmrac: standard deviation of the Gaussian likelihood "
        "(in units of u_ad)", unit="rad/s2", min=1e-9, max=1e6),
+    _p("training_precision", "String", "float32", "Floating-point format of the training "
+       "rounds (the control step always runs in float64)", choices=PRECISIONS),
     _p("trainer", "String", "sync", "Where training runs: sync (inside doStep, deterministic) "
        "or async (background thread, swapped in at a communication point)", choices=TRAINERS),
     _p("weights_file", "String", "", "Trained network to load at initialisation (empty: none)"),
@@ -121,6 +124,7 @@ class ControllerConfig:
     kl_weight: float = 1.0
     prior_sigma: float = 1.0
     noise_sigma: float = 0.3
+    training_precision: str = "float32"
     trainer: str = "sync"
     weights_file: str = ""
     save_weights_file: str = ""

@@ -25,6 +25,7 @@ so the tracking error starts at zero for any initial condition of the plant.
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -68,7 +69,7 @@ def build_controller(config: ControllerConfig) -> "AdaptiveController":
     """The controller for ``config``, with the deep learner for ``dmrac``/``sdmrac``."""
     learner = None
     if config.deep:
-        from .learner import DeepLearner  # imports torch: only for the deep modes
+        from .learner import DeepLearner  # only the deep modes need it
 
         learner = DeepLearner(config)
     return AdaptiveController(config, learner)
@@ -171,7 +172,7 @@ class AdaptiveController:
 
     @property
     def W_norm(self) -> float:
-        return float(np.linalg.norm(self.W))
+        return math.sqrt(float(self.W @ self.W))
 
     def learner_stats(self) -> dict[str, float]:
         """Buffer and training counters (zeros without a learner)."""

@@ -29,10 +29,11 @@ MRAC law's projection (and its Lyapunov argument) assumes ``W`` starts inside
 it.  In ``async`` mode the adaptation of ``W`` made while the round ran is
 replaced by the head trained from the snapshot's ``W``.
 
-Randomness comes only from ``config.seed``: a ``torch.Generator`` seeded from
-``(seed, 0)`` initialises the network, round ``n`` uses one seeded from
-``(seed, n)``, and a numpy ``Generator`` seeded from ``(seed, NOISE_STREAM)``
-draws the per-step feature noise.  Nothing touches the global RNGs.
+Randomness comes only from ``config.seed``: the numpy ``Generator`` of
+:func:`~fmu_controller.trainer.training_rng` ``(seed, 0)`` initialises the
+network, round ``n`` uses ``(seed, n)``, and one seeded from
+``(seed, NOISE_STREAM)`` draws the per-step feature noise.  Nothing touches
+the global RNGs.
 """
 from __future__ import annotations
 
@@ -41,13 +42,10 @@ import math
 from typing import Any
 
 import numpy as np
-import torch
-
 from .buffer import KernelBuffer
 from .config import ControllerConfig
 from .network import Architecture, FeatureNetwork, NumpyFeatures, load_network, save_network
-from .trainer import (RoundResult, Trainer, load_optimizer_arrays, make_optimizer,
-                      optimizer_arrays, round_seed)
+from .trainer import Adam, RoundResult, Trainer, training_rng
 
 #: Key of the numpy stream of per-step feature noise (the trainer uses other keys).
 NOISE_STREAM = 0x6E6F697365
@@ -57,7 +55,7 @@ CLOSE_TIMEOUT = 5.0
 STATE_TIMEOUT = 120.0
 #: Relative tolerance on the simulated time when a training round falls due.
 _TIME_TOL = 1e-9
-STATE_VERSION = 1
+STATE_VERSION = 2
 
 
 class DeepFeatures:
@@ -108,15 +106,19 @@ class DeepLearner:
         self.arch = Architecture.from_config(config)
         self._loaded = bool(config.weights_file)
         if self._loaded:
-            self.net = load_network(config.weights_file, self.arch, config.prior_sigma)
+            self.net = load_network(config.weights_file, self.arch, config.prior_sigma,
+                                    config.training_precision)
         else:
-            generator = torch.Generator().manual_seed(round_seed(config.seed, 0))
-            self.net = FeatureNetwork(self.arch, config.prior_sigma, generator)
-        self.optimizer = make_optimizer(self.net, config.learning_rate)
+            self.net = FeatureNetwork(self.arch, config.prior_sigma, training_rng(config.seed, 0),
+                                      dtype=config.training_precision)
+        self.optimizer = Adam(self.net.size, config.learning_rate, self.net.dtype)
         self.buffer = KernelBuffer(config.p_max, config.eps_tol, config.kernel_width)
         self.trainer = Trainer(config)
+        self._messages: list[tuple[str, str]] = []
+        if self.trainer.asynchronous:
+            self._messages.append(("info", self.trainer.describe()))
         draws = config.mc_samples if self.arch.bayesian else 1
-        self.features = DeepFeatures(self.net.numpy_copy(), config.features + 1,
+        self.features = DeepFeatures(self.net.inference(), config.features + 1,
                                      self.net.noise_widths(), draws,
                                      np.random.default_rng([config.seed, NOISE_STREAM]))
         self._W = np.zeros(self.features.size)
@@ -125,7 +127,6 @@ class DeepLearner:
         self._train_rejected = 0
         self._train_loss = 0.0
         self._bad_data_reported = False
-        self._messages: list[tuple[str, str]] = []
         self._closed = False
 
     # ------------------------------------------------------------------ controller interface
@@ -207,7 +208,7 @@ class DeepLearner:
             "version": STATE_VERSION,
             "architecture": self.arch.as_dict(),
             "net": self.net.state_arrays(),
-            "optimizer": optimizer_arrays(self.optimizer),
+            "optimizer": self.optimizer.state_arrays(),
             "buffer": self.buffer.get_state(),
             "features": self.features.get_state(),
             "trainer": self.trainer.get_state(),
@@ -227,9 +228,9 @@ class DeepLearner:
         if not self.trainer.wait(STATE_TIMEOUT):
             raise RuntimeError("a training round is still running; cannot restore the state")
         self.net.load_state_arrays(state["net"])
-        load_optimizer_arrays(self.optimizer, state["optimizer"])
+        self.optimizer.load_state_arrays(state["optimizer"])
         self.buffer.set_state(state["buffer"])
-        self.features.set_network(self.net.numpy_copy())
+        self.features.set_network(self.net.inference())
         self.features.set_state(state["features"])
         self.trainer.set_state(state["trainer"])
         self._W = state["W"].copy()
@@ -260,7 +261,7 @@ class DeepLearner:
                                    f"{result.error}; the previous features stay in use"))
             return None
         self.net, self.optimizer = result.net, result.optimizer
-        self.features.set_network(self.net.numpy_copy())
+        self.features.set_network(self.net.inference())
         self._W = self._into_ball(self.net.head_weights())
         self._train_count += 1
         self._train_loss = result.loss

@@ -1,4 +1,4 @@
-"""The deep feature network of DMRAC / S-DMRAC, its numpy inference copy, and its file format.
+"""The deep feature network of DMRAC / S-DMRAC: parameters, training gradient, inference, files.
 
 Architecture (``config.hidden_layers() = (n_1, ..., n_L)``, ``k = config.features``)::
 
@@ -7,34 +7,49 @@ Architecture (``config.hidden_layers() = (n_1, ..., n_L)``, ``k = config.feature
     Phi(x) = [h_{L+1}, 1]                                     (k features and the constant)
     f(x)   = w^T h_{L+1} + b = [w, b]^T Phi(x)                [rad/s^2]
 
-``A_l`` is a :class:`~fmu_controller.bayes_layers.BayesLinear` layer for
-``sdmrac`` (stochastic features) and a plain ``nn.Linear`` for ``dmrac``.  The
-head ``[w, b]`` (``k + 1`` weights) is deterministic in both modes and used
-only in training: online, the MRAC weights ``W`` take its place.
+``A_l`` is a mean-field Gaussian layer (:mod:`fmu_controller.bayes_layers`)
+for ``sdmrac`` (stochastic features) and a plain affine layer
+``h W_l + b_l`` for ``dmrac``.  The head ``[w, b]`` (``k + 1`` weights) is
+deterministic in both modes and used only in training: online, the MRAC
+weights ``W`` take its place.
 
-The control step evaluates the features with :class:`NumpyFeatures`, a
-float64 numpy copy of the layers refreshed after every training round (torch's
-per-operation overhead would dominate at this size); it calls the same
-:func:`~fmu_controller.bayes_layers.local_reparameterisation` as the torch
-layers, so the math has one definition, and the tests check both agree.
+All parameters live in one flat numpy vector
+``theta = [means | rho (sdmrac only) | head]`` (each block layer by layer,
+weights stored ``(in, out)`` then biases), so the optimizer updates the
+whole network in a few vector operations; the layers are views into it.
+:meth:`FeatureNetwork.loss_and_gradient` is the training objective and its
+hand-written gradient (checked against torch autograd in the tests).
 
-A trained network is saved with ``torch.save`` as a plain dict of tensors and
-metadata (format tag, version, mode, architecture) and loaded with
-``torch.load(path, weights_only=True)``; a missing, unreadable or mismatched
-file raises :class:`WeightsFileError`, whose message names the file and the
-problem.
+Training runs in the network's ``dtype``: float32 by default
+(``training_precision``), float64 on request.  float32 halves the time of a
+round here (0.15 s against 0.24 s for the default network, batch 100) and
+is what the authors' PyTorch code trains in; its rounding (1e-7 relative) is
+far below the minibatch and Monte-Carlo noise of the gradient (1e-2).  The
+control step evaluates the features in float64 with :class:`NumpyFeatures`,
+a frozen copy of the layers (with ``sigma^2`` precomputed) taken after every
+training round; it calls the same
+:func:`~fmu_controller.bayes_layers.local_reparameterisation` as training.
+
+A trained network is saved with ``torch.save`` as a plain dict of tensors
+(named and shaped like a torch module's ``state_dict``: ``layers.0.weight_mu``
+of shape ``(out, in)``, ...) and metadata (format tag, version, mode,
+architecture), and loaded with ``torch.load(path, weights_only=True)``, which
+cannot run code.  torch is imported only for these files.  A missing,
+unreadable or mismatched file raises :class:`WeightsFileError`, whose message
+names the file and the problem.
 """
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
-import torch
-from torch import nn
 
-from .bayes_layers import BayesLinear, local_reparameterisation
+from .bayes_layers import (INIT_SIGMA_RATIO, LayerCache, gaussian_kl, inverse_softplus,
+                           local_reparameterisation, local_reparameterisation_backward,
+                           local_reparameterisation_forward, softplus, softplus_and_slope)
 from .config import ConfigError, ControllerConfig
 
 #: Number of network inputs: ``(phi, p)``.
@@ -42,10 +57,8 @@ INPUTS = 2
 FILE_FORMAT = "s-dmrac-feature-network"
 FILE_VERSION = 1
 
-_TORCH_ACT: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
-    "tanh": torch.tanh, "relu": torch.relu}
-_NUMPY_ACT: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-    "tanh": np.tanh, "relu": lambda a: np.maximum(a, 0.0)}
+_ACTIVATIONS: dict[str, Callable[..., np.ndarray]] = {
+    "tanh": np.tanh, "relu": lambda a, out=None: np.maximum(a, 0.0, out=out)}
 
 
 class WeightsFileError(ConfigError):
@@ -85,125 +98,276 @@ class Architecture:
                 f"activation {self.activation}")
 
 
-class FeatureNetwork(nn.Module):
-    """Feature layers plus the training head (see the module docstring); float64 throughout."""
+@dataclass(frozen=True)
+class Objective:
+    """Weights of the training loss ``nll_scale mean_b (y_b - f(x_b))^2 + kl_scale KL(q || p)
+    + l2_weight ||theta||^2`` (see :mod:`fmu_controller.trainer` for the values per mode)."""
 
-    def __init__(self, arch: Architecture, prior_sigma: float, generator: torch.Generator) -> None:
-        super().__init__()
+    nll_scale: float
+    kl_scale: float = 0.0
+    l2_weight: float = 0.0
+
+
+class _Layer:
+    """Views of one feature layer into the flat parameter and gradient vectors."""
+
+    __slots__ = ("n_in", "n_out", "weight", "bias", "weight_slice", "bias_slice")
+
+    def __init__(self, n_in: int, n_out: int, offset: int) -> None:
+        self.n_in, self.n_out = n_in, n_out
+        self.weight_slice = slice(offset, offset + n_in * n_out)
+        self.bias_slice = slice(offset + n_in * n_out, offset + n_in * n_out + n_out)
+
+    def weight_of(self, block: np.ndarray) -> np.ndarray:
+        """This layer's ``(in, out)`` weights within a block laid out like the means."""
+        return block[self.weight_slice].reshape(self.n_in, self.n_out)
+
+    def bias_of(self, block: np.ndarray) -> np.ndarray:
+        return block[self.bias_slice]
+
+
+class FeatureNetwork:
+    """Feature layers plus the training head (see the module docstring).
+
+    ``rng`` initialises a new network: means (and ``dmrac`` weights) uniform
+    in ``+-1/sqrt(fan_in)`` like ``torch.nn.Linear``, posterior standard
+    deviations ``INIT_SIGMA_RATIO / sqrt(fan_in)``, the head uniform in
+    ``+-1/sqrt(k)`` (drawn in float64, then rounded to ``dtype``).  ``theta``
+    instead adopts a given parameter vector; with neither, all parameters are
+    zero (a network about to be loaded).  Parameters, gradient and training
+    arithmetic are in ``dtype`` (float32 or float64).
+    """
+
+    def __init__(self, arch: Architecture, prior_sigma: float,
+                 rng: np.random.Generator | None = None, theta: np.ndarray | None = None,
+                 dtype: Any = np.float64) -> None:
+        if prior_sigma <= 0.0:
+            raise ValueError(f"prior_sigma must be > 0, got {prior_sigma}")
         self.arch = arch
-        self.activation = _TORCH_ACT[arch.activation]
+        self.prior_sigma = float(prior_sigma)
+        self._activation = _ACTIVATIONS[arch.activation]
         widths = arch.widths
-        layers: list[nn.Module] = []
+        self._layers: list[_Layer] = []
+        offset = 0
         for n_in, n_out in zip(widths[:-1], widths[1:]):
-            if arch.bayesian:
-                layers.append(BayesLinear(n_in, n_out, prior_sigma, generator))
-            else:
-                layers.append(_linear(n_in, n_out, generator))
-        self.layers = nn.ModuleList(layers)
-        self.head = _linear(arch.features, 1, generator)
+            self._layers.append(_Layer(n_in, n_out, offset))
+            offset += n_in * n_out + n_out
+        self._n_means = offset
+        k = arch.features
+        self.size = offset * (2 if arch.bayesian else 1) + k + 1
+        if theta is None:
+            theta = np.zeros(self.size) if rng is None else self._initial_theta(rng)
+        elif theta.shape != (self.size,):
+            raise ValueError(f"theta has shape {theta.shape}, {arch.describe()} needs ({self.size},)")
+        self.dtype = np.dtype(dtype)
+        self.theta = np.array(theta, dtype=self.dtype)
+        self.grad = np.zeros(self.size, dtype=self.dtype)
+        self._bind_views()
+
+    def _bind_views(self) -> None:
+        n = self._n_means
+        self.means = self.theta[:n]
+        self.rho = self.theta[n:2 * n] if self.arch.bayesian else self.theta[:0]
+        self.head = self.theta[self.size - self.arch.features - 1:]
+        self._grad_means = self.grad[:n]
+        self._grad_rho = self.grad[n:2 * n] if self.arch.bayesian else self.grad[:0]
+        self._grad_head = self.grad[self.size - self.arch.features - 1:]
+
+    def _initial_theta(self, rng: np.random.Generator) -> np.ndarray:
+        theta = np.empty(self.size)
+        means = theta[:self._n_means]
+        for layer in self._layers:
+            bound = 1.0 / math.sqrt(layer.n_in)
+            means[layer.weight_slice] = rng.uniform(-bound, bound, layer.n_in * layer.n_out)
+            means[layer.bias_slice] = rng.uniform(-bound, bound, layer.n_out)
+            if self.arch.bayesian:
+                rho = theta[self._n_means:2 * self._n_means]
+                rho[layer.weight_slice] = rho[layer.bias_slice] = inverse_softplus(
+                    INIT_SIGMA_RATIO * bound)
+        k = self.arch.features
+        theta[self.size - k - 1:] = rng.uniform(-1.0 / math.sqrt(k), 1.0 / math.sqrt(k), k + 1)
+        return theta
+
+    def copy(self) -> "FeatureNetwork":
+        """An independent copy (parameters copied, gradient zeroed)."""
+        return FeatureNetwork(self.arch, self.prior_sigma, theta=self.theta, dtype=self.dtype)
 
     def noise_widths(self) -> tuple[int, ...]:
         """Widths of the per-layer noise ``eps`` (empty for deterministic layers)."""
         return self.arch.widths[1:] if self.arch.bayesian else ()
 
-    def features(self, x: torch.Tensor, noises: list[torch.Tensor] | None = None,
-                 generator: torch.Generator | None = None) -> torch.Tensor:
-        """``h_{L+1}(x)``, shape ``(B, k)`` (without the constant feature).
-
-        Bayesian layers use ``noises[l]`` if given (``(B, n_l)``, or ``(N, n_l)``
-        for a one-row ``x``: ``N`` draws at one point), else noise from ``generator``.
-        """
-        h = x
-        for i, layer in enumerate(self.layers):
-            if self.arch.bayesian:
-                h = layer(h, None if noises is None else noises[i], generator)
+    # ------------------------------------------------------------------ inference
+    def inference(self) -> "NumpyFeatures":
+        """A frozen float64 copy of the feature layers for the control step."""
+        layers = []
+        means = self.means.astype(np.float64)
+        variance = softplus(self.rho.astype(np.float64)) ** 2 if self.arch.bayesian else None
+        for layer in self._layers:
+            w, b = layer.weight_of(means).copy(), layer.bias_of(means).copy()
+            if variance is None:
+                layers.append((w, b, None, None))
             else:
-                h = layer(h)
-            h = self.activation(h)
-        return h
+                layers.append((w, b, layer.weight_of(variance).copy(),
+                               layer.bias_of(variance).copy()))
+        return NumpyFeatures(layers, self.arch.activation)
 
-    def mean_features(self, x: torch.Tensor) -> torch.Tensor:
+    def features(self, x: np.ndarray, noises: list[np.ndarray]) -> np.ndarray:
+        """``h_{L+1}(x)`` (without the constant feature) for ``x`` ``(1, 2)`` and noise rows."""
+        return self.inference()(x, noises)
+
+    def mean_features(self, x: np.ndarray) -> np.ndarray:
         """Features with every weight at its posterior mean (deterministic), ``(B, k)``."""
         h = x
-        for layer in self.layers:
-            h = self.activation(layer.forward_mean(h) if self.arch.bayesian else layer(h))
+        for layer in self._layers:
+            h = self._activation(h @ layer.weight_of(self.means) + layer.bias_of(self.means))
         return h
 
-    def forward(self, x: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Head output ``f(x) = w^T h_{L+1}(x) + b`` for one feature draw per row, shape ``(B,)``."""
-        return self.head(self.features(x, generator=generator)).squeeze(-1)
+    # ------------------------------------------------------------------ training
+    def loss_and_gradient(self, x: np.ndarray, y: np.ndarray, noises: list[np.ndarray],
+                          objective: Objective) -> float:
+        """The loss of :class:`Objective` on the batch ``(x, y)``; its gradient goes to ``grad``.
 
-    def forward_with_kl(self, x: torch.Tensor,
-                        generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(forward(x), kl())`` in one pass (the training step's two terms)."""
-        if not self.arch.bayesian:
-            return self.forward(x), torch.zeros((), dtype=torch.float64)
+        ``x`` is ``(B, 2)``, ``y`` ``(B,)`` [rad/s^2]; ``noises[l]`` is the
+        ``(B, n_l)`` noise of layer ``l`` (ignored by deterministic layers),
+        one feature draw per row.  The KL term (``sdmrac``) covers the feature
+        layers, not the deterministic head; the L2 term covers all of ``theta``.
+        """
+        bayesian = self.arch.bayesian
+        if bayesian:
+            sigma, slope = softplus_and_slope(self.rho)
+            variance = sigma * sigma
+        caches: list[Any] = []
+        outputs: list[np.ndarray] = []
         h = x
-        kl = torch.zeros((), dtype=torch.float64)
-        for layer in self.layers:
-            a, layer_kl = layer.forward_with_kl(h, generator)
-            h = self.activation(a)
-            kl = kl + layer_kl
-        return self.head(h).squeeze(-1), kl
+        for i, layer in enumerate(self._layers):
+            if bayesian:
+                a, cache = local_reparameterisation_forward(
+                    h, layer.weight_of(self.means), layer.weight_of(variance),
+                    layer.bias_of(self.means), layer.bias_of(variance), noises[i])
+            else:
+                a = h @ layer.weight_of(self.means)
+                a += layer.bias_of(self.means)
+                cache = h
+            h = self._activation(a, out=a)
+            caches.append(cache)
+            outputs.append(h)
+        k = self.arch.features
+        w = self.head[:k]
+        residual = h @ w
+        residual += self.head[k] - y
+        batch = y.shape[0]
+        loss = objective.nll_scale * float(residual @ residual) / batch
+        g_f = residual * (2.0 * objective.nll_scale / batch)
+        np.matmul(g_f, h, out=self._grad_head[:k])
+        self._grad_head[k] = g_f.sum()
+        g_h = np.multiply.outer(g_f, w)
+        for i in range(len(self._layers) - 1, -1, -1):
+            layer, out = self._layers[i], outputs[i]
+            g_a = self._activation_slope(out)
+            g_a *= g_h
+            if bayesian:
+                g_h = local_reparameterisation_backward(
+                    g_a, caches[i], layer.weight_of(self.means), layer.weight_of(variance),
+                    layer.weight_of(self._grad_means), layer.bias_of(self._grad_means),
+                    layer.weight_of(self._grad_rho), layer.bias_of(self._grad_rho), i > 0)
+            else:
+                np.matmul(caches[i].T, g_a, out=layer.weight_of(self._grad_means))
+                np.sum(g_a, axis=0, out=layer.bias_of(self._grad_means))
+                if i > 0:
+                    g_h = g_a @ layer.weight_of(self.means).T
+        if bayesian:
+            # _grad_rho holds dL/dsigma^2; add the KL term and chain through sigma(rho).
+            kl_scale = objective.kl_scale
+            loss += kl_scale * gaussian_kl(self.means, sigma, self.prior_sigma)
+            c = kl_scale / self.prior_sigma ** 2
+            self._grad_means += c * self.means
+            g = self._grad_rho
+            g *= sigma
+            g *= 2.0
+            g += c * sigma
+            g -= kl_scale / sigma
+            g *= slope
+        if objective.l2_weight:
+            loss += objective.l2_weight * float(self.theta @ self.theta)
+            self.grad += (2.0 * objective.l2_weight) * self.theta
+        return loss
 
-    def squared_norm(self) -> torch.Tensor:
-        """``||theta||^2`` over all parameters (the L2 regulariser of ``dmrac``)."""
-        return sum((p.pow(2).sum() for p in self.parameters()), torch.zeros((), dtype=torch.float64))
+    def _activation_slope(self, out: np.ndarray) -> np.ndarray:
+        """``act'(a)`` from the activation's output ``out = act(a)``, as a new array."""
+        if self.arch.activation == "tanh":
+            slope = out * out
+            np.subtract(1.0, slope, out=slope)
+            return slope
+        return (out > 0.0).astype(out.dtype)
 
+    # ------------------------------------------------------------------ parameters
     def head_weights(self) -> np.ndarray:
-        """The head as output-layer weights ``W = [w, b]`` (``k + 1`` entries)."""
-        with torch.no_grad():
-            return np.concatenate([self.head.weight[0].numpy(), self.head.bias.numpy()]).astype(
-                np.float64)
+        """The head as float64 output-layer weights ``W = [w, b]`` (``k + 1`` entries)."""
+        return self.head.astype(np.float64)
 
     def set_head(self, W: np.ndarray) -> None:
         """Set the head to ``W = [w, b]``."""
-        k = self.arch.features
-        if W.shape != (k + 1,):
-            raise ValueError(f"W has shape {W.shape}, the head needs ({k + 1},)")
-        with torch.no_grad():
-            self.head.weight.copy_(torch.from_numpy(W[:k]).reshape(1, k))
-            self.head.bias.copy_(torch.from_numpy(W[k:]))
-
-    def state_arrays(self) -> dict[str, np.ndarray]:
-        """All parameters as float64 numpy copies (for FMU states, which hold no tensors)."""
-        return {k: v.detach().numpy().copy() for k, v in self.state_dict().items()}
-
-    def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
-        """Inverse of :meth:`state_arrays`; ``ValueError`` if names or shapes differ."""
-        try:
-            self.load_state_dict({k: torch.from_numpy(np.array(v, dtype=np.float64))
-                                  for k, v in arrays.items()}, strict=True)
-        except RuntimeError as exc:
-            raise ValueError(f"network parameters do not fit {self.arch.describe()}: {exc}") from None
+        if W.shape != self.head.shape:
+            raise ValueError(f"W has shape {W.shape}, the head needs {self.head.shape}")
+        self.head[...] = W
 
     def all_finite(self) -> bool:
-        return all(bool(torch.isfinite(p).all()) for p in self.parameters())
+        return bool(np.isfinite(self.theta).all())
 
-    def numpy_copy(self) -> "NumpyFeatures":
-        """A float64 numpy copy of the feature layers for the control step."""
-        layers = []
-        with torch.no_grad():
-            for layer in self.layers:
-                if self.arch.bayesian:
-                    ws, bs = layer.weight_sigma, layer.bias_sigma
-                    layers.append((_np(layer.weight_mu.t()), _np(layer.bias_mu),
-                                   _np(ws.square().t()), _np(bs.square())))
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """All parameters as float64 copies (exact for float32 too), named and shaped like a
+        torch ``state_dict``: ``layers.<l>.weight_mu`` ``(out, in)``, ..., ``head.weight``
+        ``(1, k)``, ``head.bias``."""
+        arrays: dict[str, np.ndarray] = {}
+        for i, layer in enumerate(self._layers):
+            if self.arch.bayesian:
+                arrays[f"layers.{i}.weight_mu"] = layer.weight_of(self.means).T.astype(np.float64)
+                arrays[f"layers.{i}.bias_mu"] = layer.bias_of(self.means).astype(np.float64)
+                arrays[f"layers.{i}.weight_rho"] = layer.weight_of(self.rho).T.astype(np.float64)
+                arrays[f"layers.{i}.bias_rho"] = layer.bias_of(self.rho).astype(np.float64)
+            else:
+                arrays[f"layers.{i}.weight"] = layer.weight_of(self.means).T.astype(np.float64)
+                arrays[f"layers.{i}.bias"] = layer.bias_of(self.means).astype(np.float64)
+        k = self.arch.features
+        arrays["head.weight"] = self.head[:k].reshape(1, k).astype(np.float64)
+        arrays["head.bias"] = self.head[k:].astype(np.float64)
+        return arrays
+
+    def load_state_arrays(self, arrays: dict[str, Any]) -> None:
+        """Inverse of :meth:`state_arrays`; ``ValueError`` if names or shapes differ."""
+        expected = {name: value.shape for name, value in self.state_arrays().items()}
+        given = {name: np.shape(value) for name, value in arrays.items()}
+        if given != expected:
+            missing = sorted(set(expected) - set(given))
+            extra = sorted(set(given) - set(expected))
+            wrong = sorted(n for n in set(expected) & set(given) if expected[n] != given[n])
+            raise ValueError(f"network parameters do not fit {self.arch.describe()}: missing "
+                             f"{missing}, unexpected {extra}, wrong shape {wrong}")
+        for i, layer in enumerate(self._layers):
+            names = (("weight_mu", "bias_mu", "weight_rho", "bias_rho") if self.arch.bayesian
+                     else ("weight", "bias"))
+            blocks = (self.means, self.means, self.rho, self.rho)
+            for name, block in zip(names, blocks):
+                value = np.asarray(arrays[f"layers.{i}.{name}"], dtype=self.dtype)
+                if name.startswith("weight"):
+                    layer.weight_of(block)[...] = value.T
                 else:
-                    layers.append((_np(layer.weight.t()), _np(layer.bias), None, None))
-        return NumpyFeatures(layers, self.arch.activation)
+                    layer.bias_of(block)[...] = value
+        k = self.arch.features
+        self.head[:k] = np.asarray(arrays["head.weight"], dtype=self.dtype).reshape(k)
+        self.head[k:] = np.asarray(arrays["head.bias"], dtype=self.dtype)
 
 
 class NumpyFeatures:
     """Feature layers as float64 numpy arrays: ``(mu^T, mu_b, (sigma^2)^T, sigma_b^2)`` per layer.
 
-    Deterministic layers have no variance entries and compute ``x W^T + b``.
+    Deterministic layers have no variance entries and compute ``x W + b``.
     """
 
     def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, np.ndarray | None,
                                           np.ndarray | None]], activation: str) -> None:
         self.layers = layers
-        self.activation = _NUMPY_ACT[activation]
+        self.activation = _ACTIVATIONS[activation]
 
     def __call__(self, x: np.ndarray, noises: list[np.ndarray]) -> np.ndarray:
         """``h_{L+1}`` for ``x`` of shape ``(1, 2)``: ``(N, k)`` with ``N`` noise rows, else ``(1, k)``."""
@@ -218,11 +382,21 @@ class NumpyFeatures:
 
 
 # ------------------------------------------------------------------ file format
+def _torch(path: str) -> Any:
+    try:
+        import torch
+    except ImportError:
+        raise WeightsFileError(f"weights file {path!r}: reading and writing network files "
+                               f"needs torch, which is not installed") from None
+    return torch
+
+
 def save_network(path: str, net: FeatureNetwork) -> None:
     """Write ``net`` to ``path`` atomically (a temporary file renamed over the target)."""
+    torch = _torch(path)
     payload = {"format": FILE_FORMAT, "version": FILE_VERSION,
                "architecture": net.arch.as_dict(),
-               "state": {k: v.detach().clone() for k, v in net.state_dict().items()}}
+               "state": {k: torch.from_numpy(v) for k, v in net.state_arrays().items()}}
     tmp = f"{path}.tmp{os.getpid()}"
     try:
         torch.save(payload, tmp)
@@ -233,10 +407,12 @@ def save_network(path: str, net: FeatureNetwork) -> None:
         raise
 
 
-def load_network(path: str, arch: Architecture, prior_sigma: float) -> FeatureNetwork:
+def load_network(path: str, arch: Architecture, prior_sigma: float,
+                 dtype: Any = np.float64) -> FeatureNetwork:
     """Read a network saved by :func:`save_network` that must have architecture ``arch``."""
     if not os.path.isfile(path):
         raise WeightsFileError(f"weights_file {path!r}: no such file")
+    torch = _torch(path)
     try:
         payload = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as exc:  # torch raises pickle, zip and runtime errors alike
@@ -257,29 +433,15 @@ def load_network(path: str, arch: Architecture, prior_sigma: float) -> FeatureNe
     if found != arch:
         raise WeightsFileError(f"weights_file {path!r} holds a network of {found.describe()}, "
                                f"the configuration needs {arch.describe()}")
-    net = FeatureNetwork(arch, prior_sigma, torch.Generator().manual_seed(0))
+    net = FeatureNetwork(arch, prior_sigma, dtype=dtype)
     state = payload.get("state")
     try:
-        net.load_state_dict(state, strict=True)
-    except (RuntimeError, TypeError, AttributeError) as exc:
+        if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+            raise ValueError("the state is not a dict of tensors")
+        net.load_state_arrays({k: v.detach().to(torch.float64).numpy() for k, v in state.items()})
+    except (ValueError, TypeError, RuntimeError) as exc:
         raise WeightsFileError(f"weights_file {path!r}: parameters do not fit {arch.describe()} "
                                f"({exc})") from exc
     if not net.all_finite():
         raise WeightsFileError(f"weights_file {path!r}: the network has non-finite parameters")
     return net
-
-
-# ------------------------------------------------------------------ helpers
-def _linear(n_in: int, n_out: int, generator: torch.Generator) -> nn.Linear:
-    """``nn.Linear`` in float64, initialised like torch's default (uniform in ``+-1/sqrt(n_in)``)
-    but from ``generator``: ``skip_init`` keeps the constructor off the global RNG."""
-    layer = nn.utils.skip_init(nn.Linear, n_in, n_out, dtype=torch.float64)
-    bound = 1.0 / float(np.sqrt(n_in))
-    with torch.no_grad():
-        layer.weight.uniform_(-bound, bound, generator=generator)
-        layer.bias.uniform_(-bound, bound, generator=generator)
-    return layer
-
-
-def _np(t: torch.Tensor) -> np.ndarray:
-    return np.ascontiguousarray(t.detach().numpy(), dtype=np.float64)

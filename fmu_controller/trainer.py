@@ -1,10 +1,11 @@
 """Training rounds of the feature network, synchronous or on a background thread.
 
 One round fits the network to a snapshot of the buffer ``{(x_i, y_i)}_{i=1..M}``
-with ``train_steps`` Adam steps (learning rate ``learning_rate``), each on a
-minibatch of ``batch_size`` indices drawn uniformly with replacement.  Loss
-per step (``f`` is the network output for one draw of the features, ``s`` the
-likelihood standard deviation ``noise_sigma`` [rad/s^2])::
+with ``train_steps`` Adam steps (:class:`Adam`, learning rate
+``learning_rate``), each on a minibatch of ``batch_size`` indices drawn
+uniformly with replacement.  Loss per step (``f`` is the network output for
+one draw of the features per row, ``s`` the likelihood standard deviation
+``noise_sigma`` [rad/s^2])::
 
     sdmrac:  L = mean_b (y_b - f(x_b))^2 / (2 s^2) + kl_weight KL(q || p) / M
     dmrac:   L = mean_b (y_b - f(x_b))^2 + l2_weight ||theta||^2
@@ -14,37 +15,40 @@ without the constant ``log(s sqrt(2 pi))`` of the Gaussian likelihood, so it is
 never negative; ``theta`` in ``dmrac`` is every network parameter, head included.
 The reported loss of a round is the mean of its step losses.
 
-Every round trains a deep copy of the network and of its Adam state, so the
+Every round trains a copy of the network and of its Adam state, so the
 features in use never change under the controller's feet: the caller swaps
 the result in (:class:`~fmu_controller.learner.DeepLearner`) or discards it.  A
 round whose loss or parameters are not finite, or whose code raised, comes
 back with ``error`` set.  The randomness of round ``n`` (minibatches and the
-noise of the local reparameterisation) comes from a ``torch.Generator``
-seeded from ``(seed, n)``, so a round's result depends only on its inputs,
-whichever thread runs it and whenever.
+noise of the local reparameterisation) comes from a numpy ``Generator``
+seeded from ``(seed, n)`` (:func:`training_rng`), so a round's result depends
+only on its inputs, whichever thread runs it and whenever.
 
-``async`` runs the round on a daemon thread while stepping continues (with a
-shorter interpreter switch interval, see :class:`_FastThreadSwitching`); at most
+``async`` runs the round in the background while stepping continues; at most
 one round is in flight; :meth:`Trainer.poll` hands over the finished result.
-Training uses one intra-op thread (:func:`single_thread`, restored after the
-round): on the 2-core development machine, repeated 100-step rounds of the
-default network took 0.12-9.6 s (dmrac) and up to 3.6 s (sdmrac) with torch's
-default two threads, against a steady 0.12-0.15 s and 0.35-0.41 s with one.
+The round runs in a worker process (:mod:`fmu_controller.train_worker`), so
+it takes the second core without contending for the stepping thread's
+interpreter lock; a daemon thread waits for the reply.  Where no Python
+executable can be found for the worker (Python embedded in a host program),
+the round runs on that thread itself, with a shorter interpreter switch
+interval (see :class:`_FastThreadSwitching`).  Both give the same result.
 """
 from __future__ import annotations
 
-import contextlib
-import copy
+import math
 import sys
 import threading
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
-import torch
 
+from . import train_worker
 from .config import ControllerConfig
-from .network import Architecture, FeatureNetwork
+from .network import Architecture, FeatureNetwork, Objective
+
+#: Key of the training streams of :func:`training_rng` (other streams use other keys).
+TRAIN_STREAM = 0x7472
 
 
 @dataclass
@@ -55,88 +59,119 @@ class RoundResult:
     started_at: float  # simulated time the round was started [s]
     points: int  # M, buffer points in the snapshot
     net: FeatureNetwork | None  # trained copy (None if the round failed)
-    optimizer: torch.optim.Adam | None
+    optimizer: "Adam | None"
     loss: float  # mean step loss (nan if failed before the first step)
     error: str | None = None  # why the round is rejected, None if accepted
 
 
-def make_optimizer(net: FeatureNetwork, learning_rate: float) -> torch.optim.Adam:
-    """Adam over all parameters (the fused CPU kernel: 10-20 % faster per step here)."""
-    return torch.optim.Adam(net.parameters(), lr=learning_rate, fused=True)
+class Adam:
+    """Adam (Kingma and Ba 2015) over a flat parameter vector, the update of ``torch.optim.Adam``
+    with its defaults (no weight decay, no AMSGrad)::
 
+        t += 1;  m = b1 m + (1 - b1) g;  v = b2 v + (1 - b2) g^2
+        theta -= lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)
 
-def optimizer_arrays(optimizer: torch.optim.Adam) -> list[dict[str, np.ndarray]]:
-    """Adam's per-parameter state (``step``, moments) as numpy copies, in parameter order.
-
-    The hyper-parameters are not included: they come from the configuration.
+    with ``b1 = 0.9``, ``b2 = 0.999``, ``eps = 1e-8``.  The tests check it
+    against ``torch.optim.Adam``.
     """
-    state = optimizer.state_dict()["state"]
-    n = len(optimizer.param_groups[0]["params"])
-    return [{k: v.detach().numpy().copy() for k, v in state[i].items()} if i in state else {}
-            for i in range(n)]
+
+    BETA1 = 0.9
+    BETA2 = 0.999
+    EPS = 1e-8
+
+    def __init__(self, size: int, learning_rate: float, dtype: Any = np.float64) -> None:
+        self.learning_rate = float(learning_rate)
+        self.step_count = 0
+        self.exp_avg = np.zeros(size, dtype=dtype)
+        self.exp_avg_sq = np.zeros(size, dtype=dtype)
+        self._tmp = np.empty(size, dtype=dtype)
+
+    def step(self, theta: np.ndarray, grad: np.ndarray) -> None:
+        """One update of ``theta`` in place from the gradient ``grad``."""
+        self.step_count += 1
+        t, b1, b2, tmp = self.step_count, self.BETA1, self.BETA2, self._tmp
+        m, v = self.exp_avg, self.exp_avg_sq
+        m *= b1
+        np.multiply(grad, 1.0 - b1, out=tmp)
+        m += tmp
+        v *= b2
+        np.multiply(grad, grad, out=tmp)
+        tmp *= 1.0 - b2
+        v += tmp
+        np.sqrt(v, out=tmp)
+        tmp /= math.sqrt(1.0 - b2 ** t)
+        tmp += self.EPS
+        np.divide(m, tmp, out=tmp)
+        tmp *= self.learning_rate / (1.0 - b1 ** t)
+        theta -= tmp
+
+    def copy(self) -> "Adam":
+        twin = Adam(self.exp_avg.size, self.learning_rate, self.exp_avg.dtype)
+        twin.step_count = self.step_count
+        twin.exp_avg[...] = self.exp_avg
+        twin.exp_avg_sq[...] = self.exp_avg_sq
+        return twin
+
+    def state_arrays(self) -> dict[str, Any]:
+        """Step count and moments (float64 copies) as plain data; the learning rate comes
+        from the configuration."""
+        return {"step": self.step_count, "exp_avg": self.exp_avg.astype(np.float64),
+                "exp_avg_sq": self.exp_avg_sq.astype(np.float64)}
+
+    def load_state_arrays(self, state: dict[str, Any]) -> None:
+        """Inverse of :meth:`state_arrays` for an optimizer of the same size."""
+        for name in ("exp_avg", "exp_avg_sq"):
+            if np.shape(state[name]) != self.exp_avg.shape:
+                raise ValueError(f"optimizer state {name} has shape {np.shape(state[name])}, "
+                                 f"the network has {self.exp_avg.size} parameters")
+        self.step_count = int(state["step"])
+        self.exp_avg[...] = state["exp_avg"]
+        self.exp_avg_sq[...] = state["exp_avg_sq"]
 
 
-def load_optimizer_arrays(optimizer: torch.optim.Adam, arrays: list[dict[str, np.ndarray]]) -> None:
-    """Inverse of :func:`optimizer_arrays` for an optimizer over the same parameters."""
-    groups = optimizer.state_dict()["param_groups"]
-    if len(arrays) != len(groups[0]["params"]):
-        raise ValueError(f"optimizer state for {len(arrays)} parameters, the network has "
-                         f"{len(groups[0]['params'])}")
-    state = {i: {k: torch.from_numpy(np.array(v)) for k, v in entry.items()}
-             for i, entry in enumerate(arrays) if entry}
-    optimizer.load_state_dict({"state": state, "param_groups": groups})
+def training_rng(seed: int, index: int) -> np.random.Generator:
+    """The random stream of round ``index`` (0: the network's initialisation)."""
+    return np.random.default_rng([seed, TRAIN_STREAM, index])
 
 
-def round_seed(seed: int, index: int) -> int:
-    """Seed of the ``torch.Generator`` of round ``index`` (independent streams per round)."""
-    state = np.random.SeedSequence([seed, 0x7472, index]).generate_state(2, np.uint32)
-    return int(state[0]) << 31 | int(state[1]) >> 1
+def objective(config: ControllerConfig, points: int, bayesian: bool) -> Objective:
+    """The loss weights of the module docstring for a buffer of ``points`` points."""
+    if bayesian:
+        return Objective(nll_scale=0.5 / config.noise_sigma ** 2,
+                         kl_scale=config.kl_weight / points)
+    return Objective(nll_scale=1.0, l2_weight=config.l2_weight)
 
 
-@contextlib.contextmanager
-def single_thread() -> Iterator[None]:
-    """Run torch with one intra-op thread in the calling thread, restoring the count after."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
-def train_round(net: FeatureNetwork, optimizer: torch.optim.Adam, x: np.ndarray, y: np.ndarray,
-                config: ControllerConfig, generator: torch.Generator,
+def train_round(net: FeatureNetwork, optimizer: Adam, x: np.ndarray, y: np.ndarray,
+                config: ControllerConfig, rng: np.random.Generator,
                 stop: threading.Event | None = None) -> float:
     """Train ``net`` in place on ``(x, y)`` (see the module docstring); return the mean step loss.
 
     Returns early (with the mean so far) if ``stop`` is set, and ``nan`` as soon
     as a step loss is not finite.
     """
-    xt = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float64))
-    yt = torch.from_numpy(np.ascontiguousarray(y, dtype=np.float64))
-    m = xt.shape[0]
-    bayesian = net.arch.bayesian
-    if bayesian:
-        nll_scale = 0.5 / config.noise_sigma ** 2
-        kl_scale = config.kl_weight / m
+    x = np.ascontiguousarray(x, dtype=net.dtype)
+    y = np.ascontiguousarray(y, dtype=net.dtype)
+    m, batch = y.shape[0], config.batch_size
+    loss_weights = objective(config, m, net.arch.bayesian)
+    widths = net.noise_widths()
+    noise = np.empty(batch * sum(widths), dtype=net.dtype)
+    noises, offset = [], 0
+    for width in widths:  # one (batch, n_l) view per layer into one buffer
+        noises.append(noise[offset:offset + batch * width].reshape(batch, width))
+        offset += batch * width
     total = 0.0
     steps = 0
     for _ in range(config.train_steps):
         if stop is not None and stop.is_set():
             break
-        idx = torch.randint(m, (config.batch_size,), generator=generator)
-        if bayesian:
-            f, kl = net.forward_with_kl(xt[idx], generator)
-            loss = nll_scale * (yt[idx] - f).square().mean() + kl_scale * kl
-        else:
-            f = net(xt[idx])
-            loss = (yt[idx] - f).square().mean() + config.l2_weight * net.squared_norm()
-        value = loss.item()
+        idx = rng.integers(m, size=batch)
+        if widths:
+            rng.standard_normal(out=noise, dtype=net.dtype)
+        value = net.loss_and_gradient(x[idx], y[idx], noises, loss_weights)
         if not np.isfinite(value):
             return float("nan")
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+        optimizer.step(net.theta, net.grad)
         total += value
         steps += 1
     return total / steps if steps else float("nan")
@@ -150,7 +185,7 @@ class _FastThreadSwitching:
     """Lowers the interpreter's thread switch interval while background rounds run.
 
     The stepping thread runs Python almost all the time, and the training
-    thread needs the GIL for the Python between two torch operations (which
+    thread needs the GIL for the Python between two numpy operations (which
     release it).  At CPython's default 5 ms interval each side then waits up
     to 5 ms for the other: the trainer crawls, and a control step that has
     to wait stalls for milliseconds.  At 0.1 ms both progress and a step is
@@ -189,6 +224,23 @@ class Trainer:
         self._thread: threading.Thread | None = None
         self._result: RoundResult | None = None
         self._stop = threading.Event()
+        #: Interpreter of the worker process (async only; None: rounds run on the thread).
+        self.worker_executable = train_worker.python_executable() if self.asynchronous else None
+        self._worker: train_worker.WorkerProcess | None = None
+        self._worker_problem = "no Python executable found for a worker process"
+        if self.worker_executable is not None:
+            try:  # started now, so it is ready (numpy imported) when the first round falls due
+                self._worker = train_worker.WorkerProcess(self.worker_executable)
+            except train_worker.WorkerError as exc:
+                self.worker_executable, self._worker_problem = None, str(exc)
+
+    def describe(self) -> str:
+        """Where rounds run, for the log."""
+        if not self.asynchronous:
+            return "training rounds run synchronously within doStep"
+        if self.worker_executable is None:
+            return f"training rounds run on a background thread ({self._worker_problem})"
+        return f"training rounds run in a worker process ({self.worker_executable})"
 
     @property
     def busy(self) -> bool:
@@ -200,7 +252,7 @@ class Trainer:
         """No round is running and no result waits to be collected: :meth:`start` may be called."""
         return not self.busy and self._result is None
 
-    def start(self, net: FeatureNetwork, optimizer: torch.optim.Adam, W: np.ndarray,
+    def start(self, net: FeatureNetwork, optimizer: Adam, W: np.ndarray,
               x: np.ndarray, y: np.ndarray, t: float) -> RoundResult | None:
         """Start a round on copies of ``net``/``optimizer`` with the head set to ``W``.
 
@@ -211,7 +263,7 @@ class Trainer:
         if not self.idle:
             raise RuntimeError("a training round is already in flight")
         self.rounds_started += 1
-        net_copy, opt_copy = copy.deepcopy((net, optimizer))
+        net_copy, opt_copy = net.copy(), optimizer.copy()
         net_copy.set_head(W)
         args = (self.rounds_started, t, net_copy, opt_copy, x.copy(), y.copy())
         if not self.asynchronous:
@@ -219,11 +271,11 @@ class Trainer:
         self._stop.clear()
         self._thread = threading.Thread(target=self._run_into_slot, args=args,
                                         name="s-dmrac-trainer", daemon=True)
-        _FastThreadSwitching.enter()
+        self._enter_switching()
         try:
             self._thread.start()
         except BaseException:
-            _FastThreadSwitching.leave()
+            self._leave_switching()
             raise
         return None
 
@@ -242,8 +294,12 @@ class Trainer:
         return not self.busy
 
     def close(self, timeout: float) -> bool:
-        """Ask a running round to stop and wait up to ``timeout`` s; True if the thread ended."""
+        """Stop a running round (the worker process is ended) and wait up to ``timeout`` s
+        for the thread; True if it ended."""
         self._stop.set()
+        if self._worker is not None:
+            self._worker.stop()
+            self._worker = None
         ended = self.wait(timeout)
         self._result = None
         return ended
@@ -259,7 +315,7 @@ class Trainer:
             pending = {"index": r.index, "started_at": r.started_at, "points": r.points,
                        "loss": r.loss, "error": r.error,
                        "net": None if r.net is None else r.net.state_arrays(),
-                       "optimizer": None if r.optimizer is None else optimizer_arrays(r.optimizer)}
+                       "optimizer": None if r.optimizer is None else r.optimizer.state_arrays()}
         return {"rounds_started": self.rounds_started, "pending": pending}
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -272,10 +328,10 @@ class Trainer:
             net = optimizer = None
             if p["net"] is not None:
                 net = FeatureNetwork(Architecture.from_config(self.config), self.config.prior_sigma,
-                                     torch.Generator())
+                                     dtype=self.config.training_precision)
                 net.load_state_arrays(p["net"])
-                optimizer = make_optimizer(net, self.config.learning_rate)
-                load_optimizer_arrays(optimizer, p["optimizer"])
+                optimizer = Adam(net.size, self.config.learning_rate, net.dtype)
+                optimizer.load_state_arrays(p["optimizer"])
             result = RoundResult(int(p["index"]), float(p["started_at"]), int(p["points"]), net,
                                  optimizer, float(p["loss"]), p["error"])
         self.rounds_started = int(state["rounds_started"])
@@ -283,24 +339,58 @@ class Trainer:
         self._thread = None
 
     # ------------------------------------------------------------------ rounds
-    def _run(self, index: int, t: float, net: FeatureNetwork, optimizer: torch.optim.Adam,
+    def _run(self, index: int, t: float, net: FeatureNetwork, optimizer: Adam,
              x: np.ndarray, y: np.ndarray) -> RoundResult:
         try:
-            generator = torch.Generator().manual_seed(round_seed(self.config.seed, index))
-            with single_thread():
-                loss = train_round(net, optimizer, x, y, self.config, generator, self._stop)
+            loss = self._train(index, net, optimizer, x, y)
             error = None
             if not np.isfinite(loss):
                 error = "non-finite loss"
             elif not net.all_finite():
                 error = "non-finite network parameters"
+        except _RoundFailed as exc:
+            return RoundResult(index, t, len(y), None, None, float("nan"), str(exc))
         except Exception as exc:  # reported as a rejected round, never raised into the step
             return RoundResult(index, t, len(y), None, None, float("nan"),
                                f"training raised {type(exc).__name__}: {exc}")
         return RoundResult(index, t, len(y), net, optimizer, loss, error)
 
+    def _train(self, index: int, net: FeatureNetwork, optimizer: Adam, x: np.ndarray,
+               y: np.ndarray) -> float:
+        """:func:`train_round` here or in the worker process; ``net``/``optimizer`` are updated."""
+        if self.worker_executable is None:
+            return train_round(net, optimizer, x, y, self.config,
+                               training_rng(self.config.seed, index), self._stop)
+        try:
+            if self._worker is None:  # the previous one ended during a round
+                self._worker = train_worker.WorkerProcess(self.worker_executable)
+                if self._stop.is_set():
+                    raise train_worker.WorkerError("training stopped")
+            reply = self._worker.train(train_worker.Request(
+                self.config.as_dict(), index, net.theta, optimizer.state_arrays(), x, y))
+        except train_worker.WorkerError as exc:
+            self._worker = None  # a new one is started for the next round
+            raise _RoundFailed(str(exc)) from None
+        if reply.error is not None or reply.theta is None or reply.optimizer is None:
+            raise _RoundFailed(f"training raised {reply.error}")
+        net.theta[...] = reply.theta
+        optimizer.load_state_arrays(reply.optimizer)
+        return reply.loss
+
+    def _enter_switching(self) -> None:
+        if self.worker_executable is None:  # only a training thread needs the interpreter often
+            _FastThreadSwitching.enter()
+
+    def _leave_switching(self) -> None:
+        if self.worker_executable is None:
+            _FastThreadSwitching.leave()
+
     def _run_into_slot(self, *args: Any) -> None:
         try:
             self._result = self._run(*args)
         finally:
-            _FastThreadSwitching.leave()
+            self._leave_switching()
+
+
+class _RoundFailed(Exception):
+    """A round that did not produce a network; the message says why."""

@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 import pytest
-import torch
 
+import fmu_controller.train_worker as train_worker
 import fmu_controller.trainer as trainer_module
 from cosim.inprocess import run_inprocess
 from fmu_common.scenarios import get_scenario
@@ -17,6 +17,7 @@ from fmu_controller.controller import build_controller
 from fmu_controller.learner import DeepLearner
 from fmu_controller.network import (Architecture, FeatureNetwork, WeightsFileError, load_network,
                                     save_network)
+from tests import torch_reference
 
 PAPER = get_scenario("paper")
 SMALL = {"hidden_sizes": "16,16", "features": 6, "train_steps": 20, "batch_size": 32}
@@ -41,19 +42,21 @@ def _feed(learner: DeepLearner, n: int, h: float = 0.01) -> np.ndarray:
 # ------------------------------------------------------------------ features
 @pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
 @pytest.mark.parametrize("activation", ["tanh", "relu"])
-def test_numpy_inference_path_agrees_with_torch_to_1e_12(mode, activation):
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_inference_copy_agrees_with_the_torch_reference_to_1e_12(mode, activation, precision):
     config = ControllerConfig(mode=mode, activation=activation)
-    net = FeatureNetwork(Architecture.from_config(config), 1.0, torch.Generator().manual_seed(1))
-    fast = net.numpy_copy()
+    net = FeatureNetwork(Architecture.from_config(config), 1.0, np.random.default_rng(1),
+                         dtype=precision)
+    fast = net.inference()
+    params = torch_reference.parameters(net)
     rng = np.random.default_rng(2)
     n = 10 if mode == "sdmrac" else 1
     for phi, p in rng.uniform(-2.0, 2.0, (20, 2)):
         noises = [rng.standard_normal((n, w)) for w in net.noise_widths()]
         x = np.array([[phi, p]])
-        with torch.no_grad():
-            ref = net.features(torch.from_numpy(x), [torch.from_numpy(e) for e in noises]
-                               if noises else None).numpy()
+        ref = torch_reference.features(net, params, np.repeat(x, n, 0), noises).detach().numpy()
         got = fast(x, noises)
+        assert got.dtype == np.float64
         assert got.shape == (n, 10)
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
 
@@ -93,16 +96,16 @@ def test_saved_network_loads_back_bit_identically(tmp_path, mode):
     for phi, p in rng.uniform(-2, 2, (10, 2)):
         noises = [rng.standard_normal((4, w)) for w in a.net.noise_widths()]
         x = np.array([[phi, p]])
-        np.testing.assert_array_equal(b.net.numpy_copy()(x, noises), a.net.numpy_copy()(x, noises))
-    for (ka, va), (kb, vb) in zip(a.net.state_dict().items(), b.net.state_dict().items()):
-        assert ka == kb and torch.equal(va, vb)
+        np.testing.assert_array_equal(b.net.inference()(x, noises), a.net.inference()(x, noises))
+    sa, sb = a.net.state_arrays(), b.net.state_arrays()
+    assert sa.keys() == sb.keys() and all(np.array_equal(sa[k], sb[k]) for k in sa)
 
 
 def test_mismatched_architecture_names_the_file_and_the_difference(tmp_path):
     path = str(tmp_path / "dmrac.pt")
     config = ControllerConfig(mode="dmrac", hidden_sizes="16,16", features=6)
     save_network(path, FeatureNetwork(Architecture.from_config(config), 1.0,
-                                      torch.Generator().manual_seed(0)))
+                                      np.random.default_rng(0)))
     for other in ({"mode": "sdmrac"}, {"hidden_sizes": "16,32"}, {"activation": "relu"}):
         wanted = ControllerConfig(**{**config.as_dict(), **other})
         with pytest.raises(WeightsFileError) as err:
@@ -269,10 +272,17 @@ def test_close_stops_a_long_async_round_promptly():
     assert not learner.trainer.busy
 
 
-def test_async_round_shortens_the_switch_interval_only_while_it_runs():
+@pytest.fixture
+def thread_trainer(monkeypatch):
+    """Async rounds on the background thread, as in a host without a Python executable."""
+    monkeypatch.setattr(train_worker, "python_executable", lambda: None)
+
+
+def test_async_round_shortens_the_switch_interval_only_while_it_runs(thread_trainer):
     """The training thread and the stepping thread share the GIL; see _FastThreadSwitching."""
     before = sys.getswitchinterval()
     learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_steps=100_000)
+    assert "background thread" in learner.drain_messages()[0][1]
     _feed(learner, 55)
     assert learner.trainer.busy
     assert sys.getswitchinterval() == pytest.approx(trainer_module.ASYNC_SWITCH_INTERVAL)
@@ -280,7 +290,7 @@ def test_async_round_shortens_the_switch_interval_only_while_it_runs():
     assert sys.getswitchinterval() == pytest.approx(before)
 
 
-def test_exception_in_the_async_thread_is_a_rejected_round(monkeypatch):
+def test_exception_in_the_async_thread_is_a_rejected_round(monkeypatch, thread_trainer):
     def boom(*args, **kwargs):
         raise RuntimeError("simulated failure")
 
@@ -294,3 +304,86 @@ def test_exception_in_the_async_thread_is_a_rejected_round(monkeypatch):
     warnings = [text for level, text in learner.drain_messages() if level == "warning"]
     assert len(warnings) == 1 and "RuntimeError: simulated failure" in warnings[0]
     learner.close()
+
+
+# ------------------------------------------------------------------ worker process
+def _round_inputs(mode: str):
+    learner = _learner(mode=mode)
+    rng = np.random.default_rng(11)
+    x = rng.uniform(-1.0, 1.0, (25, 2))
+    return learner, x, np.sin(x[:, 0]) + x[:, 1]
+
+
+@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+def test_a_round_in_the_worker_process_equals_the_same_round_in_process(mode):
+    learner, x, y = _round_inputs(mode)
+    config = learner.config
+    local_net, local_opt = learner.net.copy(), learner.optimizer.copy()
+    loss = trainer_module.train_round(local_net, local_opt, x, y, config,
+                                      trainer_module.training_rng(config.seed, 4))
+    worker = train_worker.WorkerProcess(train_worker.python_executable())
+    try:
+        reply = worker.train(train_worker.Request(config.as_dict(), 4, learner.net.theta,
+                                                  learner.optimizer.state_arrays(), x, y))
+    finally:
+        worker.stop()
+    assert reply.error is None and reply.loss == loss
+    assert reply.theta.dtype == local_net.theta.dtype == np.float32
+    np.testing.assert_array_equal(reply.theta, local_net.theta)
+    np.testing.assert_array_equal(reply.optimizer["exp_avg_sq"], local_opt.state_arrays()["exp_avg_sq"])
+
+
+def test_async_learner_trains_in_a_worker_process_and_says_so():
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
+    assert learner.trainer.worker_executable is not None
+    assert "worker process" in learner.drain_messages()[0][1]
+    _feed(learner, 55)
+    assert learner.trainer.wait(30.0)
+    assert learner.observe(0.56, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is not None
+    assert learner.stats()["train_count"] == 1
+    learner.close()
+
+
+def test_an_error_in_the_worker_is_a_rejected_round_naming_it():
+    learner, x, y = _round_inputs("dmrac")
+    worker = train_worker.WorkerProcess(train_worker.python_executable())
+    try:
+        reply = worker.train(train_worker.Request({"mode": "fancy"}, 1, learner.net.theta,
+                                                  learner.optimizer.state_arrays(), x, y))
+        assert reply.theta is None and "ConfigError" in reply.error and "fancy" in reply.error
+        # the worker goes on serving
+        good = worker.train(train_worker.Request(learner.config.as_dict(), 1, learner.net.theta,
+                                                 learner.optimizer.state_arrays(), x, y))
+        assert good.error is None and np.isfinite(good.loss)
+    finally:
+        worker.stop()
+
+
+def test_a_killed_worker_rejects_its_round_and_the_next_round_gets_a_new_one():
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_steps=100_000)
+    _feed(learner, 55)  # a long round is running in the worker
+    assert learner.trainer.busy
+    learner.trainer._worker._process.kill()
+    assert learner.trainer.wait(10.0)
+    learner.trainer.config = learner.config = ControllerConfig.from_values(
+        {**learner.config.as_dict(), "train_steps": 5})
+    assert learner.observe(0.56, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is None
+    stats = learner.stats()
+    assert stats["train_rejected"] == 1
+    warnings = [text for level, text in learner.drain_messages() if level == "warning"]
+    assert len(warnings) == 1 and "training process was stopped" in warnings[0]
+    new_w = learner.observe(1.0, np.array([0.0, 0.0]), 1.0, np.zeros(7))  # round due at t = 1 s
+    assert new_w is None and learner.trainer.wait(30.0)
+    assert learner.observe(1.01, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is not None
+    assert learner.stats()["train_count"] == 1
+    learner.close()
+
+
+def test_dropping_an_async_learner_ends_its_worker_process():
+    import gc
+    learner = _learner(mode="dmrac", trainer="async")
+    process = learner.trainer._worker._process
+    assert process.poll() is None
+    del learner
+    gc.collect()
+    assert process.wait(5.0) is not None

@@ -1,0 +1,170 @@
+"""The asynchronous trainer's worker: training rounds in a separate Python process.
+
+Why a process: the control step and the master are Python, and so is the
+glue between the numpy operations of a training round.  On a thread the two
+contend for the interpreter lock, which slowed the stepping thread by about
+2x while a round ran; in its own process a round runs on the second core
+untouched, and the thread that waits for it sleeps in a pipe read.
+
+Protocol (:class:`WorkerProcess`): the parent writes one pickled
+:class:`Request` to the worker's stdin and reads one pickled reply (a
+:class:`Reply`) from its stdout, per round.  Pickle is safe here because
+both ends are this module, connected by private pipes.  The worker computes
+exactly :func:`~fmu_controller.trainer.train_round` on the inputs it is
+given, so a round's result does not depend on where it ran.
+
+The worker's interpreter is the host's own Python (``sys.executable``, or
+the interpreter a virtual environment was created from).  A host that embeds
+Python without a ``python`` executable gets ``None`` from
+:func:`python_executable`, and the trainer runs its rounds on a thread
+instead.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import subprocess
+import sys
+import weakref
+from dataclasses import dataclass
+from typing import Any, BinaryIO
+
+import numpy as np
+
+
+@dataclass
+class Request:
+    """One training round: everything :func:`~fmu_controller.trainer.train_round` needs."""
+
+    config: dict[str, Any]
+    index: int  # round number, selects the random stream
+    theta: np.ndarray  # network parameters, in the network's dtype
+    optimizer: dict[str, Any]  # Adam.state_arrays()
+    x: np.ndarray
+    y: np.ndarray
+
+
+@dataclass
+class Reply:
+    loss: float
+    theta: np.ndarray | None  # trained parameters (None if the round raised)
+    optimizer: dict[str, Any] | None
+    error: str | None  # "ExceptionType: message" if the round raised
+
+
+def run_request(request: Request) -> Reply:
+    """Train as the parent would have (the worker's side of the protocol)."""
+    from .config import ControllerConfig
+    from .network import Architecture, FeatureNetwork
+    from .trainer import Adam, train_round, training_rng
+
+    try:
+        config = ControllerConfig.from_values(request.config)
+        net = FeatureNetwork(Architecture.from_config(config), config.prior_sigma,
+                             theta=request.theta, dtype=request.theta.dtype)
+        optimizer = Adam(net.size, config.learning_rate, net.dtype)
+        optimizer.load_state_arrays(request.optimizer)
+        loss = train_round(net, optimizer, request.x, request.y, config,
+                           training_rng(config.seed, request.index))
+        return Reply(loss, net.theta, optimizer.state_arrays(), None)
+    except Exception as exc:  # reported to the parent as a rejected round
+        return Reply(float("nan"), None, None, f"{type(exc).__name__}: {exc}")
+
+
+def serve(requests: BinaryIO, replies: BinaryIO) -> None:
+    """Answer requests until the parent closes the pipe."""
+    while True:
+        try:
+            request = pickle.load(requests)
+        except EOFError:
+            return
+        pickle.dump(run_request(request), replies, protocol=pickle.HIGHEST_PROTOCOL)
+        replies.flush()
+
+
+def python_executable() -> str | None:
+    """A Python interpreter of this environment to run the worker, or ``None``.
+
+    ``sys.executable`` is the host program itself when Python is embedded
+    (it is then not called ``python...``); a virtual environment's
+    interpreter is preferred, since it sees the same packages.
+    """
+    for candidate in (sys.executable, getattr(sys, "_base_executable", None)):
+        if (candidate and os.path.basename(candidate).lower().startswith("python")
+                and os.access(candidate, os.X_OK)):
+            return candidate
+    return None
+
+
+class WorkerError(RuntimeError):
+    """The worker process could not be started or ended during a round."""
+
+
+class WorkerProcess:
+    """One worker process, started on construction, reused for every round."""
+
+    def __init__(self, executable: str) -> None:
+        package_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(
+            p for p in (package_root, env.get("PYTHONPATH", "")) if p)
+        env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = "1"  # one core for training
+        try:
+            self._process = subprocess.Popen(
+                [executable, "-m", "fmu_controller.train_worker"], stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
+        except OSError as exc:
+            raise WorkerError(f"could not start the training process {executable!r}: {exc}") from exc
+        # Ended with its owner, also when the owner is dropped without stop().
+        weakref.finalize(self, _kill, self._process)
+
+    def train(self, request: Request) -> Reply:
+        """Run one round in the worker; ``WorkerError`` if it is not running or dies."""
+        process = self._process
+        try:
+            pickle.dump(request, process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+            process.stdin.flush()
+            return pickle.load(process.stdout)
+        except (OSError, EOFError, pickle.UnpicklingError) as exc:
+            code = process.poll()
+            state = "was stopped" if code is not None and code < 0 else f"ended (exit code {code})"
+            raise WorkerError(f"the training process {state}: {type(exc).__name__}") from None
+
+    def stop(self) -> None:
+        """Kill the worker (a round in flight ends with ``WorkerError`` in :meth:`train`)."""
+        _kill(self._process)
+
+
+def _kill(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.kill()
+    process.wait()
+    for pipe in (process.stdin, process.stdout):
+        try:
+            pipe.close()
+        except (OSError, ValueError):
+            pass
+
+
+#: Scheduling niceness added to the worker: training is background work, so when the cores
+#: are oversubscribed the control loop gets them first (rounds are skipped, steps are not late).
+WORKER_NICENESS = 10
+
+
+def main() -> None:
+    if hasattr(os, "nice"):
+        try:
+            os.nice(WORKER_NICENESS)
+        except OSError:
+            pass
+    requests = sys.stdin.buffer
+    replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints cannot corrupt the replies
+    serve(requests, replies)
+
+
+if __name__ == "__main__":
+    # Through the package, so that pickled replies name fmu_controller.train_worker, not __main__.
+    from fmu_controller import train_worker
+
+    train_worker.main()
