@@ -2,7 +2,7 @@
 
 Each FMU is a pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0) script plus the
 project packages it imports, copied into the FMU's ``resources/`` so the FMU
-needs only numpy, scipy and torch from the host's Python; ``bundle.json``
+needs only numpy and scipy (and torch for weights files) from the host's Python; ``bundle.json``
 records the digest of each bundled package (see :mod:`fmu_common.provenance`).  Both versions of
 an FMU share one behaviour class (see :mod:`fmu_common.slave_core`); their
 scripts differ only in the adapter.  The FMI 3.0 FMUs go into the same

@@ -19,6 +19,7 @@ from fmu_controller.config import BASES, MODES, ConfigError, ControllerConfig
 from .archive import ArchiveError
 from .build import DEFAULT_BUILD_DIR, FMI_VERSIONS, build_fmu, recipes
 from .experiments.commands import add_commands as add_experiment_commands
+from .experiments.commands import positive_int
 from .master import ALGORITHMS, CoSimulation, MasterError, SimulationError
 from .ssp import SspError
 
@@ -83,7 +84,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     values = parse_assignments(args.set)
     controller = {"mode": args.mode, **values["controller"]}
     ControllerConfig.from_values(controller)  # report bad values before running anything
-    report = run_bench(_build(args), controller, args.scenario, args.step)
+    report = run_bench(_build(args), controller, args.scenario, args.step, args.repeat)
     print(format_table(report))
     print(f"wrote {write_json(args.json, report)}")
     return 0
@@ -275,6 +276,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--step", type=float, default=0.01, help="communication step [s]")
     p.add_argument("--set", action="append", default=[], metavar="controller.VAR=VALUE",
                    help="controller parameter, e.g. controller.trainer=async (repeatable)")
+    p.add_argument("--repeat", type=positive_int, default=1, metavar="N",
+                   help="run each path N times and report the median run (default 1)")
     p.add_argument("--json", type=Path, default=Path("results/bench.json"),
                    help="where to write the figures (default results/bench.json)")
     p.set_defaults(func=cmd_bench)

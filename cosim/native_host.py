@@ -4,8 +4,8 @@ A pythonfmu FMU embeds CPython through ``libpythonfmu-export.so``, which is
 not linked against libpython: inside a Python host the interpreter is
 already loaded, but a native host must
 
-* preload the shared libpython of the interpreter that has numpy, scipy and
-  torch (``LD_PRELOAD``; without it the host crashes with a segfault),
+* preload the shared libpython of the interpreter that has numpy and scipy
+  (``LD_PRELOAD``; without it the host crashes with a segfault),
 * point the embedded interpreter at its standard library (``PYTHONHOME``)
   and at the environment's site-packages (``PYTHONPATH``): a failed import
   inside a pythonfmu FMU crashes a native host instead of reporting an error,
@@ -14,8 +14,9 @@ already loaded, but a native host must
   exit, after the host has unloaded the FMU libraries, and that
   intermittently aborts the host with "corrupted double-linked list" (about
   one ``ecos simulate`` run in ten, always after the results were written;
-  none in 60 runs with one thread).  The FMUs' numpy arrays are tiny (the
-  deep modes' network runs in torch), so the thread pool gains nothing.
+  none in 60 runs with one thread).  The FMUs' matrices are small: a
+  training round of the default network takes the same time with one
+  thread as with two, so the thread pool gains nothing.
 
 :func:`native_env` builds that environment for the running interpreter.  The
 ``ecos`` CLI shipped in the ecospy wheel needs three more work-arounds,

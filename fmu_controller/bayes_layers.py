@@ -3,9 +3,11 @@
 Written for this project: the noise must be supplied explicitly (the ``N``
 feature draws of a control step are fixed between two resamplings, see
 :mod:`fmu_controller.learner`), and at the network's size (a few 10^4
-weights, minibatches of 100) a hand-written backward pass in numpy is about
-3x faster than torch's autograd, whose per-operation overhead dominates.
-The gradients are checked against torch autograd in the tests.
+weights, minibatches of 100) a hand-written backward pass in numpy beats
+torch's autograd, whose per-operation overhead dominates: a default
+training round takes 0.24 s in float64 and 0.13 s in float32, against
+0.36 s with autograd (float64).  The gradients are checked against torch
+autograd in the tests.
 
 Variational posterior, independent for every weight ``w_ij`` and bias ``b_j``::
 
@@ -49,7 +51,6 @@ Units: the layers are dimensionless maps; the network's inputs are
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
 
 import numpy as np
 
@@ -83,19 +84,18 @@ def inverse_softplus(sigma: float) -> float:
     return math.log(math.expm1(sigma))
 
 
-def local_reparameterisation(x: Any, weight_mu_t: Any, weight_var_t: Any, bias_mu: Any,
-                             bias_var: Any, noise: Any, sqrt: Callable[[Any], Any] = np.sqrt) -> Any:
+def local_reparameterisation(x: np.ndarray, weight_mu_t: np.ndarray, weight_var_t: np.ndarray,
+                             bias_mu: np.ndarray, bias_var: np.ndarray,
+                             noise: np.ndarray) -> np.ndarray:
     """Sampled pre-activations ``x mu^T + mu_b + sqrt(x^2 (sigma^2)^T + sigma_b^2) * eps``.
 
     ``x`` is ``(B, in)``, ``weight_*_t`` are ``(in, out)`` (transposed),
     ``bias_*`` are ``(out,)`` and ``noise`` is ``(B, out)`` or ``(N, out)``
-    with ``B = 1`` (broadcast: ``N`` draws at one input).  Works on numpy
-    arrays and (with ``sqrt=torch.sqrt``) on torch tensors alike, which the
-    tests use to compare with torch autograd.
+    with ``B = 1`` (broadcast: ``N`` draws at one input).
     """
     mean = x @ weight_mu_t + bias_mu
     var = (x * x) @ weight_var_t + bias_var
-    return mean + sqrt(var) * noise
+    return mean + np.sqrt(var) * noise
 
 
 class LayerCache:

@@ -82,7 +82,8 @@ PARAMETERS: tuple[Variable, ...] = (
     _p("training_precision", "String", "float32", "Floating-point format of the training "
        "rounds (the control step always runs in float64)", choices=PRECISIONS),
     _p("trainer", "String", "sync", "Where training runs: sync (inside doStep, deterministic) "
-       "or async (background thread, swapped in at a communication point)", choices=TRAINERS),
+       "or async (a worker process, or a thread where Python has no executable; the result "
+       "is swapped in at a later communication point)", choices=TRAINERS),
     _p("weights_file", "String", "", "Trained network to load at initialisation (empty: none)"),
     _p("save_weights_file", "String", "", "Where to save the trained network at terminate "
        "(empty: do not save)"),

@@ -47,7 +47,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .bayes_layers import (INIT_SIGMA_RATIO, LayerCache, gaussian_kl, inverse_softplus,
+from .bayes_layers import (INIT_SIGMA_RATIO, gaussian_kl, inverse_softplus,
                            local_reparameterisation, local_reparameterisation_backward,
                            local_reparameterisation_forward, softplus, softplus_and_slope)
 from .config import ConfigError, ControllerConfig
@@ -376,7 +376,7 @@ class NumpyFeatures:
             if var_t is None:
                 a = h @ w_t + b
             else:
-                a = local_reparameterisation(h, w_t, var_t, b, var_b, noises[i], np.sqrt)
+                a = local_reparameterisation(h, w_t, var_t, b, var_b, noises[i])
             h = self.activation(a)
         return h
 

@@ -1,4 +1,4 @@
-"""Training rounds of the feature network, synchronous or on a background thread.
+"""Training rounds of the feature network, synchronous or in the background.
 
 One round fits the network to a snapshot of the buffer ``{(x_i, y_i)}_{i=1..M}``
 with ``train_steps`` Adam steps (:class:`Adam`, learning rate

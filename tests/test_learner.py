@@ -178,7 +178,7 @@ def test_set_state_of_get_state_reproduces_the_future_exactly(mode):
 
 def test_async_state_holds_a_finished_round_that_both_copies_swap_in_identically():
     a = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
-    _feed(a, 60)  # crosses t = 0.5 s: a round starts on a background thread
+    _feed(a, 60)  # crosses t = 0.5 s: a round starts in the background
     state = a.get_state()  # waits for it
     assert state["trainer"]["pending"] is not None
     b = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
@@ -250,7 +250,7 @@ def test_non_finite_data_point_is_not_stored_and_reported_once():
 
 def test_async_trainer_completes_a_round_and_swaps_it_in_at_a_later_step():
     learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
-    _feed(learner, 55)  # the round starts at t = 0.5 s on the background thread
+    _feed(learner, 55)  # the round starts at t = 0.5 s in the background
     assert learner.stats()["train_count"] == 0
     assert learner.trainer.wait(30.0)
     new_w = learner.observe(0.56, np.array([0.0, 0.0]), 1.0, np.zeros(7))

@@ -40,7 +40,7 @@ def _int_at_least(minimum: int, meaning: str):
     return parse
 
 
-_positive_int = _int_at_least(1, "at least 1")
+positive_int = _int_at_least(1, "at least 1")
 _workers = _int_at_least(0, "0 (run in this process) or more")
 
 
@@ -119,7 +119,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """Register ``paper`` and ``sweep`` on the ``sdmrac`` subparsers."""
     p = subparsers.add_parser("paper", help="the paper's comparison over many seeds (S-DMRAC vs "
                                             "DMRAC, MRAC, baseline): figures, tables, verdicts")
-    p.add_argument("--seeds", type=_positive_int, default=5,
+    p.add_argument("--seeds", type=positive_int, default=5,
                    help="seeds 0..N-1 of the deep modes (default 5)")
     p.add_argument("--out", type=Path, default=Path("results") / "paper",
                    help="output folder (default results/paper)")
