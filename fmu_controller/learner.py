@@ -163,7 +163,7 @@ class DeepLearner:
 
     def drain_messages(self) -> list[tuple[str, str]]:
         messages, self._messages = self._messages, []
-        return messages
+        return messages + [("warning", text) for text in self.trainer.take_notices()]
 
     def close(self, save: bool = True) -> None:
         """Stop a background round (waiting at most ``CLOSE_TIMEOUT``); save the network if

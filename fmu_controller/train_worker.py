@@ -25,6 +25,7 @@ import os
 import pickle
 import subprocess
 import sys
+import tempfile
 import weakref
 from dataclasses import dataclass
 from typing import Any, BinaryIO
@@ -99,9 +100,17 @@ def python_executable() -> str | None:
 class WorkerError(RuntimeError):
     """The worker process could not be started or ended during a round."""
 
+    def __init__(self, message: str, killed: bool = False) -> None:
+        super().__init__(message)
+        self.killed = killed  # ended by a signal (stopped), not by its own failure
+
 
 class WorkerProcess:
-    """One worker process, started on construction, reused for every round."""
+    """One worker process, started on construction, reused for every round.
+
+    Its standard error goes to a temporary file, whose last line names the
+    cause when the worker ends unexpectedly (e.g. an interpreter without numpy).
+    """
 
     def __init__(self, executable: str) -> None:
         package_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -109,14 +118,18 @@ class WorkerProcess:
         env["PYTHONPATH"] = os.pathsep.join(
             p for p in (package_root, env.get("PYTHONPATH", "")) if p)
         env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = "1"  # one core for training
+        #: Rounds answered so far (0: the worker has not been seen working).
+        self.served = 0
+        self._stderr = tempfile.TemporaryFile()
         try:
             self._process = subprocess.Popen(
                 [executable, "-m", "fmu_controller.train_worker"], stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
+                stdout=subprocess.PIPE, stderr=self._stderr, env=env)
         except OSError as exc:
+            self._stderr.close()
             raise WorkerError(f"could not start the training process {executable!r}: {exc}") from exc
         # Ended with its owner, also when the owner is dropped without stop().
-        weakref.finalize(self, _kill, self._process)
+        weakref.finalize(self, _kill, self._process, self._stderr)
 
     def train(self, request: Request) -> Reply:
         """Run one round in the worker; ``WorkerError`` if it is not running or dies."""
@@ -124,22 +137,38 @@ class WorkerProcess:
         try:
             pickle.dump(request, process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
             process.stdin.flush()
-            return pickle.load(process.stdout)
+            reply = pickle.load(process.stdout)
         except (OSError, EOFError, pickle.UnpicklingError) as exc:
-            code = process.poll()
-            state = "was stopped" if code is not None and code < 0 else f"ended (exit code {code})"
-            raise WorkerError(f"the training process {state}: {type(exc).__name__}") from None
+            try:
+                code = process.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:
+                code = None
+            if code is not None and code < 0:
+                raise WorkerError("the training process was stopped", killed=True) from None
+            raise WorkerError(f"the training process ended (exit code {code}, "
+                              f"{type(exc).__name__}): {self._last_error_line()}") from None
+        self.served += 1
+        return reply
 
     def stop(self) -> None:
         """Kill the worker (a round in flight ends with ``WorkerError`` in :meth:`train`)."""
-        _kill(self._process)
+        _kill(self._process, self._stderr)
+
+    def _last_error_line(self) -> str:
+        try:
+            self._stderr.seek(0)
+            lines = [ln.strip() for ln in self._stderr.read().decode(errors="replace").splitlines()]
+        except (OSError, ValueError):
+            return "no message"
+        lines = [ln for ln in lines if ln]
+        return lines[-1][-300:] if lines else "no message"
 
 
-def _kill(process: subprocess.Popen) -> None:
+def _kill(process: subprocess.Popen, stderr: Any) -> None:
     if process.poll() is None:
         process.kill()
     process.wait()
-    for pipe in (process.stdin, process.stdout):
+    for pipe in (process.stdin, process.stdout, stderr):
         try:
             pipe.close()
         except (OSError, ValueError):

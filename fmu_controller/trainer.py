@@ -228,6 +228,9 @@ class Trainer:
         self.worker_executable = train_worker.python_executable() if self.asynchronous else None
         self._worker: train_worker.WorkerProcess | None = None
         self._worker_problem = "no Python executable found for a worker process"
+        self._switched = False  # the running round lowered the switch interval
+        self._notices: list[str] = []
+        self._notices_lock = threading.Lock()
         if self.worker_executable is not None:
             try:  # started now, so it is ready (numpy imported) when the first round falls due
                 self._worker = train_worker.WorkerProcess(self.worker_executable)
@@ -241,6 +244,12 @@ class Trainer:
         if self.worker_executable is None:
             return f"training rounds run on a background thread ({self._worker_problem})"
         return f"training rounds run in a worker process ({self.worker_executable})"
+
+    def take_notices(self) -> list[str]:
+        """Warnings about where rounds run (e.g. a fallback to the thread), once each."""
+        with self._notices_lock:
+            notices, self._notices = self._notices, []
+        return notices
 
     @property
     def busy(self) -> bool:
@@ -369,7 +378,11 @@ class Trainer:
             reply = self._worker.train(train_worker.Request(
                 self.config.as_dict(), index, net.theta, optimizer.state_arrays(), x, y))
         except train_worker.WorkerError as exc:
+            never_worked = (self._worker is not None and self._worker.served == 0
+                            and not exc.killed)
             self._worker = None  # a new one is started for the next round
+            if never_worked and not self._stop.is_set():
+                return self._fall_back_to_thread(str(exc), index, net, optimizer, x, y)
             raise _RoundFailed(str(exc)) from None
         if reply.error is not None or reply.theta is None or reply.optimizer is None:
             raise _RoundFailed(f"training raised {reply.error}")
@@ -377,12 +390,28 @@ class Trainer:
         optimizer.load_state_arrays(reply.optimizer)
         return reply.loss
 
+    def _fall_back_to_thread(self, problem: str, index: int, net: FeatureNetwork,
+                             optimizer: Adam, x: np.ndarray, y: np.ndarray) -> float:
+        """A worker that never answered will not start to: train on the thread from now on
+        (this round too, so nothing is lost)."""
+        self.worker_executable, self._worker_problem = None, problem
+        with self._notices_lock:
+            self._notices.append(f"the training worker process failed before its first round "
+                                 f"({problem}); training rounds run on a background thread "
+                                 f"from now on")
+        return train_round(net, optimizer, x, y, self.config,
+                           training_rng(self.config.seed, index), self._stop)
+
     def _enter_switching(self) -> None:
-        if self.worker_executable is None:  # only a training thread needs the interpreter often
+        # Only a training thread needs the interpreter often; a thread waiting for the worker
+        # sleeps in a pipe read.
+        self._switched = self.worker_executable is None
+        if self._switched:
             _FastThreadSwitching.enter()
 
     def _leave_switching(self) -> None:
-        if self.worker_executable is None:
+        if self._switched:
+            self._switched = False
             _FastThreadSwitching.leave()
 
     def _run_into_slot(self, *args: Any) -> None:

@@ -387,3 +387,25 @@ def test_dropping_an_async_learner_ends_its_worker_process():
     del learner
     gc.collect()
     assert process.wait(5.0) is not None
+
+
+def test_a_worker_that_cannot_start_falls_back_to_the_thread_without_losing_the_round(
+        tmp_path, monkeypatch):
+    """E.g. an interpreter without numpy: the worker dies before its first reply."""
+    fake = tmp_path / "python3-broken"
+    fake.write_text("#!/bin/sh\necho 'ModuleNotFoundError: No module named numpy' >&2\nexit 1\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(train_worker, "python_executable", lambda: str(fake))
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
+    assert "worker process" in learner.drain_messages()[0][1]
+    _feed(learner, 55)  # the round due at t = 0.5 s
+    assert learner.trainer.wait(30.0)
+    assert learner.observe(0.56, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is not None
+    stats = learner.stats()
+    assert stats["train_count"] == 1 and stats["train_rejected"] == 0
+    warnings = [text for level, text in learner.drain_messages() if level == "warning"]
+    assert len(warnings) == 1 and "No module named numpy" in warnings[0]
+    assert "exit code 1" in warnings[0] and "background thread" in warnings[0]
+    assert learner.trainer.worker_executable is None
+    assert "background thread" in learner.trainer.describe()
+    learner.close()
