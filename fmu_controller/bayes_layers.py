@@ -86,41 +86,26 @@ def inverse_softplus(sigma: float) -> float:
 
 def local_reparameterisation(x: np.ndarray, weight_mu_t: np.ndarray, weight_var_t: np.ndarray,
                              bias_mu: np.ndarray, bias_var: np.ndarray,
-                             noise: np.ndarray) -> np.ndarray:
-    """Sampled pre-activations ``x mu^T + mu_b + sqrt(x^2 (sigma^2)^T + sigma_b^2) * eps``.
+                             noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sampled pre-activations ``a = x mu^T + mu_b + s * eps`` and their standard deviation
+    ``s = sqrt(x^2 (sigma^2)^T + sigma_b^2)``.
 
     ``x`` is ``(B, in)``, ``weight_*_t`` are ``(in, out)`` (transposed),
     ``bias_*`` are ``(out,)`` and ``noise`` is ``(B, out)`` or ``(N, out)``
-    with ``B = 1`` (broadcast: ``N`` draws at one input).
+    with ``B = 1`` (broadcast: ``N`` draws at one input).  Training keeps
+    ``s`` for :func:`local_reparameterisation_backward`.
     """
-    mean = x @ weight_mu_t + bias_mu
-    var = (x * x) @ weight_var_t + bias_var
-    return mean + np.sqrt(var) * noise
+    sd = np.sqrt((x * x) @ weight_var_t + bias_var)
+    return x @ weight_mu_t + bias_mu + sd * noise, sd
 
 
 class LayerCache:
     """What the backward pass of one Bayesian layer needs from its forward pass."""
 
-    __slots__ = ("x", "x_sq", "sd", "noise")
+    __slots__ = ("x", "sd", "noise")
 
-    def __init__(self, x: np.ndarray, x_sq: np.ndarray, sd: np.ndarray, noise: np.ndarray) -> None:
-        self.x, self.x_sq, self.sd, self.noise = x, x_sq, sd, noise
-
-
-def local_reparameterisation_forward(x: np.ndarray, weight_mu_t: np.ndarray,
-                                     weight_var_t: np.ndarray, bias_mu: np.ndarray,
-                                     bias_var: np.ndarray,
-                                     noise: np.ndarray) -> tuple[np.ndarray, LayerCache]:
-    """:func:`local_reparameterisation` for a ``(B, in)`` batch with ``(B, out)`` noise,
-    also returning the cache for :func:`local_reparameterisation_backward`."""
-    x_sq = x * x
-    sd = x_sq @ weight_var_t
-    sd += bias_var
-    np.sqrt(sd, out=sd)
-    a = x @ weight_mu_t
-    a += bias_mu
-    a += sd * noise
-    return a, LayerCache(x, x_sq, sd, noise)
+    def __init__(self, x: np.ndarray, sd: np.ndarray, noise: np.ndarray) -> None:
+        self.x, self.sd, self.noise = x, sd, noise
 
 
 def local_reparameterisation_backward(g_a: np.ndarray, cache: LayerCache, weight_mu_t: np.ndarray,
@@ -138,7 +123,7 @@ def local_reparameterisation_backward(g_a: np.ndarray, cache: LayerCache, weight
     g_v *= 0.5
     np.matmul(cache.x.T, g_a, out=g_weight_mu_t)
     np.sum(g_a, axis=0, out=g_bias_mu)
-    np.matmul(cache.x_sq.T, g_v, out=g_weight_var_t)
+    np.matmul((cache.x * cache.x).T, g_v, out=g_weight_var_t)
     np.sum(g_v, axis=0, out=g_bias_var)
     if not need_input_grad:
         return None

@@ -163,7 +163,7 @@ class DeepLearner:
 
     def drain_messages(self) -> list[tuple[str, str]]:
         messages, self._messages = self._messages, []
-        return messages + [("warning", text) for text in self.trainer.take_notices()]
+        return messages
 
     def close(self, save: bool = True) -> None:
         """Stop a background round (waiting at most ``CLOSE_TIMEOUT``); save the network if
@@ -255,6 +255,8 @@ class DeepLearner:
         when = f"at t = {result.started_at:g} s"
         if result.started_at != t:
             when += f" (applied at t = {t:g} s)"
+        if result.warning is not None:
+            self._messages.append(("warning", result.warning))
         if result.error is not None or result.net is None or result.optimizer is None:
             self._train_rejected += 1
             self._messages.append(("warning", f"training round {result.index} {when} rejected: "

@@ -47,9 +47,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .bayes_layers import (INIT_SIGMA_RATIO, gaussian_kl, inverse_softplus,
+from .bayes_layers import (INIT_SIGMA_RATIO, LayerCache, gaussian_kl, inverse_softplus,
                            local_reparameterisation, local_reparameterisation_backward,
-                           local_reparameterisation_forward, softplus, softplus_and_slope)
+                           softplus, softplus_and_slope)
 from .config import ConfigError, ControllerConfig
 
 #: Number of network inputs: ``(phi, p)``.
@@ -211,10 +211,6 @@ class FeatureNetwork:
                                layer.bias_of(variance).copy()))
         return NumpyFeatures(layers, self.arch.activation)
 
-    def features(self, x: np.ndarray, noises: list[np.ndarray]) -> np.ndarray:
-        """``h_{L+1}(x)`` (without the constant feature) for ``x`` ``(1, 2)`` and noise rows."""
-        return self.inference()(x, noises)
-
     def mean_features(self, x: np.ndarray) -> np.ndarray:
         """Features with every weight at its posterior mean (deterministic), ``(B, k)``."""
         h = x
@@ -241,9 +237,10 @@ class FeatureNetwork:
         h = x
         for i, layer in enumerate(self._layers):
             if bayesian:
-                a, cache = local_reparameterisation_forward(
+                a, sd = local_reparameterisation(
                     h, layer.weight_of(self.means), layer.weight_of(variance),
                     layer.bias_of(self.means), layer.bias_of(variance), noises[i])
+                cache = LayerCache(h, sd, noises[i])
             else:
                 a = h @ layer.weight_of(self.means)
                 a += layer.bias_of(self.means)
@@ -376,7 +373,7 @@ class NumpyFeatures:
             if var_t is None:
                 a = h @ w_t + b
             else:
-                a = local_reparameterisation(h, w_t, var_t, b, var_b, noises[i])
+                a, _ = local_reparameterisation(h, w_t, var_t, b, var_b, noises[i])
             h = self.activation(a)
         return h
 

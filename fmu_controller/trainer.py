@@ -62,6 +62,7 @@ class RoundResult:
     optimizer: "Adam | None"
     loss: float  # mean step loss (nan if failed before the first step)
     error: str | None = None  # why the round is rejected, None if accepted
+    warning: str | None = None  # something the round found out (e.g. a fallback to the thread)
 
 
 class Adam:
@@ -229,8 +230,6 @@ class Trainer:
         self._worker: train_worker.WorkerProcess | None = None
         self._worker_problem = "no Python executable found for a worker process"
         self._switched = False  # the running round lowered the switch interval
-        self._notices: list[str] = []
-        self._notices_lock = threading.Lock()
         if self.worker_executable is not None:
             try:  # started now, so it is ready (numpy imported) when the first round falls due
                 self._worker = train_worker.WorkerProcess(self.worker_executable)
@@ -244,12 +243,6 @@ class Trainer:
         if self.worker_executable is None:
             return f"training rounds run on a background thread ({self._worker_problem})"
         return f"training rounds run in a worker process ({self.worker_executable})"
-
-    def take_notices(self) -> list[str]:
-        """Warnings about where rounds run (e.g. a fallback to the thread), once each."""
-        with self._notices_lock:
-            notices, self._notices = self._notices, []
-        return notices
 
     @property
     def busy(self) -> bool:
@@ -322,7 +315,7 @@ class Trainer:
         r = self._result
         if r is not None:
             pending = {"index": r.index, "started_at": r.started_at, "points": r.points,
-                       "loss": r.loss, "error": r.error,
+                       "loss": r.loss, "error": r.error, "warning": r.warning,
                        "net": None if r.net is None else r.net.state_arrays(),
                        "optimizer": None if r.optimizer is None else r.optimizer.state_arrays()}
         return {"rounds_started": self.rounds_started, "pending": pending}
@@ -342,7 +335,7 @@ class Trainer:
                 optimizer = Adam(net.size, self.config.learning_rate, net.dtype)
                 optimizer.load_state_arrays(p["optimizer"])
             result = RoundResult(int(p["index"]), float(p["started_at"]), int(p["points"]), net,
-                                 optimizer, float(p["loss"]), p["error"])
+                                 optimizer, float(p["loss"]), p["error"], p.get("warning"))
         self.rounds_started = int(state["rounds_started"])
         self._result = result
         self._thread = None
@@ -351,7 +344,7 @@ class Trainer:
     def _run(self, index: int, t: float, net: FeatureNetwork, optimizer: Adam,
              x: np.ndarray, y: np.ndarray) -> RoundResult:
         try:
-            loss = self._train(index, net, optimizer, x, y)
+            loss, warning = self._train(index, net, optimizer, x, y)
             error = None
             if not np.isfinite(loss):
                 error = "non-finite loss"
@@ -362,14 +355,14 @@ class Trainer:
         except Exception as exc:  # reported as a rejected round, never raised into the step
             return RoundResult(index, t, len(y), None, None, float("nan"),
                                f"training raised {type(exc).__name__}: {exc}")
-        return RoundResult(index, t, len(y), net, optimizer, loss, error)
+        return RoundResult(index, t, len(y), net, optimizer, loss, error, warning)
 
     def _train(self, index: int, net: FeatureNetwork, optimizer: Adam, x: np.ndarray,
-               y: np.ndarray) -> float:
-        """:func:`train_round` here or in the worker process; ``net``/``optimizer`` are updated."""
+               y: np.ndarray) -> tuple[float, str | None]:
+        """:func:`train_round` here or in the worker process (``net``/``optimizer`` are
+        updated); returns the loss and a warning if the round had to leave the worker."""
         if self.worker_executable is None:
-            return train_round(net, optimizer, x, y, self.config,
-                               training_rng(self.config.seed, index), self._stop)
+            return self._train_here(index, net, optimizer, x, y), None
         try:
             if self._worker is None:  # the previous one ended during a round
                 self._worker = train_worker.WorkerProcess(self.worker_executable)
@@ -381,24 +374,22 @@ class Trainer:
             never_worked = (self._worker is not None and self._worker.served == 0
                             and not exc.killed)
             self._worker = None  # a new one is started for the next round
-            if never_worked and not self._stop.is_set():
-                return self._fall_back_to_thread(str(exc), index, net, optimizer, x, y)
-            raise _RoundFailed(str(exc)) from None
+            if not never_worked or self._stop.is_set():
+                raise _RoundFailed(str(exc)) from None
+            # A worker that never answered will not start to: train on this thread from now
+            # on, this round too, so nothing is lost.
+            self.worker_executable, self._worker_problem = None, str(exc)
+            return self._train_here(index, net, optimizer, x, y), (
+                f"the training worker process failed before its first round ({exc}); "
+                f"training rounds run on a background thread from now on")
         if reply.error is not None or reply.theta is None or reply.optimizer is None:
             raise _RoundFailed(f"training raised {reply.error}")
         net.theta[...] = reply.theta
         optimizer.load_state_arrays(reply.optimizer)
-        return reply.loss
+        return reply.loss, None
 
-    def _fall_back_to_thread(self, problem: str, index: int, net: FeatureNetwork,
-                             optimizer: Adam, x: np.ndarray, y: np.ndarray) -> float:
-        """A worker that never answered will not start to: train on the thread from now on
-        (this round too, so nothing is lost)."""
-        self.worker_executable, self._worker_problem = None, problem
-        with self._notices_lock:
-            self._notices.append(f"the training worker process failed before its first round "
-                                 f"({problem}); training rounds run on a background thread "
-                                 f"from now on")
+    def _train_here(self, index: int, net: FeatureNetwork, optimizer: Adam, x: np.ndarray,
+                    y: np.ndarray) -> float:
         return train_round(net, optimizer, x, y, self.config,
                            training_rng(self.config.seed, index), self._stop)
 

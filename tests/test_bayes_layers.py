@@ -55,8 +55,8 @@ def test_local_reparameterisation_matches_the_moments_of_weight_sampling():
     x = np.array([[0.8, -1.3, 0.4, 2.0]])
     mean = (x @ mu + b)[0]
     var = ((x * x) @ ws ** 2 + bs ** 2)[0]
-    local = local_reparameterisation(np.repeat(x, n, 0), mu, ws ** 2, b, bs ** 2,
-                                     rng.standard_normal((n, 3)))
+    local, _ = local_reparameterisation(np.repeat(x, n, 0), mu, ws ** 2, b, bs ** 2,
+                                        rng.standard_normal((n, 3)))
     w = mu + ws * rng.standard_normal((n, 4, 3))
     direct = np.einsum("i,nio->no", x[0], w) + b + bs * rng.standard_normal((n, 3))
     for samples in (local, direct):
@@ -70,13 +70,13 @@ def test_supplied_noise_fixes_the_draw_and_broadcasts_one_input_over_n_rows():
     var, var_b = rng.uniform(0.01, 1, (2, 6)), rng.uniform(0.01, 1, 6)
     x = np.array([[0.3, -0.7]])
     noise = rng.standard_normal((4, 6))
-    a = local_reparameterisation(x, mu, var, b, var_b, noise)
-    rows = np.concatenate([local_reparameterisation(x, mu, var, b, var_b, noise[i:i + 1])
+    a, _ = local_reparameterisation(x, mu, var, b, var_b, noise)
+    rows = np.concatenate([local_reparameterisation(x, mu, var, b, var_b, noise[i:i + 1])[0]
                            for i in range(4)])
     assert a.shape == (4, 6)
     np.testing.assert_allclose(a, rows, rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(local_reparameterisation(x, mu, var, b, var_b, np.zeros((1, 6))),
-                                  x @ mu + b)
+    np.testing.assert_array_equal(
+        local_reparameterisation(x, mu, var, b, var_b, np.zeros((1, 6)))[0], x @ mu + b)
 
 
 def test_mean_of_n_feature_draws_approaches_the_mean_weight_features_as_n_grows():
