@@ -3,7 +3,9 @@
 Each FMU is a pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0) script plus the
 project packages it imports, copied into the FMU's ``resources/`` so the FMU
 needs only numpy and scipy (and torch for weights files) from the host's Python; ``bundle.json``
-records the digest of each bundled package (see :mod:`fmu_common.provenance`).  Both versions of
+records the digest of each bundled package (see :mod:`fmu_common.provenance`).  On x86-64
+Linux with a C compiler, the Linux binary becomes the native loader of
+:mod:`cosim.native_loader`, so that hosts without Python load the FMU too.  Both versions of
 an FMU share one behaviour class (see :mod:`fmu_common.slave_core`); their
 scripts differ only in the adapter.  The FMI 3.0 FMUs go into the same
 folder as ``<name>-fmi3.fmu``.  A build is reused when the SHA-256 over the
@@ -23,6 +25,8 @@ import pythonfmu
 from pythonfmu.builder import FmuBuilder
 
 from fmu_common.provenance import BUNDLE_FILE, write_bundle
+
+from . import native_loader
 
 ROOT = Path(__file__).resolve().parent.parent
 FMI_VERSIONS = (2, 3)
@@ -64,7 +68,8 @@ class FmuRecipe:
         return files
 
     def digest(self) -> str:
-        h = hashlib.sha256(f"{_builder(self.fmi_version)[0]}\n{self.options}\n".encode())
+        loader = native_loader.loader_digest() if native_loader.loader_unavailable() is None else "-"
+        h = hashlib.sha256(f"{_builder(self.fmi_version)[0]}\n{self.options}\n{loader}\n".encode())
         for f in self.sources():
             h.update(str(f.relative_to(ROOT)).encode())
             h.update(f.read_bytes())
@@ -130,6 +135,8 @@ def build_fmu(recipe: FmuRecipe, build_dir: Path = DEFAULT_BUILD_DIR, force: boo
             importlib.import_module(f"{recipe.script.parent.name}.{recipe.script.stem}")
             built = builder.build_FMU(recipe.script, dest=tmp, project_files=project_files,
                                       **dict(recipe.options))
+        if native_loader.loader_unavailable() is None:
+            native_loader.install_loader(Path(built), recipe.fmi_version)
         os.replace(built, fmu)  # atomic: a half-written FMU never carries the final name
     stamp.write_text(digest + "\n")
     return fmu, True

@@ -17,6 +17,7 @@ from fmu_common.scenarios import SCENARIOS, get_scenario
 from fmu_controller.config import BASES, MODES, ConfigError, ControllerConfig
 
 from .archive import ArchiveError
+from . import native_loader
 from .build import DEFAULT_BUILD_DIR, FMI_VERSIONS, build_fmu, recipes
 from .experiments.commands import add_commands as add_experiment_commands
 from .experiments.commands import positive_int
@@ -73,6 +74,9 @@ def _build(args: argparse.Namespace) -> dict[str, Path]:
 def cmd_build(args: argparse.Namespace) -> int:
     args.verbose_build = True
     _build(args)
+    why = native_loader.loader_unavailable()
+    if why:
+        print(f"note: {why}: the FMUs load only in hosts that run Python (fmpy, libcosimpy, ...)")
     return 0
 
 

@@ -1,0 +1,526 @@
+/*
+ * Native loader of a pythonfmu / pythonfmu3 FMU: the FMU's binary as a native FMI host sees it.
+ *
+ * pythonfmu's binary (renamed libpythonfmu-export.so, beside this one) embeds CPython but links no
+ * libpython, so a host without Python cannot dlopen it, and its teardown releases a static
+ * shared_ptr twice at process exit (the static destructor, then an __attribute__((destructor))
+ * that resets the same object): a use-after-free that aborts hosts now and then.  This library is
+ * the FMU's binary instead.  It links only libc and:
+ *
+ *   1. on the first fmi*Instantiate* finds a Python (see find_python below), unless the host
+ *      already runs one, and starts it: libpython is opened RTLD_GLOBAL | RTLD_NODELETE (numpy's
+ *      extension modules and the wrapped binary resolve their Python symbols there; it is never
+ *      unloaded) and initialised without signal handlers.  Python is never finalised, so
+ *      pythonfmu never calls Py_Finalize.  Any failure makes fmi*Instantiate* return NULL with a
+ *      message through the host's logger that names what is missing and how to point the FMU
+ *      at a Python; nothing is started that could abort the host;
+ *   2. opens the wrapped binary RTLD_LOCAL and forwards every FMI function to it through a
+ *      jump (arguments and results pass untouched, so no signature is restated here);
+ *   3. calls the wrapped binary's finalizePythonInterpreter() after the last instance is freed,
+ *      and from an atexit handler registered after the binary was opened (so it runs before the
+ *      binary's static destructors): its shared_ptr is then empty when they run.
+ *
+ * Which Python: the host's own if Py_IsInitialized is already in the process and says so; else
+ * the executable named by the environment variable SDMRAC_FMU_PYTHON if it is set (and only it);
+ * else the interpreter that built the FMU (resources/python-interpreter.txt), then python3 on
+ * PATH.  A candidate is first run as a subprocess that reports its libpython and imports numpy
+ * and scipy, so a missing package or a broken installation (a wrong PYTHONHOME, say) is found
+ * in a child process, never in the host's.  The environment is not changed.
+ *
+ * Built by cosim/native_loader.py with -DFMI_MAJOR=2 or 3 for x86-64 Linux.
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <limits.h>
+#include <poll.h>
+#include <pthread.h>
+#include <signal.h>
+#include <spawn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+#include <wchar.h>
+
+#if !defined(__x86_64__) || !defined(__linux__)
+#error "the FMU loader forwards calls with x86-64 jumps: build it for x86-64 Linux"
+#endif
+
+#define EXPORT __attribute__((visibility("default")))
+#define ENV_PYTHON "SDMRAC_FMU_PYTHON"
+#define WRAPPED "libpythonfmu-export.so"
+#define RECORDED "python-interpreter.txt"
+#define PROBE_SECONDS 120
+#define MESSAGE_SIZE 4096
+
+extern char **environ;
+
+/* ---- forwarded functions: one jump slot each, filled from the wrapped binary -------------- */
+
+/* A slot not (yet) filled answers 3, which is fmi2Error and fmi3Error: every forwarded function
+ * returns a status or nothing.  Only an instance made by the wrapped binary reaches them. */
+static int not_loaded(void) { return 3; }
+
+#define FORWARD(name)                                                                        \
+    __attribute__((used)) static void *slot_##name = (void *)not_loaded;                     \
+    __asm__(".pushsection .text\n.globl " #name "\n.type " #name ", @function\n" #name ":\n" \
+            "    jmp *slot_" #name "(%rip)\n.size " #name ", .-" #name "\n.popsection\n");
+
+#if FMI_MAJOR == 2
+#define FORWARDED(X)                                                                         \
+    X(fmi2SetDebugLogging) X(fmi2SetupExperiment) X(fmi2EnterInitializationMode)             \
+    X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2Reset) X(fmi2GetReal)               \
+    X(fmi2GetInteger) X(fmi2GetBoolean) X(fmi2GetString) X(fmi2SetReal) X(fmi2SetInteger)    \
+    X(fmi2SetBoolean) X(fmi2SetString) X(fmi2GetFMUstate) X(fmi2SetFMUstate)                 \
+    X(fmi2FreeFMUstate) X(fmi2SerializedFMUstateSize) X(fmi2SerializeFMUstate)               \
+    X(fmi2DeSerializeFMUstate) X(fmi2GetDirectionalDerivative)                               \
+    X(fmi2SetRealInputDerivatives) X(fmi2GetRealOutputDerivatives) X(fmi2DoStep)             \
+    X(fmi2CancelStep) X(fmi2GetStatus) X(fmi2GetRealStatus) X(fmi2GetIntegerStatus)          \
+    X(fmi2GetBooleanStatus) X(fmi2GetStringStatus)
+#elif FMI_MAJOR == 3
+#define FORWARDED(X)                                                                         \
+    X(fmi3SetDebugLogging) X(fmi3EnterInitializationMode) X(fmi3ExitInitializationMode)      \
+    X(fmi3EnterEventMode) X(fmi3Terminate) X(fmi3Reset) X(fmi3GetFloat32) X(fmi3GetFloat64)  \
+    X(fmi3GetInt8) X(fmi3GetUInt8) X(fmi3GetInt16) X(fmi3GetUInt16) X(fmi3GetInt32)          \
+    X(fmi3GetUInt32) X(fmi3GetInt64) X(fmi3GetUInt64) X(fmi3GetBoolean) X(fmi3GetString)     \
+    X(fmi3GetBinary) X(fmi3GetClock) X(fmi3SetFloat32) X(fmi3SetFloat64) X(fmi3SetInt8)      \
+    X(fmi3SetUInt8) X(fmi3SetInt16) X(fmi3SetUInt16) X(fmi3SetInt32) X(fmi3SetUInt32)        \
+    X(fmi3SetInt64) X(fmi3SetUInt64) X(fmi3SetBoolean) X(fmi3SetString) X(fmi3SetBinary)     \
+    X(fmi3SetClock) X(fmi3GetNumberOfVariableDependencies) X(fmi3GetVariableDependencies)    \
+    X(fmi3GetFMUState) X(fmi3SetFMUState) X(fmi3FreeFMUState) X(fmi3SerializedFMUStateSize)  \
+    X(fmi3SerializeFMUState) X(fmi3DeserializeFMUState) X(fmi3GetDirectionalDerivative)      \
+    X(fmi3GetAdjointDerivative) X(fmi3EnterConfigurationMode) X(fmi3ExitConfigurationMode)   \
+    X(fmi3GetIntervalDecimal) X(fmi3GetIntervalFraction) X(fmi3GetShiftDecimal)              \
+    X(fmi3GetShiftFraction) X(fmi3SetIntervalDecimal) X(fmi3SetIntervalFraction)             \
+    X(fmi3SetShiftDecimal) X(fmi3SetShiftFraction) X(fmi3EvaluateDiscreteStates)             \
+    X(fmi3UpdateDiscreteStates) X(fmi3EnterContinuousTimeMode) X(fmi3CompletedIntegratorStep) \
+    X(fmi3SetTime) X(fmi3SetContinuousStates) X(fmi3GetContinuousStateDerivatives)           \
+    X(fmi3GetEventIndicators) X(fmi3GetContinuousStates)                                     \
+    X(fmi3GetNominalsOfContinuousStates) X(fmi3GetNumberOfEventIndicators)                   \
+    X(fmi3GetNumberOfContinuousStates) X(fmi3EnterStepMode) X(fmi3GetOutputDerivatives)      \
+    X(fmi3DoStep) X(fmi3ActivateModelPartition)
+#else
+#error "define FMI_MAJOR as 2 or 3"
+#endif
+
+FORWARDED(FORWARD)
+
+/* ---- state of the loader ---------------------------------------------------------------- */
+
+static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
+static void *wrapped;                      /* handle of the wrapped binary, once loaded */
+static void (*finalize_wrapped)(void);     /* its finalizePythonInterpreter() */
+static long live_instances;
+static char python_used[MESSAGE_SIZE];     /* the Python this library started, for the log */
+
+typedef struct { char *text; size_t size, used; } Message;
+
+static void say(Message *m, const char *format, ...) __attribute__((format(printf, 2, 3)));
+static void say(Message *m, const char *format, ...) {
+    if (m->used >= m->size) return;
+    va_list args;
+    va_start(args, format);
+    int n = vsnprintf(m->text + m->used, m->size - m->used, format, args);
+    va_end(args);
+    if (n > 0) m->used += (size_t)n < m->size - m->used ? (size_t)n : m->size - m->used - 1;
+}
+
+/* The folder of this library: binaries/<platform>/ of the unpacked FMU. */
+static int own_folder(char *folder, size_t size) {
+    Dl_info info;
+    if (!dladdr((void *)own_folder, &info) || !info.dli_fname) return -1;
+    char *path = realpath(info.dli_fname, NULL);
+    if (!path) return -1;
+    char *slash = strrchr(path, '/');
+    if (slash) *slash = '\0';
+    int ok = snprintf(folder, size, "%s", path) < (int)size;
+    free(path);
+    return ok ? 0 : -1;
+}
+
+/* ---- finding a Python ------------------------------------------------------------------- */
+
+/* Run in the candidate: its real executable, its shared libpython, version, and the imports
+ * the FMUs need.  A failed import exits non-zero with the error as the last stderr line. */
+static const char PROBE[] =
+    "import os, sys, sysconfig\n"
+    "v = sysconfig.get_config_var\n"
+    "libs = [os.path.join(v('LIBDIR') or '', n) for n in (v('INSTSONAME'), v('LDLIBRARY')) if n]\n"
+    "libs = [p for p in libs if '.so' in os.path.basename(p) and os.path.isfile(p)]\n"
+    "print(sys.executable)\n"
+    "print(libs[0] if libs else '')\n"
+    "print('%d.%d.%d' % sys.version_info[:3])\n"
+    "import numpy, scipy\n"
+    "print('numpy %s, scipy %s' % (numpy.__version__, scipy.__version__))\n";
+
+typedef struct { char executable[PATH_MAX], libpython[PATH_MAX], version[64], packages[256]; } Python;
+
+static void last_line(const char *text, char *out, size_t size) {
+    size_t n = strlen(text);
+    while (n > 0 && (text[n - 1] == '\n' || text[n - 1] == ' ')) n--;
+    size_t start = n;
+    while (start > 0 && text[start - 1] != '\n') start--;
+    snprintf(out, size, "%.*s", (int)(n - start), text + start);
+}
+
+static int read_line(const char **cursor, char *out, size_t size) {
+    const char *end = strchr(*cursor, '\n');
+    if (!end) return -1;
+    snprintf(out, size, "%.*s", (int)(end - *cursor), *cursor);
+    *cursor = end + 1;
+    return 0;
+}
+
+/* Run the probe in `candidate`; on success fill `py`, else describe the failure in `why`. */
+static int probe(const char *candidate, Python *py, char *why, size_t why_size) {
+    int out[2], err[2];
+    if (pipe2(out, O_CLOEXEC) || pipe2(err, O_CLOEXEC)) {
+        snprintf(why, why_size, "cannot create a pipe (%s)", strerror(errno));
+        return -1;
+    }
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_adddup2(&actions, out[1], 1);
+    posix_spawn_file_actions_adddup2(&actions, err[1], 2);
+    posix_spawn_file_actions_addopen(&actions, 0, "/dev/null", O_RDONLY, 0);
+    char *argv[] = {(char *)candidate, "-c", (char *)PROBE, NULL};
+    pid_t pid;
+    int spawned = strchr(candidate, '/')
+        ? posix_spawn(&pid, candidate, &actions, NULL, argv, environ)
+        : posix_spawnp(&pid, candidate, &actions, NULL, argv, environ);
+    posix_spawn_file_actions_destroy(&actions);
+    close(out[1]);
+    close(err[1]);
+    if (spawned != 0) {
+        close(out[0]);
+        close(err[0]);
+        snprintf(why, why_size, "cannot be started (%s)", strerror(spawned));
+        return -1;
+    }
+    char stdout_text[3 * PATH_MAX + 512] = "", stderr_text[8192] = "";
+    size_t n_out = 0, n_err = 0;
+    struct pollfd fds[2] = {{out[0], POLLIN, 0}, {err[0], POLLIN, 0}};
+    int open_fds = 2, timed_out = 0;
+    time_t deadline = time(NULL) + PROBE_SECONDS;
+    while (open_fds > 0) {
+        int left = (int)(deadline - time(NULL));
+        if (left <= 0) { timed_out = 1; break; }
+        if (poll(fds, 2, left * 1000) < 0) {
+            if (errno == EINTR) continue;
+            break;
+        }
+        for (int i = 0; i < 2; i++) {
+            if (fds[i].fd < 0 || !(fds[i].revents & (POLLIN | POLLHUP | POLLERR))) continue;
+            char *buffer = i ? stderr_text : stdout_text;
+            size_t *used = i ? &n_err : &n_out;
+            size_t cap = i ? sizeof stderr_text : sizeof stdout_text;
+            char chunk[1024];
+            ssize_t got = read(fds[i].fd, chunk, sizeof chunk);
+            if (got <= 0) { close(fds[i].fd); fds[i].fd = -1; open_fds--; continue; }
+            if (i && *used + (size_t)got >= cap) {      /* keep the end of stderr: the error */
+                size_t keep = cap / 2;
+                memmove(buffer, buffer + *used - keep, keep);
+                *used = keep;
+            }
+            size_t take = (size_t)got < cap - 1 - *used ? (size_t)got : cap - 1 - *used;
+            memcpy(buffer + *used, chunk, take);
+            *used += take;
+            buffer[*used] = '\0';
+        }
+    }
+    for (int i = 0; i < 2; i++) if (fds[i].fd >= 0) close(fds[i].fd);
+    if (timed_out) kill(pid, SIGKILL);
+    int status = 0;
+    pid_t waited;
+    do waited = waitpid(pid, &status, 0); while (waited < 0 && errno == EINTR);
+    if (timed_out) {
+        snprintf(why, why_size, "did not answer within %d s", PROBE_SECONDS);
+        return -1;
+    }
+    /* A host that ignores SIGCHLD has no exit status to give: judge by the output alone. */
+    int exited_ok = waited < 0 || (WIFEXITED(status) && WEXITSTATUS(status) == 0);
+    const char *cursor = stdout_text;
+    int complete = read_line(&cursor, py->executable, sizeof py->executable) == 0
+        && read_line(&cursor, py->libpython, sizeof py->libpython) == 0
+        && read_line(&cursor, py->version, sizeof py->version) == 0
+        && read_line(&cursor, py->packages, sizeof py->packages) == 0;
+    if (!exited_ok || !complete) {
+        /* The line that says what went wrong: a fatal error, else the last line (a traceback's). */
+        char line[1024];
+        const char *fatal = strstr(stderr_text, "Fatal Python error");
+        if (fatal) snprintf(line, sizeof line, "%.*s", (int)strcspn(fatal, "\n"), fatal);
+        else last_line(stderr_text, line, sizeof line);
+        if (!line[0]) snprintf(line, sizeof line, "exit status %d without output: not a working Python",
+                               WIFEXITED(status) ? WEXITSTATUS(status) : -1);
+        if (strstr(stderr_text, "init_fs_encoding") || strstr(stderr_text, "No module named 'encodings'"))
+            snprintf(why, why_size, "does not start: %s (its standard library was not found: is "
+                     "PYTHONHOME=%s right?)", line, getenv("PYTHONHOME") ? getenv("PYTHONHOME") : "(unset)");
+        else if (strstr(stderr_text, "No module named"))
+            snprintf(why, why_size, "lacks a package the FMU needs: %s (install it with "
+                     "'%s -m pip install numpy scipy')", line, candidate);
+        else
+            snprintf(why, why_size, "failed: %s", line);
+        return -1;
+    }
+    if (!py->libpython[0]) {
+        snprintf(why, why_size, "(Python %s at %s) has no shared libpython, which a native host "
+                 "needs to embed it: use a Python built with --enable-shared", py->version, py->executable);
+        return -1;
+    }
+    return 0;
+}
+
+/* The interpreter recorded by the build, or "" if there is none. */
+static void recorded_python(const char *folder, char *out, size_t size) {
+    char path[PATH_MAX];
+    out[0] = '\0';
+    if (snprintf(path, sizeof path, "%s/../../resources/" RECORDED, folder) >= (int)sizeof path) return;
+    FILE *f = fopen(path, "r");
+    if (!f) return;
+    if (!fgets(out, (int)size, f)) out[0] = '\0';
+    fclose(f);
+    out[strcspn(out, "\r\n")] = '\0';
+}
+
+/* Choose a Python: fills `py`, or says why none is usable.  Candidates skipped on the way to
+ * a usable one are described in `skipped` (logged as a warning). */
+static int find_python(const char *folder, Python *py, Message *error, Message *skipped) {
+    char why[2048];
+    const char *chosen = getenv(ENV_PYTHON);
+    if (chosen && chosen[0]) {
+        if (probe(chosen, py, why, sizeof why) == 0) return 0;
+        say(error, "the Python named by %s=%s %s. Set %s to a Python 3 executable that has "
+            "numpy and scipy.", ENV_PYTHON, chosen, why, ENV_PYTHON);
+        return -1;
+    }
+    char recorded[PATH_MAX];
+    recorded_python(folder, recorded, sizeof recorded);
+    if (recorded[0]) {
+        struct stat st;
+        if (stat(recorded, &st) != 0)
+            snprintf(why, sizeof why, "does not exist on this machine");
+        else if (probe(recorded, py, why, sizeof why) == 0)
+            return 0;
+        say(skipped, "the Python that built the FMU, %s, %s; ", recorded, why);
+    }
+    if (probe("python3", py, why, sizeof why) == 0) return 0;
+    say(error, "no usable Python was found (%s is not set). Tried: %spython3 on PATH %s. "
+        "Point the FMU at a Python 3 that has numpy and scipy by setting the environment "
+        "variable %s=/path/to/bin/python before starting the host.",
+        ENV_PYTHON, skipped->text, why, ENV_PYTHON);
+    return -1;
+}
+
+/* ---- starting it ------------------------------------------------------------------------ */
+
+static int start_python(const Python *py, Message *m) {
+    void *lib = dlopen(py->libpython, RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE);
+    if (!lib) {
+        say(m, "cannot load %s (%s)", py->libpython, dlerror());
+        return -1;
+    }
+    void (*set_program_name)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(lib, "Py_SetProgramName");
+    void (*initialize)(int) = (void (*)(int))dlsym(lib, "Py_InitializeEx");
+    void *(*save_thread)(void) = (void *(*)(void))dlsym(lib, "PyEval_SaveThread");
+    int (*is_initialized)(void) = (int (*)(void))dlsym(lib, "Py_IsInitialized");
+    if (!set_program_name || !initialize || !save_thread || !is_initialized) {
+        say(m, "%s lacks the embedding functions Py_SetProgramName, Py_InitializeEx, "
+            "PyEval_SaveThread", py->libpython);
+        return -1;
+    }
+    if (is_initialized()) return 0;  /* the host loaded it privately and started it */
+    /* The program name makes Python compute sys.prefix and sys.path from the executable exactly
+     * as when it runs (a virtual environment's pyvenv.cfg included); it must outlive Python. */
+    static wchar_t program[PATH_MAX];
+    if (mbstowcs(program, py->executable, PATH_MAX - 1) == (size_t)-1) {
+        say(m, "the path %s cannot be decoded in this locale", py->executable);
+        return -1;
+    }
+    set_program_name(program);
+    initialize(0);  /* 0: leave the host's signal handlers alone */
+    save_thread();  /* release the GIL: pythonfmu takes it in every call, from any thread */
+    return 0;
+}
+
+static void release_python_state(void) {
+    if (finalize_wrapped) finalize_wrapped();
+}
+
+/* Make sure Python runs and the wrapped binary is loaded; called with `lock` held. */
+static int load(Message *m, Message *skipped) {
+    if (wrapped) return 0;
+    char folder[PATH_MAX];
+    if (own_folder(folder, sizeof folder) != 0) {
+        say(m, "cannot locate this FMU's binaries folder");
+        return -1;
+    }
+    int (*host_python)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    if (!host_python || !host_python()) {  /* else: the host runs Python, which is used as it is */
+        Python py;
+        if (find_python(folder, &py, m, skipped) != 0 || start_python(&py, m) != 0) return -1;
+        snprintf(python_used, sizeof python_used, "Python %s at %s (%s), started by this FMU",
+                 py.version, py.executable, py.packages);
+    }
+    char path[PATH_MAX];
+    snprintf(path, sizeof path, "%s/" WRAPPED, folder);
+    void *handle = dlopen(path, RTLD_NOW | RTLD_LOCAL | RTLD_NODELETE);
+    if (!handle) {
+        say(m, "cannot load %s (%s)", path, dlerror());
+        return -1;
+    }
+#define FILL(name)                                                                           \
+    if (!(slot_##name = dlsym(handle, #name))) {                                             \
+        slot_##name = (void *)not_loaded;                                                    \
+        say(m, "%s lacks the function " #name, path);                                        \
+        return -1;                                                                           \
+    }
+    FORWARDED(FILL)
+    finalize_wrapped = (void (*)(void))dlsym(handle, "finalizePythonInterpreter");
+    atexit(release_python_state);  /* registered after the binary's static destructors: runs first */
+    wrapped = handle;
+    return 0;
+}
+
+/* ---- the entry points written here ------------------------------------------------------ */
+
+/* Log statuses have the same numbers in FMI 2.0 and 3.0: OK 0, Warning 1, Error 3. */
+typedef void Emit(void *context, int status, const char *category, const char *text);
+
+/* What an instantiation tells the host's logger: why it failed, a candidate Python that was
+ * passed over on the way to the one started, or (with logging on) which Python was started. */
+static void report(Emit *emit, void *context, int created, int loggingOn, const Message *error,
+                   const Message *skipped) {
+    char text[2 * MESSAGE_SIZE];
+    if (!created) {
+        if (error->used) emit(context, 3, "logStatusError", error->text);
+    } else if (skipped->used) {
+        snprintf(text, sizeof text, "running on %s; passed over %s", python_used, skipped->text);
+        emit(context, 1, "logStatusWarning", text);
+    } else if (loggingOn && python_used[0]) {
+        snprintf(text, sizeof text, "running on %s", python_used);
+        emit(context, 0, "logEvents", text);
+    }
+}
+
+/* Load Python and the wrapped binary, then run `instantiate` (a call of the wrapped function)
+ * and count the instance it makes. */
+#define INSTANTIATE(Instance, emit, context, loggingOn, call)                                \
+    char error_text[MESSAGE_SIZE] = "", skipped_text[MESSAGE_SIZE] = "";                     \
+    Message error = {error_text, sizeof error_text, 0};                                      \
+    Message skipped = {skipped_text, sizeof skipped_text, 0};                                \
+    Instance instance = NULL;                                                                \
+    pthread_mutex_lock(&lock);                                                               \
+    if (load(&error, &skipped) == 0) {                                                       \
+        instance = call;                                                                     \
+        if (instance) live_instances++;                                                      \
+    }                                                                                        \
+    pthread_mutex_unlock(&lock);                                                             \
+    report(emit, context, instance != NULL, loggingOn, &error, &skipped);                    \
+    return instance;
+
+/* Free an instance; after the last one, release the wrapped binary's Python state. */
+#define FREE_INSTANCE(free_type, name, instance)                                             \
+    if (!instance) return;                                                                   \
+    pthread_mutex_lock(&lock);                                                               \
+    if (wrapped) {                                                                           \
+        ((free_type *)dlsym(wrapped, name))(instance);                                       \
+        if (--live_instances == 0) release_python_state();                                   \
+    }                                                                                        \
+    pthread_mutex_unlock(&lock);
+
+#define WRAPPED_FUNCTION(name) ((name##TYPE *)dlsym(wrapped, #name))
+
+#if FMI_MAJOR == 2
+#include "fmi2Functions.h"
+
+EXPORT const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+EXPORT const char *fmi2GetVersion(void) { return fmi2Version; }
+
+typedef struct { const fmi2CallbackFunctions *functions; fmi2String instanceName; } Logger2;
+
+/* FMI 2.0 log messages are printf formats: every '%' of the text is doubled. */
+static void emit2(void *context, int status, const char *category, const char *text) {
+    const Logger2 *logger = context;
+    if (!logger->functions || !logger->functions->logger) return;
+    char escaped[4 * MESSAGE_SIZE];
+    size_t j = 0;
+    for (size_t i = 0; text[i] && j + 2 < sizeof escaped; i++) {
+        escaped[j++] = text[i];
+        if (text[i] == '%') escaped[j++] = '%';
+    }
+    escaped[j] = '\0';
+    logger->functions->logger(logger->functions->componentEnvironment, logger->instanceName,
+                              (fmi2Status)status, category, escaped);
+}
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                                     fmi2String fmuResourceLocation,
+                                     const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                                     fmi2Boolean loggingOn) {
+    Logger2 logger = {functions, instanceName};
+    INSTANTIATE(fmi2Component, emit2, &logger, loggingOn,
+                WRAPPED_FUNCTION(fmi2Instantiate)(instanceName, fmuType, fmuGUID,
+                                                  fmuResourceLocation, functions, visible, loggingOn))
+}
+
+EXPORT void fmi2FreeInstance(fmi2Component c) { FREE_INSTANCE(fmi2FreeInstanceTYPE, "fmi2FreeInstance", c) }
+
+#else
+#include "fmi3Functions.h"
+
+EXPORT const char *fmi3GetVersion(void) { return fmi3Version; }
+
+typedef struct { fmi3InstanceEnvironment environment; fmi3LogMessageCallback logMessage; } Logger3;
+
+static void emit3(void *context, int status, const char *category, const char *text) {
+    const Logger3 *logger = context;
+    if (logger->logMessage) logger->logMessage(logger->environment, (fmi3Status)status, category, text);
+}
+
+EXPORT fmi3Instance fmi3InstantiateCoSimulation(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+    fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
+    size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
+    Logger3 logger = {instanceEnvironment, logMessage};
+    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn,
+                WRAPPED_FUNCTION(fmi3InstantiateCoSimulation)(
+                    instanceName, instantiationToken, resourcePath, visible, loggingOn,
+                    eventModeUsed, earlyReturnAllowed, requiredIntermediateVariables,
+                    nRequiredIntermediateVariables, instanceEnvironment, logMessage,
+                    intermediateUpdate))
+}
+
+EXPORT fmi3Instance fmi3InstantiateModelExchange(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage) {
+    Logger3 logger = {instanceEnvironment, logMessage};
+    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn,
+                WRAPPED_FUNCTION(fmi3InstantiateModelExchange)(
+                    instanceName, instantiationToken, resourcePath, visible, loggingOn,
+                    instanceEnvironment, logMessage))
+}
+
+EXPORT fmi3Instance fmi3InstantiateScheduledExecution(
+    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+    fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
+    fmi3LockPreemptionCallback lockPreemption, fmi3UnlockPreemptionCallback unlockPreemption) {
+    Logger3 logger = {instanceEnvironment, logMessage};
+    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn,
+                WRAPPED_FUNCTION(fmi3InstantiateScheduledExecution)(
+                    instanceName, instantiationToken, resourcePath, visible, loggingOn,
+                    instanceEnvironment, logMessage, clockUpdate, lockPreemption,
+                    unlockPreemption))
+}
+
+EXPORT void fmi3FreeInstance(fmi3Instance c) { FREE_INSTANCE(fmi3FreeInstanceTYPE, "fmi3FreeInstance", c) }
+#endif
