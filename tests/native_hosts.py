@@ -1,0 +1,85 @@
+"""The native (C) FMI hosts of the tests: fmusim and a loop host of our own on FMI Library.
+
+Their sources are not part of this project: ``bash .ci/native-hosts`` builds
+fmusim and FMI Library from a folder of their sources (by default
+``../shared/native-hosts`` beside the checkout) into
+:data:`DEFAULT_PREFIX`, or ``$SDMRAC_NATIVE_HOSTS`` if set.  Tests that need
+them skip with the reason when they are not built, unless
+``SDMRAC_REQUIRE_NATIVE_HOSTS=1`` (set by CI), which turns the skip into a
+failure.  ``tests/native/fmil_loop.c`` is compiled here against FMI Library.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_PREFIX = Path.home() / ".cache" / "native-fmi-hosts"
+FMIL_LOOP_SOURCE = ROOT / "tests" / "native" / "fmil_loop.c"
+
+
+def prefix() -> Path:
+    return Path(os.environ.get("SDMRAC_NATIVE_HOSTS", DEFAULT_PREFIX))
+
+
+def missing() -> str | None:
+    """Why the native hosts cannot be used here, or None."""
+    p = prefix()
+    if (p / "bin" / "fmusim").is_file() and (p / "lib" / "libfmilib_shared.so").is_file():
+        return None
+    sources = ROOT.parent / "shared" / "native-hosts"
+    how = ("run 'bash .ci/native-hosts' to build them" if sources.is_dir() else
+           "their sources (the folder shared/native-hosts beside this checkout) are not here; "
+           "build fmusim and FMI Library into it to run these tests")
+    return f"native FMI hosts not found in {p} (set SDMRAC_NATIVE_HOSTS): {how}"
+
+
+def require() -> None:
+    """Skip the calling test if the hosts are missing (fail instead where CI requires them)."""
+    why = missing()
+    if why is None:
+        return
+    if os.environ.get("SDMRAC_REQUIRE_NATIVE_HOSTS") == "1":
+        pytest.fail(why)
+    pytest.skip(why)
+
+
+def fmusim() -> Path:
+    return prefix() / "bin" / "fmusim"
+
+
+def compile_fmil_loop(out_dir: Path) -> Path:
+    """``tests/native/fmil_loop.c`` compiled against FMI Library into ``out_dir``."""
+    cc = shutil.which(os.environ.get("CC") or "cc")
+    if cc is None:
+        pytest.skip("no C compiler (cc) to build the FMI Library host")
+    exe = out_dir / "fmil_loop"
+    lib = prefix() / "lib"
+    done = subprocess.run([cc, "-O2", "-w", "-o", str(exe), str(FMIL_LOOP_SOURCE),
+                           f"-I{prefix() / 'include'}", f"-L{lib}", "-lfmilib_shared",
+                           f"-Wl,-rpath,{lib}", "-ldl"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return exe
+
+
+def clean_env(**variables: str) -> dict[str, str]:
+    """An environment with nothing from this process: no PATH, PYTHONHOME, LD_PRELOAD, ..."""
+    return dict(variables)
+
+
+def read_csv(path: Path) -> np.ndarray:
+    """A CSV with a header line, as a structured array with the header's names."""
+    return np.genfromtxt(path, delimiter=",", names=True, deletechars="", dtype=float)
+
+
+def write_csv(path: Path, table: np.ndarray) -> Path:
+    """``table`` as CSV with every float written exactly (``repr``)."""
+    lines = [",".join(table.dtype.names)]
+    lines += [",".join(repr(float(x)) for x in row) for row in table]
+    path.write_text("\n".join(lines) + "\n")
+    return path
