@@ -7,7 +7,6 @@ results recorded so far, says where it failed, and exits with code 1.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import tempfile
 from pathlib import Path
@@ -302,24 +301,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
 
 
-def exit_without_teardown(code: int) -> NoReturn:
-    """Flush stdout/stderr and end the process with ``code``, skipping interpreter teardown.
-
-    After pythonfmu FMUs have been used in a process, the interpreter's
-    teardown occasionally corrupts the heap ("corrupted double-linked list",
-    about one exit in a hundred here, with every FMU already freed), turning a
-    finished command into exit code -6.  Every result file is written
-    atomically and fsync'ed before this point, so nothing is lost by skipping
-    the teardown.
-    """
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
-
-
 def entry_point() -> NoReturn:
     """The ``sdmrac`` console script."""
-    exit_without_teardown(main())
+    sys.exit(main())
 
 
 if __name__ == "__main__":

@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import os
 import shutil
 import sys
 
@@ -129,9 +128,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    code = main()
-    # After pythonfmu FMUs have run, the interpreter's teardown occasionally corrupts the
-    # heap (about one exit in a hundred); the results are written, so skip the teardown.
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    sys.exit(main())

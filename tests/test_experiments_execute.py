@@ -108,8 +108,7 @@ def test_ctrl_c_during_a_run_stops_it_without_recording_it_as_failed(loop_fmus, 
         try:
             execute(specs, RunStore({str(tmp_path)!r}), fmus, workers=0, progress=SigintSoon)
         except KeyboardInterrupt:
-            from cosim.cli import exit_without_teardown
-            exit_without_teardown(130)
+            sys.exit(130)
     """)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
                           cwd=os.getcwd())

@@ -19,8 +19,6 @@ SCRIPT = textwrap.dedent("""
     for status, category, text in f.messages:
         print(status, category, text)
     f.close()
-    from cosim.cli import exit_without_teardown
-    exit_without_teardown(0)
 """)
 
 

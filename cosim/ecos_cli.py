@@ -1,0 +1,79 @@
+"""The ``ecos`` command-line simulator bundled with ecospy, a native FMI host.
+
+The FMUs load in it like in any native host (their Linux binary starts
+Python itself, see :mod:`cosim.native_loader`), so it needs no special
+environment.  The CLI in the ecospy wheel needs three work-arounds, applied
+by :func:`ecos_executable` and :func:`ecos_simulate_args`: the wheel installs
+the binaries without the execute bit; ``ecos simulate`` dies with a floating
+point exception when the run has fewer than 10 steps; and it accumulates
+time as a floating-point sum, so ``--stopTime T`` can stop one step short:
+the stop time is passed as ``T + h/2``.
+
+As a command: ``python -m cosim.ecos_cli ARGS...`` runs the bundled ``ecos``
+with ``ARGS`` (e.g. ``simulate --path loop.ssp ...``).
+"""
+from __future__ import annotations
+
+import os
+import stat
+import sys
+from pathlib import Path
+from typing import Sequence
+
+#: Shortest run ``ecos simulate`` survives (fewer steps: floating point exception).
+ECOS_MIN_STEPS = 10
+
+
+class EcosCliError(RuntimeError):
+    """ecospy or its bundled binaries are missing."""
+
+
+def ecos_executable() -> Path:
+    """The ``ecos`` CLI bundled with ecospy, made executable (with its ``proxyfmu`` helper)."""
+    try:
+        import ecospy
+    except ImportError as exc:
+        raise EcosCliError(f"ecospy is not installed ({exc})") from None
+    binaries = Path(ecospy.__file__).parent / "binaries"
+    for name in ("ecos", "proxyfmu"):
+        exe = binaries / name
+        if not exe.is_file():
+            raise EcosCliError(f"{exe} not found in the ecospy package")
+        mode = exe.stat().st_mode
+        if mode & stat.S_IXUSR == 0:
+            exe.chmod(mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
+    return binaries / "ecos"
+
+
+def ecos_simulate_args(ssp: str | Path, step_size: float, stop_time: float,
+                       parameter_set: str | None = None, log_level: str = "warn") -> list[str]:
+    """Arguments of ``ecos simulate`` for exactly ``round(stop_time / step_size)`` steps.
+
+    Writes ``<ssp stem>.csv`` into the working directory (and leaves its
+    unpacked copy of an ``.ssp`` in ``$TMPDIR/ecos_ssp_<uuid>``).  Raises
+    :class:`ValueError` for runs shorter than :data:`ECOS_MIN_STEPS` steps,
+    which the CLI does not survive.
+    """
+    n = round(stop_time / step_size)
+    if n < ECOS_MIN_STEPS:
+        raise ValueError(f"ecos simulate needs at least {ECOS_MIN_STEPS} steps; "
+                         f"{stop_time:g} s / {step_size:g} s gives {n}")
+    args = [str(ecos_executable()), "simulate", "--path", str(ssp), "--stepSize", repr(step_size),
+            "--stopTime", repr(n * step_size + step_size / 2), "-l", log_level]
+    if parameter_set:
+        args += ["--parameterSet", parameter_set]
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the bundled ``ecos`` with ``argv``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        os.execv(ecos_executable(), ["ecos", *argv])  # does not return
+    except (EcosCliError, OSError) as exc:
+        print(f"ecos_cli: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
