@@ -16,6 +16,7 @@ UNITS: dict[str, dict[str, int]] = {
     "rad": {"rad": 1},
     "rad/s": {"rad": 1, "s": -1},
     "rad/s2": {"rad": 1, "s": -2},
+    "rad/s3": {"rad": 1, "s": -3},
     "s": {"s": 1},
     "1/s": {"s": -1},
     "1/s2": {"s": -2},

@@ -1,10 +1,21 @@
 """The wing-rock plant FMU's behaviour, for FMI 2.0 and FMI 3.0 alike (no pythonfmu import).
 
-Only maps FMI variables to :mod:`fmu_plant.wing_rock` and back; the dynamics
-live there.  The input ``delta_a`` is held constant over each communication
-step.  A step that would leave the model's validity bound
+Only maps FMI variables to the FMI-free models and back: the dynamics in
+:mod:`fmu_plant.wing_rock`, the actuator (delay, position and rate limit) in
+:mod:`fmu_plant.actuator`, the measurement noise in
+:mod:`fmu_plant.sensor_noise`.  The input ``delta_a`` is held constant over
+each communication step.  A step that would leave the model's validity bound
 (``|phi| <= phi_limit``, ``|p| <= p_limit``) or produce a non-finite state is
-refused with ``Discard`` and the state is left as it was.
+refused with ``Discard`` and the state (dynamics, actuator, noise sequence) is
+left as it was.
+
+Outputs at communication point ``t_k``: ``phi``, ``p`` are the measurements
+(true state plus noise, see :mod:`fmu_plant.sensor_noise`), ``phi_true``,
+``p_true`` the true state, ``Delta`` the true uncertainty there, and
+``delta_a_applied`` the actuator output ``a(t_k)``: the value at the end of
+the step just taken (no direct feedthrough), which without a rate limit is
+the value applied over ``[t_k-1, t_k)``.  With every realistic condition at
+its default (off) the plant is the paper's: the same arithmetic, bit for bit.
 
 The FMU scripts combine :class:`WingRockPlantBehaviour` with an FMI adapter:
 :mod:`fmu_plant.plant_fmu` (FMI 2.0, pythonfmu) and
@@ -15,6 +26,8 @@ from __future__ import annotations
 from fmu_common.slave_core import DefaultExperiment, SlaveCore
 from fmu_common.variables import Variable
 from fmu_plant import wing_rock
+from fmu_plant.actuator import Actuator, ActuatorState
+from fmu_plant.sensor_noise import SensorNoise
 
 #: Largest communication step the FMU accepts [s].
 MAX_COMMUNICATION_STEP = 10.0
@@ -26,10 +39,8 @@ _W_DESCRIPTIONS = (
 VARIABLES: tuple[Variable, ...] = (
     Variable("delta_a", "Real", "input", "Aileron command as roll acceleration, held over the step",
              start=0.0, unit="rad/s2", min=-1e6, max=1e6),
-    Variable("phi", "Real", "output", "Roll angle", unit="rad", min=-wing_rock.PHI_LIMIT,
-             max=wing_rock.PHI_LIMIT),
-    Variable("p", "Real", "output", "Roll rate", unit="rad/s", min=-wing_rock.P_LIMIT,
-             max=wing_rock.P_LIMIT),
+    Variable("phi", "Real", "output", "Measured roll angle: phi_true plus sensor noise", unit="rad"),
+    Variable("p", "Real", "output", "Measured roll rate: p_true plus sensor noise", unit="rad/s"),
     Variable("Delta", "Real", "output", "True model uncertainty Delta(phi, p) at the current state",
              unit="rad/s2"),
     *(Variable(f"W{i}", "Real", "parameter",
@@ -43,6 +54,32 @@ VARIABLES: tuple[Variable, ...] = (
     Variable("max_step", "Real", "parameter",
              "Largest internal RK4 step; each communication step is split into equal substeps",
              start=wing_rock.DEFAULT_MAX_STEP, unit="s", min=1e-6, max=0.1),
+    # Realistic conditions, all off by default (appended: the value references above stay).
+    Variable("phi_true", "Real", "output", "True roll angle (without sensor noise)", unit="rad",
+             min=-wing_rock.PHI_LIMIT, max=wing_rock.PHI_LIMIT),
+    Variable("p_true", "Real", "output", "True roll rate (without sensor noise)", unit="rad/s",
+             min=-wing_rock.P_LIMIT, max=wing_rock.P_LIMIT),
+    Variable("delta_a_applied", "Real", "output",
+             "Actuator output at the communication point (after delay, position and rate limit): "
+             "the value at the end of the step just taken; 0 before the first step",
+             unit="rad/s2"),
+    Variable("sensor_noise_phi", "Real", "parameter",
+             "Standard deviation of the Gaussian noise on the measured phi, one draw per "
+             "communication point (0: none)", start=0.0, unit="rad", min=0.0, max=1.0),
+    Variable("sensor_noise_p", "Real", "parameter",
+             "Standard deviation of the Gaussian noise on the measured p, one draw per "
+             "communication point (0: none)", start=0.0, unit="rad/s", min=0.0, max=10.0),
+    Variable("seed", "Integer", "parameter", "Seed of the sensor noise sequence",
+             start=0, min=0, max=2**31 - 1),
+    Variable("delta_a_limit", "Real", "parameter",
+             "Actuator position limit: |delta_a_applied| <= delta_a_limit (0: no limit)",
+             start=0.0, unit="rad/s2", min=0.0, max=1e6),
+    Variable("delta_a_rate_limit", "Real", "parameter",
+             "Actuator rate limit: |d delta_a_applied/dt| <= delta_a_rate_limit, a ramp inside "
+             "the step (0: no limit)", start=0.0, unit="rad/s3", min=0.0, max=1e9),
+    Variable("delta_a_delay", "Real", "parameter",
+             "Transport delay of the command delta_a, exact for any delay (0: none)",
+             start=0.0, unit="s", min=0.0, max=10.0),
 )
 
 
@@ -56,27 +93,47 @@ class WingRockPlantBehaviour(SlaveCore):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
-        self.state = (self.values["phi0"], self.values["p0"])
-        self.W = wing_rock.PAPER_WEIGHTS
+        self._start_from(self.values)
+
+    def _start_from(self, values: dict) -> None:
+        """The state at the first communication point for parameter ``values`` (checked)."""
+        self.W = tuple(values[f"W{i}"] for i in range(6))
+        self.state = (values["phi0"], values["p0"])
+        self.actuator = Actuator(values["delta_a_limit"], values["delta_a_rate_limit"],
+                                 values["delta_a_delay"])
+        self.actuator_state = ActuatorState()
+        self.noise = SensorNoise(values["sensor_noise_phi"], values["sensor_noise_p"], values["seed"])
 
     def exit_initialization_mode(self) -> None:
         self.config_error = self.check_parameters()
         if self.config_error:
             self.log_error(f"initialization failed: {self.config_error}")
-        self.W = tuple(self.values[f"W{i}"] for i in range(6))
-        self.state = (self.values["phi0"], self.values["p0"])
+        else:
+            self._start_from(self.values)
         self.initialized = True
         self.mark_outputs_stale()
 
     def core_state(self) -> dict:
-        return {"state": list(self.state), "W": list(self.W)}
+        actuator = self.actuator_state
+        return {"state": list(self.state), "W": list(self.W),
+                "actuator": {"position": actuator.position,
+                             "history": [list(entry) for entry in actuator.history]},
+                "noise": self.noise.state()}
 
     def restore_core_state(self, state: dict, values: dict) -> None:
         phi, p = (float(x) for x in state["state"])
         W = tuple(float(w) for w in state["W"])
         if len(W) != 6:
             raise ValueError("plant state must hold 6 weights")
+        position = float(state["actuator"]["position"])
+        history = tuple((float(t), float(u)) for t, u in state["actuator"]["history"])
+        noise = SensorNoise(values["sensor_noise_phi"], values["sensor_noise_p"], values["seed"])
+        noise.restore(state["noise"])
         self.state, self.W = (phi, p), W
+        self.actuator = Actuator(values["delta_a_limit"], values["delta_a_rate_limit"],
+                                 values["delta_a_delay"])
+        self.actuator_state = ActuatorState(position, history)
+        self.noise = noise
 
     def compute_outputs(self) -> None:
         if self.config_error:
@@ -84,12 +141,13 @@ class WingRockPlantBehaviour(SlaveCore):
         if not self.initialized:  # before initialization the state follows the parameters
             if self.check_parameters() is not None:
                 return
-            self.state = (self.values["phi0"], self.values["p0"])
-            self.W = tuple(self.values[f"W{i}"] for i in range(6))
+            self._start_from(self.values)
         phi, p = self.state
-        self.values["phi"] = phi
-        self.values["p"] = p
-        self.values["Delta"] = wing_rock.uncertainty(self.W, phi, p)
+        values = self.values
+        values["phi"], values["p"] = self.noise.measure(phi, p)
+        values["phi_true"], values["p_true"] = phi, p
+        values["Delta"] = wing_rock.uncertainty(self.W, phi, p)
+        values["delta_a_applied"] = self.actuator_state.position
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.config_error:
@@ -97,13 +155,20 @@ class WingRockPlantBehaviour(SlaveCore):
         problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP) or self.input_problem()
         if problem:
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
-        phi, p = wing_rock.integrate(self.W, *self.state, self.values["delta_a"], step_size,
-                                     self.values["max_step"])
+        try:
+            segments, actuator_state = self.actuator.step(self.actuator_state, current_time, step_size,
+                                                          self.values["delta_a"])
+        except ValueError as exc:
+            return self.refuse_step(f"step at t = {current_time:g} s refused: {exc}")
+        phi, p = self.state
+        for duration, u, slope in segments:
+            phi, p = wing_rock.integrate(self.W, phi, p, u, duration, self.values["max_step"], slope)
         if not (abs(phi) <= wing_rock.PHI_LIMIT and abs(p) <= wing_rock.P_LIMIT):
             return self.refuse_step(
                 f"step at t = {current_time:g} s refused: state phi = {phi:.6g} rad, p = {p:.6g} rad/s "
                 f"leaves the model's validity bound |phi| <= {wing_rock.PHI_LIMIT:g} rad, "
                 f"|p| <= {wing_rock.P_LIMIT:g} rad/s (delta_a = {self.values['delta_a']:.6g})")
-        self.state = (phi, p)
+        self.state, self.actuator_state = (phi, p), actuator_state
+        self.noise.advance()
         self.mark_outputs_stale()
         return True

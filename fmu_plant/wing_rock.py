@@ -68,12 +68,16 @@ def derivative(W: tuple[float, ...], phi: float, p: float, delta_a: float) -> tu
     return p, delta_a + uncertainty(W, phi, p)
 
 
-def _rk4(W, phi, p, u, dt):
-    """One classical RK4 step; returns the end state and the four stages."""
+def _rk4(W, phi, p, u, dt, slope=0.0):
+    """One RK4 step with input ``u + slope * tau``; returns the end state and the first and last stages."""
+    if slope:
+        u_mid, u_end = u + slope * (0.5 * dt), u + slope * dt
+    else:
+        u_mid = u_end = u
     k1 = derivative(W, phi, p, u)
-    k2 = derivative(W, phi + 0.5 * dt * k1[0], p + 0.5 * dt * k1[1], u)
-    k3 = derivative(W, phi + 0.5 * dt * k2[0], p + 0.5 * dt * k2[1], u)
-    k4 = derivative(W, phi + dt * k3[0], p + dt * k3[1], u)
+    k2 = derivative(W, phi + 0.5 * dt * k1[0], p + 0.5 * dt * k1[1], u_mid)
+    k3 = derivative(W, phi + 0.5 * dt * k2[0], p + 0.5 * dt * k2[1], u_mid)
+    k4 = derivative(W, phi + dt * k3[0], p + dt * k3[1], u_end)
     phi1 = phi + dt / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
     p1 = p + dt / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
     return phi1, p1, k1, k4
@@ -107,9 +111,9 @@ def _crossing_fraction(y0, y1, f0, f1, dt):
     return min(max(s, 1e-9), 1.0 - 1e-9)
 
 
-def _step_with_kinks(W, phi, p, u, dt, depth=0):
+def _step_with_kinks(W, phi, p, u, slope, dt, depth=0):
     """RK4 step of length ``dt`` split at sign changes of ``phi`` or ``p``."""
-    phi1, p1, k1, k4 = _rk4(W, phi, p, u, dt)
+    phi1, p1, k1, k4 = _rk4(W, phi, p, u, dt, slope)
     if depth < 3:
         fracs = []
         if (phi > 0.0) != (phi1 > 0.0) and phi != 0.0 and phi1 != 0.0:
@@ -118,22 +122,27 @@ def _step_with_kinks(W, phi, p, u, dt, depth=0):
             fracs.append(_crossing_fraction(p, p1, k1[1], k4[1], dt))
         if fracs:
             s = min(fracs)
-            phi_m, p_m = _step_with_kinks(W, phi, p, u, s * dt, depth + 1)
-            return _step_with_kinks(W, phi_m, p_m, u, (1.0 - s) * dt, depth + 1)
+            phi_m, p_m = _step_with_kinks(W, phi, p, u, slope, s * dt, depth + 1)
+            u_m = u + slope * (s * dt) if slope else u
+            return _step_with_kinks(W, phi_m, p_m, u_m, slope, (1.0 - s) * dt, depth + 1)
     return phi1, p1
 
 
 def integrate(W: tuple[float, ...], phi: float, p: float, delta_a: float,
-              h: float, max_step: float = DEFAULT_MAX_STEP) -> tuple[float, float]:
-    """Integrate the model over ``[t, t + h]`` with ``delta_a`` held constant.
+              h: float, max_step: float = DEFAULT_MAX_STEP, slope: float = 0.0) -> tuple[float, float]:
+    """Integrate the model over ``[t, t + h]`` with input ``delta_a + slope * (tau - t)``.
 
-    Uses ``n = ceil(h / max_step)`` equal RK4 substeps, each split at the kinks
+    ``delta_a`` [rad/s^2] is the input at ``t``, ``slope`` [rad/s^3] its rate
+    (0: held constant, the zero-order hold; nonzero: a rate-limited ramp).
+    RK4 evaluates the input at its stage times, so a linear input keeps
+    fourth order.  Uses ``n = ceil(h / max_step)`` equal RK4 substeps, each split at the kinks
     of ``Delta`` (see the module docstring), so the accuracy depends on
     ``max_step`` only, not on the communication step ``h``.
     Returns the state ``(phi, p)`` at ``t + h``.
     """
     n = max(1, math.ceil(h / max_step - 1e-9))
     dt = h / n
-    for _ in range(n):
-        phi, p = _step_with_kinks(W, phi, p, delta_a, dt)
+    for j in range(n):
+        u = delta_a + slope * (j * dt) if slope else delta_a
+        phi, p = _step_with_kinks(W, phi, p, u, slope, dt)
     return phi, p
