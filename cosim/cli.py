@@ -15,6 +15,7 @@ from typing import Any, NoReturn, Sequence
 
 from fmu_common.scenarios import SCENARIOS, get_scenario
 from fmu_controller.config import BASES, MODES, ConfigError, ControllerConfig
+from fmu_plant.plant_behaviour import parameter_problem as plant_parameter_problem
 
 from .archive import ArchiveError
 from . import native_loader
@@ -127,6 +128,9 @@ def _loop(args: argparse.Namespace) -> tuple[Any, dict[str, Any], dict[str, Any]
     values = parse_assignments(args.set)
     controller = {"mode": args.mode, "basis": args.basis, "seed": args.seed, **values["controller"]}
     ControllerConfig.from_values(controller)  # report bad values before building anything
+    problem = plant_parameter_problem(values["plant"])
+    if problem:
+        raise UsageError(f"plant parameter {problem}")
     step = _DEFAULT_STEP if args.step is None else args.step
     stop = scenario.stop_time if args.stop_time is None else args.stop_time
     return scenario, controller, values["plant"], step, stop

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 #: Switch instants this close to a communication point, relative to the step, are taken to be at it.
 SWITCH_TOLERANCE = 1e-9
@@ -39,8 +40,7 @@ SWITCH_TOLERANCE = 1e-9
 Segment = tuple[float, float, float]
 
 
-@dataclass(frozen=True)
-class ActuatorState:
+class ActuatorState(NamedTuple):
     """What the actuator remembers: its output ``position`` [rad/s^2] and the commands still to come.
 
     ``history`` holds ``(t_j, u_j)``: command ``u_j`` given at communication
@@ -77,6 +77,9 @@ class Actuator:
         the delay line knows (a master going back in time without restoring
         the FMU state).
         """
+        if not (self.delay or self.rate):  # the common case, kept short: one held value
+            target = self.saturate(command)
+            return [(h, target, 0.0)], ActuatorState(target)
         if not self.delay:
             pieces, history = [(h, command)], ()
         else:

@@ -23,6 +23,8 @@ The FMU scripts combine :class:`WingRockPlantBehaviour` with an FMI adapter:
 """
 from __future__ import annotations
 
+from typing import Any, Mapping
+
 from fmu_common.slave_core import DefaultExperiment, SlaveCore
 from fmu_common.variables import Variable
 from fmu_plant import wing_rock
@@ -81,6 +83,21 @@ VARIABLES: tuple[Variable, ...] = (
              "Transport delay of the command delta_a, exact for any delay (0: none)",
              start=0.0, unit="s", min=0.0, max=10.0),
 )
+
+
+def parameter_problem(values: Mapping[str, Any]) -> str | None:
+    """The first numeric parameter value outside its declared range, as the FMU would log it, else ``None``.
+
+    For hosts that check values before they build anything (the CLI); names
+    that are not parameters and values of the wrong kind are left to the FMU.
+    """
+    spec = {v.name: v for v in VARIABLES if v.causality == "parameter"}
+    for name, value in values.items():
+        if name in spec and isinstance(value, (int, float)) and not isinstance(value, bool):
+            problem = spec[name].check(value)
+            if problem is not None:
+                return problem
+    return None
 
 
 class WingRockPlantBehaviour(SlaveCore):

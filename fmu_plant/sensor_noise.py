@@ -10,6 +10,9 @@ so a retried step sees the same noise as the first attempt would have.  The
 pairs come from numpy's PCG64 seeded with ``seed`` and are drawn even when one
 of the two deviations is 0, so for a given seed ``z`` is the same sequence
 whatever the deviations (common random numbers across noise levels).
+The deviations are per sample: the noise is white in discrete time, so a
+smaller communication step gives more samples of the same deviation (a
+wider noise band), not less noise.
 """
 from __future__ import annotations
 

@@ -21,6 +21,7 @@ def sdmrac(*args: str, cwd=None) -> subprocess.CompletedProcess:
     (["run", "--set", "controller.Gamma=-3"], "Gamma = -3 is out of range"),
     (["run", "--set", "controller.Gama=3"], "unknown controller parameter(s): Gama"),
     (["run", "--set", "ctrl.Gamma=3"], "unknown instance 'ctrl'"),
+    (["run", "--set", "plant.sensor_noise_phi=-1"], "sensor_noise_phi = -1 is out of range; valid range [0, 1]"),
     (["validate", "missing.fmu"], "FMU not found: missing.fmu"),
     (["build", "--fmi", "4"], "invalid choice: 4"),
     (["run", "--ssp", "loop.ssp", "--fmi", "3"], "--ssp cannot be combined with --fmi"),
@@ -45,6 +46,18 @@ def test_run_writes_csv_metadata_and_plot(fmus, tmp_path):
     assert np.all(np.isfinite(data["plant.phi"]))
     assert (out / "run.png").stat().st_size > 10_000
     assert '"algorithm": "gauss-seidel"' in (out / "metadata.json").read_text()
+
+
+def test_run_sets_the_plant_conditions(fmus, tmp_path):
+    out = tmp_path / "noisy"
+    proc = sdmrac("run", "--mode", "mrac", "--stop-time", "5", "--build-dir", str(fmus["plant"].parent),
+                  "--set", "plant.sensor_noise_phi=0.01", "--set", "plant.seed=4",
+                  "--set", "plant.delta_a_limit=1.5", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    data = read_csv(out / "results.csv")
+    noise = data["plant.phi"] - data["plant.phi_true"]
+    assert 0.008 < noise.std() < 0.012 and np.array_equal(data["plant.p"], data["plant.p_true"])
+    assert np.abs(data["plant.delta_a_applied"]).max() == 1.5 < np.abs(data["controller.delta_a"]).max()
 
 
 def test_validate_passes_on_the_built_fmus(fmus):
