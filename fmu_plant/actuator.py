@@ -16,16 +16,21 @@ were given), so the delay is exact for any ``tau`` and any sequence of step
 sizes: a step is split at each switch inside it, nothing is interpolated.  A
 switch within ``SWITCH_TOLERANCE * h`` (plus a few rounding units of ``t``) of
 a communication point is taken to be at it, so a delay of ``k`` whole steps
-shifts the input by exactly ``k`` steps, bit for bit.
+shifts the input by exactly ``k`` steps, bit for bit.  (Refusing delays that
+are not whole steps would also rule out variable step sizes; interpolating
+the command would invent values the controller never sent.)
 
 Rate limit: an ideal rate-limited actuator.  Over a piece of constant target
 ``u_s`` it ramps from ``a0`` toward ``u_s`` at slope ``+-R`` and holds once it
 reaches it, so inside a communication step the input is piecewise linear in
 time (integrated as such, not held).  At the communication points this gives
 the discrete rule ``a_{k+1} = a_k + clip(u_s - a_k, -R h, R h)`` for a
-constant target over the step.  The position limit acts on the target, so an
-actuator that starts inside ``[-L, L]`` stays there.  The actuator starts at
-``a = 0`` (neutral).
+constant target over the step.  The ramp, rather than holding the new value
+over the step, keeps the actuator the same physical device at any
+communication step: holding each step's end value over the step would apply
+it up to ``h`` early, so the response would change with ``h``.  The position limit acts on the target, so
+an actuator that starts inside ``[-L, L]`` stays there.  The actuator starts
+at ``a = 0`` (neutral).
 """
 from __future__ import annotations
 
@@ -98,7 +103,7 @@ class Actuator:
                 segments.append((duration, a, slope))
                 a = a + math.copysign(self.rate * duration, gap)
             else:  # reaches the target inside the piece, then holds it
-                ramp = abs(gap) / self.rate
+                ramp = min(abs(gap) / self.rate, duration)  # min: rounding of the quotient
                 if ramp > 0.0:
                     segments.append((ramp, a, math.copysign(self.rate, gap)))
                 if duration - ramp > 0.0:
