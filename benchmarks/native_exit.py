@@ -10,14 +10,14 @@ simulated time, inputs from a CSV file), runs it, frees it and exits normally:
 
 A run counts as a crash if its process ends on a signal (SIGABRT for
 "corrupted double-linked list", SIGSEGV) or returns non-zero.  ``--before``
-runs the fmpy host on copies of the FMUs with pythonfmu's own binary put back
+(FMI 2.0) runs the fmpy host on copies of the FMUs with pythonfmu's own binary put back
 in place of the loader, for a side-by-side comparison (the native hosts
 cannot load those at all).  ``--valgrind`` runs one fmusim and one fmpy run
 under memcheck (``PYTHONMALLOC=malloc`` so that Python's allocator does not
 hide or fake errors) and counts the invalid reads and writes whose stack
 passes through the FMU's binaries.
 
-    python benchmarks/native_exit.py --runs 500 --jobs 2 [--before] [--valgrind]
+    python benchmarks/native_exit.py --runs 500 --jobs 2 [--fmi 3] [--before] [--valgrind]
 
 Needs the native hosts (``bash .ci/native-hosts``) and a C compiler.
 """
@@ -130,6 +130,7 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=100)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--hosts", default="fmusim,fmil,fmpy")
+    parser.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version of the FMUs")
     parser.add_argument("--before", action="store_true", help="also the fmpy host on pythonfmu's own binary")
     parser.add_argument("--valgrind", action="store_true")
     args = parser.parse_args()
@@ -139,10 +140,10 @@ def main() -> int:
         return 2
     work = Path(tempfile.mkdtemp(prefix="native-exit-"))
     try:
-        fmus = build_all(work / "fmus")
+        fmus = build_all(work / "fmus", fmi_version=args.fmi)
         loop_exe = native_hosts.compile_fmil_loop(work)
         cmds = commands(fmus, work, loop_exe)
-        if args.before:
+        if args.before and args.fmi == 2:
             old = {role: with_pythonfmu_binary(path, work / f"old-{path.name}") for role, path in fmus.items()}
             cmds["fmpy, pythonfmu's binary"] = commands(old, work, loop_exe)["fmpy"]
         print(f"{'host':28} {'runs':>5} {'crashes':>8} {'wall [s]':>9}  outcomes")
