@@ -142,6 +142,22 @@ def build_fmu(recipe: FmuRecipe, build_dir: Path = DEFAULT_BUILD_DIR, force: boo
     return fmu, True
 
 
+def missing_build_dir(build_dir: Path | None) -> str | None:
+    """For commands that use the FMUs: why ``build_dir`` (given by the user) cannot be used.
+
+    ``None`` (the default folder) is fine: it is created and the FMUs are built
+    on first use, so a fresh clone runs any command.  A folder the user names
+    must exist: a typo would otherwise get a fresh set of FMUs silently (only
+    ``sdmrac build`` creates the folder it is given).  Inside an existing folder,
+    missing or outdated FMUs are built as usual.
+    """
+    if build_dir is None or Path(build_dir).is_dir():
+        return None
+    what = "is not a folder" if Path(build_dir).exists() else "does not exist"
+    return (f"--build-dir {build_dir} {what}; create it with 'sdmrac build --build-dir "
+            f"{build_dir}', or leave --build-dir out to use {DEFAULT_BUILD_DIR}")
+
+
 def build_all(build_dir: Path = DEFAULT_BUILD_DIR, force: bool = False,
               fmi_version: int = 2) -> dict[str, Path]:
     """Build every FMU of the project for one FMI version; returns ``{role: path}``."""

@@ -9,8 +9,11 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, NoReturn, Sequence
+
+import numpy as np
 
 from fmu_common.scenarios import SCENARIOS, get_scenario
 from fmu_controller.config import BASES, MODES, ConfigError, ControllerConfig
@@ -18,11 +21,13 @@ from fmu_plant.plant_behaviour import parameter_problem as plant_parameter_probl
 
 from .archive import ArchiveError
 from . import native_loader
-from .build import DEFAULT_BUILD_DIR, FMI_VERSIONS, build_fmu, recipes
+from .build import DEFAULT_BUILD_DIR, FMI_VERSIONS, build_fmu, missing_build_dir, recipes
 from .experiments.commands import add_commands as add_experiment_commands
 from .experiments.commands import positive_int
 from .master import ALGORITHMS, CoSimulation, MasterError, SimulationError
+from .names import CONTROLLER_PARAMETERS, PLANT_PARAMETERS, unknown_names
 from .ssp import SspError
+from .system import MAX_STEP, step_problem
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -48,7 +53,11 @@ def _parse_value(text: str) -> Any:
 
 
 def parse_assignments(items: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """``["controller.Gamma=5", "plant.W0=2"]`` -> ``{"controller": {"Gamma": 5}, "plant": {"W0": 2}}``."""
+    """``["controller.Gamma=5", "plant.W0=2"]`` -> ``{"controller": {"Gamma": 5}, "plant": {"W0": 2}}``.
+
+    Names are checked against the FMUs' parameters, with a "did you mean" for a typo.
+    """
+    known = {"controller": CONTROLLER_PARAMETERS, "plant": PLANT_PARAMETERS}
     out: dict[str, dict[str, Any]] = {"controller": {}, "plant": {}}
     for item in items:
         name, sep, value = item.partition("=")
@@ -57,22 +66,43 @@ def parse_assignments(items: Sequence[str]) -> dict[str, dict[str, Any]]:
             raise UsageError(f"--set {item!r}: expected INSTANCE.VARIABLE=VALUE, e.g. controller.Gamma=5")
         if inst not in out:
             raise UsageError(f"--set {item!r}: unknown instance {inst!r}; expected controller or plant")
+        problem = unknown_names(inst, [var], known[inst])
+        if problem:
+            raise UsageError(f"--set {item!r}: {problem}")
         out[inst][var] = _parse_value(value)
     return out
 
 
+def _check_files(config: ControllerConfig) -> None:
+    """Refuse before running: a ``weights_file`` that is not there, or a ``save_weights_file``
+    whose folder is not (the network would be lost at the end of the run)."""
+    if config.weights_file and not Path(config.weights_file).is_file():
+        raise UsageError(f"controller.weights_file {config.weights_file!r}: no such file")
+    folder = Path(config.save_weights_file).parent
+    if config.save_weights_file and not folder.is_dir():
+        raise UsageError(f"controller.save_weights_file {config.save_weights_file!r}: "
+                         f"folder {str(folder)!r} does not exist")
+
+
 def _build(args: argparse.Namespace) -> dict[str, Path]:
+    """The FMUs in ``--build-dir``, built where missing or outdated (see
+    :func:`cosim.build.missing_build_dir`: only ``build`` creates a folder it is given)."""
+    verbose = args.command == "build"
+    if not verbose:
+        problem = missing_build_dir(args.build_dir)
+        if problem:
+            raise UsageError(problem)
+    build_dir = DEFAULT_BUILD_DIR if args.build_dir is None else args.build_dir
     paths = {}
     for role, recipe in recipes(getattr(args, "fmi", 2)).items():
-        path, rebuilt = build_fmu(recipe, args.build_dir, force=getattr(args, "force", False))
-        if getattr(args, "verbose_build", False):
+        path, rebuilt = build_fmu(recipe, build_dir, force=getattr(args, "force", False))
+        if verbose or rebuilt:
             print(f"{'built ' if rebuilt else 'up to date'} {path}")
         paths[role] = path
     return paths
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    args.verbose_build = True
     _build(args)
     why = native_loader.loader_unavailable()
     if why:
@@ -87,7 +117,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     _scenario(args.scenario)
     values = parse_assignments(args.set)
     controller = {"mode": args.mode, **values["controller"]}
-    ControllerConfig.from_values(controller)  # report bad values before running anything
+    _check_files(ControllerConfig.from_values(controller))  # report bad values before running anything
+    _check_step(args.step)
     report = run_bench(_build(args), controller, args.scenario, args.step, args.repeat)
     print(format_table(report))
     print(f"wrote {write_json(args.json, report)}")
@@ -113,9 +144,18 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return EXIT_FAILED if failed else 0
 
 
-#: Defaults of the options that describe the loop (with ``run --ssp`` they come from the file).
-_LOOP_DEFAULTS: dict[str, Any] = {"mode": "mrac", "basis": "wing_rock", "scenario": "paper", "seed": 0}
+#: Defaults of the options that describe the loop (with ``run --ssp`` they come from the file):
+#: the controller's own parameter defaults, so ``sdmrac run`` runs what the FMU does by default.
+_LOOP_DEFAULTS: dict[str, Any] = {"mode": CONTROLLER_PARAMETERS["mode"].start,
+                                  "basis": CONTROLLER_PARAMETERS["basis"].start,
+                                  "scenario": "paper", "seed": CONTROLLER_PARAMETERS["seed"].start}
 _DEFAULT_STEP = 0.01
+
+
+def _check_step(step: float) -> None:
+    problem = step_problem(step)
+    if problem:
+        raise UsageError(f"--step {step:g}: {problem}")
 
 
 def _loop(args: argparse.Namespace) -> tuple[Any, dict[str, Any], dict[str, Any], float, float]:
@@ -126,11 +166,12 @@ def _loop(args: argparse.Namespace) -> tuple[Any, dict[str, Any], dict[str, Any]
     scenario = _scenario(args.scenario)
     values = parse_assignments(args.set)
     controller = {"mode": args.mode, "basis": args.basis, "seed": args.seed, **values["controller"]}
-    ControllerConfig.from_values(controller)  # report bad values before building anything
+    _check_files(ControllerConfig.from_values(controller))  # report mistakes before building anything
     problem = plant_parameter_problem(values["plant"])
     if problem:
         raise UsageError(f"plant parameter {problem}")
     step = _DEFAULT_STEP if args.step is None else args.step
+    _check_step(step)
     stop = scenario.stop_time if args.stop_time is None else args.stop_time
     return scenario, controller, values["plant"], step, stop
 
@@ -185,6 +226,7 @@ def _simulate_and_write(sim: CoSimulation, start: float, stop: float, step: floa
     from .progress import progress_bar
     from .results import write_csv, write_json
 
+    started = time.perf_counter()
     try:
         with progress_bar(stop - start, label) as bar:
             result = sim.run(stop, step, start_time=start, progress=bar)
@@ -203,7 +245,32 @@ def _simulate_and_write(sim: CoSimulation, start: float, stop: float, step: floa
         except ValueError as exc:  # a system other than the project's loop: no such columns
             print(f"sdmrac: no plot: {exc}", file=sys.stderr)
     print("wrote " + ", ".join(str(p) for p in written))
+    if status == 0:
+        print(run_summary(result.data, title, step, sim.algorithm, time.perf_counter() - started, written))
     return status
+
+
+def run_summary(data: np.ndarray, title: str, step: float, algorithm: str, wall_s: float,
+                written: Sequence[Path]) -> str:
+    """One paragraph on a finished run: tracking error, training rounds, wall time, the output folder.
+
+    ``RMS e_phi = sqrt(mean_k (phi_k - phi_m,k)^2)`` [rad] over the recorded rows
+    (:func:`cosim.experiments.metrics.rms`); parts whose columns the system does
+    not record (an SSP of other FMUs) are left out.
+    """
+    from .experiments.metrics import rms
+
+    columns = set(data.dtype.names)
+    span = data["time"][-1] - data["time"][0]
+    parts = [f"{title}: {span:g} s simulated (h = {step:g} s, {algorithm}) in {wall_s:.1f} s wall time"]
+    if {"plant.phi", "controller.phi_m"} <= columns:
+        e_phi = data["plant.phi"] - data["controller.phi_m"]
+        parts.append(f"RMS e_phi = {rms(e_phi):.4g} rad (max |e_phi| = {np.max(np.abs(e_phi)):.3g} rad)")
+    if "controller.train_count" in columns:
+        rounds = int(data["controller.train_count"][-1])
+        parts.append(f"{rounds} training round{'s' if rounds != 1 else ''}")
+    return "; ".join(parts) + (f". Results in {written[0].parent}/ "
+                               f"({', '.join(p.name for p in written)}).")
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
@@ -227,16 +294,17 @@ def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sdmrac", description="S-DMRAC as FMI co-simulation components")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    def with_build_dir(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR,
-                       help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR})")
+    def with_build_dir(p: argparse.ArgumentParser, creates: bool = False) -> None:
+        p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR if creates else None,
+                       help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR}"
+                            f"{'; created if missing' if creates else '; a folder given here must exist'})")
 
     def with_fmi(p: argparse.ArgumentParser) -> None:
         p.add_argument("--fmi", type=int, choices=FMI_VERSIONS, default=2,
                        help="FMI version of the FMUs (default 2; 3 builds NAME-fmi3.fmu)")
 
     p = sub.add_parser("build", help="build the FMUs (reused while the sources are unchanged)")
-    with_build_dir(p)
+    with_build_dir(p, creates=True)
     with_fmi(p)
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.set_defaults(func=cmd_build)
@@ -255,7 +323,8 @@ def make_parser() -> argparse.ArgumentParser:
         p.add_argument("--seed", type=int, help=f"default {d['seed']}")
         p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VAR=VALUE",
                        help="set a parameter, e.g. controller.Gamma=5 or plant.W0=2 (repeatable)")
-        p.add_argument("--step", type=float, help=f"communication step [s] (default {_DEFAULT_STEP:g})")
+        p.add_argument("--step", type=float, help=f"communication step [s] in (0, {MAX_STEP:g}] "
+                                                  f"(default {_DEFAULT_STEP:g})")
         p.add_argument("--stop-time", type=float, default=None, help="override the scenario's horizon [s]")
 
     p = sub.add_parser("run", help="co-simulate one scenario with one controller mode, or an SSP file")
@@ -278,9 +347,9 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="where the time of one run goes: FMI co-simulation vs the "
                        "same cores in-process, side by side")
     with_build_dir(p)
-    p.add_argument("--mode", choices=MODES, default="sdmrac")
+    p.add_argument("--mode", choices=MODES, default=_LOOP_DEFAULTS["mode"])
     p.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper")
-    p.add_argument("--step", type=float, default=0.01, help="communication step [s]")
+    p.add_argument("--step", type=float, default=_DEFAULT_STEP, help="communication step [s]")
     p.add_argument("--set", action="append", default=[], metavar="controller.VAR=VALUE",
                    help="controller parameter, e.g. controller.trainer=async (repeatable)")
     p.add_argument("--repeat", type=positive_int, default=1, metavar="N",
@@ -310,5 +379,7 @@ def entry_point() -> NoReturn:
     sys.exit(main())
 
 
-if __name__ == "__main__":
-    entry_point()
+if __name__ == "__main__":  # ``python -m cosim.cli``: run the imported module, whose UsageError
+    from cosim.cli import entry_point as _entry_point  # is the one the subcommands raise
+
+    _entry_point()

@@ -16,9 +16,18 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
+import math
+
+from fmu_command.command_behaviour import MAX_COMMUNICATION_STEP as _COMMAND_MAX_STEP
 from fmu_common.scenarios import Scenario
+from fmu_controller.controller_behaviour import MAX_COMMUNICATION_STEP as _CONTROLLER_MAX_STEP
+from fmu_plant.plant_behaviour import MAX_COMMUNICATION_STEP as _PLANT_MAX_STEP
 
 from .master import CoSimulation, LogRecord
+
+#: Largest communication step [s] that every FMU of the loop accepts: the limits the FMUs
+#: themselves check in ``doStep``.
+MAX_STEP: float = min(_COMMAND_MAX_STEP, _CONTROLLER_MAX_STEP, _PLANT_MAX_STEP)
 
 #: Connections of the closed loop; ``command.r`` is the source or the command FMU's output.
 CONNECTIONS: tuple[tuple[str, str], ...] = (
@@ -30,6 +39,14 @@ CONNECTIONS: tuple[tuple[str, str], ...] = (
 
 #: Stepping order of the all-FMU loop (see the module docstring).
 FMU_ORDER: tuple[str, ...] = ("command", "controller", "plant")
+
+
+def step_problem(step_size: float) -> str | None:
+    """Why the loop's FMUs would refuse communication step ``step_size`` [s] at t = 0, or ``None``."""
+    if not (math.isfinite(step_size) and 0.0 < step_size <= MAX_STEP):
+        return (f"the communication step must be in (0, {MAX_STEP:g}] s (the largest step the "
+                f"controller and plant FMUs accept)")
+    return None
 
 
 def loop_parameters(scenario: Scenario, controller: Mapping[str, Any] | None = None,

@@ -19,7 +19,15 @@ def sdmrac(*args: str, cwd=None) -> subprocess.CompletedProcess:
     (["run", "--mode", "foo"], "invalid choice: 'foo'"),
     (["run", "--scenario", "nope"], "invalid choice: 'nope'"),
     (["run", "--set", "controller.Gamma=-3"], "Gamma = -3 is out of range"),
-    (["run", "--set", "controller.Gama=3"], "unknown controller parameter(s): Gama"),
+    (["run", "--set", "controller.Gama=3"], "unknown controller parameter(s): Gama (did you mean 'Gamma'?)"),
+    (["run", "--set", "plant.w9=3"], "unknown plant parameter(s): w9"),
+    (["run", "--set", "controller.weights_file=missing.pt"], "weights_file 'missing.pt': no such file"),
+    (["run", "--set", "controller.save_weights_file=no/such/dir/net.pt"], "folder 'no/such/dir' does not exist"),
+    (["run", "--step", "50"], "--step 50: the communication step must be in (0, 10] s"),
+    (["export-ssp", "--step", "0", "--out", "x.ssp"], "--step 0: the communication step must be in (0, 10] s"),
+    (["run", "--build-dir", "no-such-dir"], "--build-dir no-such-dir does not exist"),
+    (["validate", "--build-dir", "no-such-dir"], "--build-dir no-such-dir does not exist"),
+    (["paper", "--build-dir", "no-such-dir"], "--build-dir no-such-dir does not exist"),
     (["run", "--set", "ctrl.Gamma=3"], "unknown instance 'ctrl'"),
     (["run", "--set", "plant.sensor_noise_phi=-1"], "sensor_noise_phi = -1 is out of range; valid range [0, 1]"),
     (["validate", "missing.fmu"], "FMU not found: missing.fmu"),
@@ -27,11 +35,58 @@ def sdmrac(*args: str, cwd=None) -> subprocess.CompletedProcess:
     (["run", "--ssp", "loop.ssp", "--fmi", "3"], "--ssp cannot be combined with --fmi"),
     (["frobnicate"], "invalid choice: 'frobnicate'"),
 ])
-def test_user_mistakes_give_one_line_and_exit_code_2(args, fragment):
-    proc = sdmrac(*args)
+def test_user_mistakes_give_one_line_and_exit_code_2(args, fragment, tmp_path):
+    proc = sdmrac(*args, cwd=tmp_path)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and fragment in lines[0] and "Traceback" not in proc.stderr
+    assert proc.stdout == "" and list(tmp_path.iterdir()) == []  # refused before building or writing
+
+
+def test_did_you_mean_ignores_case_and_stays_quiet_for_nonsense():
+    from cosim.names import CONTROLLER_PARAMETERS, did_you_mean
+
+    assert did_you_mean("gamma", CONTROLLER_PARAMETERS) == " (did you mean 'Gamma'?)"
+    assert did_you_mean("hidden_size", CONTROLLER_PARAMETERS) == " (did you mean 'hidden_sizes'?)"
+    assert did_you_mean("xyzzy", CONTROLLER_PARAMETERS) == ""
+
+
+def test_build_creates_a_missing_build_dir(tmp_path):
+    build = tmp_path / "new" / "fmus"
+    proc = sdmrac("build", "--build-dir", str(build))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.count("built ") == 3 and len(list(build.glob("*.fmu"))) == 3
+
+
+def test_the_loop_accepts_steps_up_to_the_fmus_limit_and_no_further(fmus):
+    from cosim.master import SimulationError
+    from cosim.system import MAX_STEP, closed_loop, step_problem
+    from fmu_common.scenarios import get_scenario
+
+    at_rest = {"phi0": 0.0, "p0": 0.0, **{f"W{i}": 0.0 for i in range(6)}}  # stays at 0 for any h
+    loop = closed_loop(fmus, get_scenario("regulation"), {"mode": "baseline"}, at_rest)
+    assert step_problem(MAX_STEP) is None and len(loop.run(MAX_STEP, MAX_STEP).data) == 2
+    too_long = 1.5 * MAX_STEP
+    assert step_problem(too_long) is not None
+    with pytest.raises(SimulationError, match="communication step size"):
+        loop.run(too_long, too_long)
+
+
+def test_run_defaults_to_the_fmus_default_mode_and_prints_a_summary(fmus, tmp_path):
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmus["controller"]))
+    fmu_default = next(v.start for v in md.modelVariables if v.name == "mode")
+    out = tmp_path / "run"
+    proc = sdmrac("run", "--stop-time", "10", "--build-dir", str(fmus["plant"].parent), "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert f'"mode": "{fmu_default}"' in (out / "metadata.json").read_text() and fmu_default == "sdmrac"
+    data = read_csv(out / "results.csv")
+    e_phi = data["plant.phi"] - data["controller.phi_m"]
+    summary = proc.stdout.strip().splitlines()[-1]
+    assert f"RMS e_phi = {np.sqrt(np.mean(e_phi ** 2)):.4g} rad" in summary
+    assert f"{int(data['controller.train_count'][-1])} training rounds" in summary
+    assert "wall time" in summary and str(out) in summary
 
 
 def test_run_writes_csv_metadata_and_plot(fmus, tmp_path):

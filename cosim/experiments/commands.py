@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..build import DEFAULT_BUILD_DIR, RECIPES, build_fmu
+from ..build import DEFAULT_BUILD_DIR, RECIPES, build_fmu, missing_build_dir
 
 #: The FMU roles an experiment runs.
 ROLES = ("plant", "controller")
@@ -23,8 +23,18 @@ def _usage_error(message: str) -> Exception:
     return UsageError(message)
 
 
-def _build(build_dir: Path) -> dict[str, Path]:
-    return {role: build_fmu(RECIPES[role], build_dir)[0] for role in ROLES}
+def _build(build_dir: Path | None) -> dict[str, Path]:
+    """The FMUs in ``build_dir`` (``None``: the default folder), built where missing or outdated;
+    a folder the user names must exist (see :func:`cosim.build.missing_build_dir`)."""
+    problem = missing_build_dir(build_dir)
+    if problem:
+        raise _usage_error(problem)
+    paths = {}
+    for role in ROLES:
+        paths[role], rebuilt = build_fmu(RECIPES[role], DEFAULT_BUILD_DIR if build_dir is None else build_dir)
+        if rebuilt:
+            print(f"built  {paths[role]}")
+    return paths
 
 
 def _int_at_least(minimum: int, meaning: str):
@@ -111,8 +121,9 @@ def _executor_options(p: argparse.ArgumentParser) -> None:
                    help="Dask worker processes of the embedded cluster (default 2; 0: run in this process)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="use this existing Dask cluster instead of an embedded one")
-    p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR,
-                   help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR})")
+    p.add_argument("--build-dir", type=Path, default=None,
+                   help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR}; a folder given here "
+                        f"must exist)")
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:

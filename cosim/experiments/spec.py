@@ -21,11 +21,11 @@ from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 
 from fmu_common.scenarios import SCENARIOS
-from fmu_controller.config import MODES, PARAMETERS
-from fmu_plant.plant_behaviour import VARIABLES as PLANT_VARIABLES
+from fmu_controller.config import MODES
 from fmu_plant.wing_rock import PAPER_WEIGHTS
 
 from ..master import ALGORITHMS
+from ..names import CONTROLLER_PARAMETERS, PLANT_PARAMETERS, unknown_names
 
 #: Modes without any random element (no feature draws, no network): the seed
 #: changes nothing, so experiments run them once.
@@ -34,8 +34,8 @@ DETERMINISTIC_MODES: tuple[str, ...] = ("baseline", "mrac")
 #: Controller parameters that are fields of the spec itself, not overrides.
 _SPEC_FIELDS = ("mode", "seed")
 
-_CONTROLLER_TYPES = {v.name: v.type for v in PARAMETERS if v.name not in _SPEC_FIELDS}
-_PLANT_TYPES = {v.name: v.type for v in PLANT_VARIABLES if v.causality == "parameter"}
+_CONTROLLER_TYPES = {n: v.type for n, v in CONTROLLER_PARAMETERS.items() if n not in _SPEC_FIELDS}
+_PLANT_TYPES = {n: v.type for n, v in PLANT_PARAMETERS.items()}
 _PLANT_WEIGHTS = tuple(f"W{i}" for i in range(len(PAPER_WEIGHTS)))
 
 Overrides = tuple[tuple[str, Any], ...]
@@ -50,10 +50,9 @@ def _canonical(where: str, types: Mapping[str, str], values: Mapping[str, Any]) 
 
     Casting makes ``Gamma = 10`` and ``Gamma = 10.0`` the same spec (and key).
     """
-    unknown = sorted(set(values) - set(types))
-    if unknown:
-        raise SpecError(f"unknown {where} parameter(s): {', '.join(unknown)}; known: "
-                        f"{', '.join(sorted(types))}")
+    problem = unknown_names(where, values, types)
+    if problem:
+        raise SpecError(f"{problem}; known: {', '.join(sorted(types))}")
     out = []
     for name in sorted(values):
         value, type_ = values[name], types[name]
