@@ -33,8 +33,8 @@ def gamma_specs(*gammas, stop_time=5.0):
 class InterruptAfterFirst(ProgressLine):
     """A progress reporter that presses Ctrl-C as soon as the first run is stored."""
 
-    def update(self, ok: bool) -> None:
-        super().update(ok)
+    def update(self, status: str) -> None:
+        super().update(status)
         raise KeyboardInterrupt
 
 
@@ -97,8 +97,8 @@ def test_ctrl_c_during_a_run_stops_it_without_recording_it_as_failed(loop_fmus, 
         from cosim.experiments.store import RunStore
 
         class SigintSoon(ProgressLine):
-            def update(self, ok):
-                super().update(ok)
+            def update(self, status):
+                super().update(status)
                 threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()
 
         signal.signal(signal.SIGINT, signal.default_int_handler)  # even if started with SIGINT ignored
@@ -186,16 +186,17 @@ def test_progress_rewrites_one_line_on_a_terminal_and_prints_plain_lines_otherwi
     monkeypatch.setattr("cosim.experiments.progress.TTY_INTERVAL_S", 0.0)
     tty = FakeTerminal()
     line = ProgressLine(4, stream=tty)
-    for ok in (True, False, True, True):
-        line.update(ok)
+    for status in ("ok", "failed", "diverged", "ok"):
+        line.update(status)
     line.close()
     frames = tty.getvalue().split("\r\033[K")[1:]
     assert [f.split(",")[0] for f in frames] == [f"runs: {k}/4 done" for k in (1, 2, 3, 4)]
     assert "1 failed" in frames[1] and "remaining ~" in frames[1] and "remaining" not in frames[3]
+    assert "1 diverged, 1 failed" in frames[3]
     assert tty.getvalue().endswith("\n")
     log = io.StringIO()
     line = ProgressLine(4, stream=log)
-    for ok in (True, True, True, True):
-        line.update(ok)
+    for _ in range(4):
+        line.update("ok")
     assert [s.split(",")[0] for s in log.getvalue().splitlines()] == ["runs: 1/4 done", "runs: 4/4 done"]
     assert format_duration(75.4) == "1:15" and format_duration(3725) == "1:02:05"

@@ -75,9 +75,10 @@ def _entry(**metrics):
 
 def test_summary_is_mean_and_sample_std_of_the_successful_runs_only():
     entries = [_entry(tv_e_phi=1.0, wall=2.0), _entry(tv_e_phi=3.0, wall=4.0),
-               {"status": "failed", "metrics": {}, "error": "x"}]
+               {"status": "failed", "metrics": {}, "error": "x"},
+               {"status": "diverged", "metrics": {}, "error": None}]
     s = summarize(entries)
-    assert (s.n_ok, s.n_failed) == (2, 1)
+    assert (s.n_ok, s.n_diverged, s.n_failed) == (2, 1, 1)
     assert s.mean["tv_e_phi"] == 2.0 and s.std["tv_e_phi"] == pytest.approx(math.sqrt(2.0))
     assert s.mean["wall_time_s"] == 3.0
     assert math.isnan(summarize(entries[:1]).std["tv_e_phi"])

@@ -82,7 +82,7 @@ def test_paper_command_compares_the_deep_modes_on_a_local_cluster(fmus, tmp_path
     failed = [f"{r['key']}: {r['error']}" for r in index["runs"] if r["status"] != "ok"]
     if failed:  # e.g. the deep learner does not initialise in this tree
         pytest.fail("paper runs failed: " + "; ".join(failed))
-    assert code == 0 and index["counts"] == {"ok": 6, "failed": 0, "missing": 0}
+    assert code == 0 and index["counts"] == {"ok": 6, "diverged": 0, "failed": 0, "missing": 0}
     assert all(r["worker"].startswith("tcp://") for r in index["runs"])
     for name in FIGURES:
         assert (out / name).stat().st_size > 20_000

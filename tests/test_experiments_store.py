@@ -78,18 +78,18 @@ def test_a_stored_run_reads_back_exactly(tmp_path):
     assert back.info["wall_time_s"] == 1.5
 
 
-def test_missing_corrupt_failed_and_foreign_runs_are_pending(tmp_path):
+def test_missing_corrupt_failed_and_foreign_runs_are_pending_diverged_ones_are_done(tmp_path):
     store = RunStore(tmp_path)
     specs = [make_spec("mrac", controller={"Gamma": g}, stop_time=1.0) for g in (1, 2, 3, 4, 5)]
-    for spec in specs[:4]:
-        store.save(_record(spec, "failed" if spec is specs[1] else "ok"))
+    for spec, status in zip(specs, ("ok", "failed", "ok", "diverged")):
+        store.save(_record(spec, status))
     data = store.path(specs[2]).read_bytes()
     store.path(specs[2]).write_bytes(data[: len(data) // 2])  # truncated
     fresh = RunStore(tmp_path)
     assert fresh.pending(specs, SHA) == [specs[1], specs[2], specs[4]]
     assert fresh.pending(specs[:1], {**SHA, "controller": "c" * 64}) == specs[:1]  # other FMUs
     index = json.loads(fresh.write_index(specs).read_text())
-    assert index["counts"] == {"ok": 2, "failed": 1, "missing": 2}
-    assert [r["status"] for r in index["runs"]] == ["ok", "failed", "missing", "ok", "missing"]
+    assert index["counts"] == {"ok": 1, "diverged": 1, "failed": 1, "missing": 2}
+    assert [r["status"] for r in index["runs"]] == ["ok", "failed", "missing", "diverged", "missing"]
     assert index["runs"][1]["error"] == "it broke"
     assert index["runs"][0]["metrics"]["band_quiet"] is None  # NaN as valid JSON

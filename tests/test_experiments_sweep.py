@@ -1,7 +1,8 @@
-"""`sdmrac sweep FILE.toml`: validation, expansion, a failing point among good ones."""
+"""`sdmrac sweep FILE.toml`: validation, expansion, a failing and a diverging point among good ones."""
 from __future__ import annotations
 
 import csv
+import re
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,9 @@ import pytest
 
 from cosim.experiments.store import RunStore
 from cosim.experiments.sweep import SweepFileError, load_sweep, plan_sweep
+from cosim.master import SimulationError
+from cosim.system import closed_loop
+from fmu_common.scenarios import get_scenario
 from fmu_plant.wing_rock import PAPER_WEIGHTS
 import cosim.cli
 
@@ -105,3 +109,34 @@ def test_the_documented_example_sweep_file_is_valid():
     plan = load_sweep(Path(__file__).resolve().parent.parent / "docs" / "sweep-example.toml")
     assert len(plan.specs) == 2 * 3 * (1 + 3)
     assert {dict(s.plant)["max_step"] for s in plan.specs} == {0.005}
+
+
+def test_a_diverging_point_is_a_result_not_a_failure(fmus, tmp_path, sdmrac, capsys):
+    sweep = tmp_path / "scale.toml"
+    sweep.write_text('modes = ["baseline"]\nW_scale = [1.0, 2.0]\nstop_time = 30.0\n')
+    out = tmp_path / "out"
+    args = ("sweep", sweep, "--out", out, "--workers", "0", "--build-dir", fmus["plant"].parent)
+    code = sdmrac(*args)
+    stdout = capsys.readouterr().out
+    assert code == 0 and "2 run(s): 1 ok, 1 diverged, 0 failed" in stdout
+    ok, diverged = _rows(out / "runs.csv")
+    assert (ok["status"], ok["diverged_at_s"]) == ("ok", "") and float(ok["rms_e_phi"]) > 0
+    assert diverged["status"] == "diverged" and diverged["error"] == "" and diverged["rms_e_phi"] == ""
+    assert [(r["n_ok"], r["n_diverged"], r["n_failed"]) for r in _rows(out / "summary.csv")] == [
+        ("1", "0", "0"), ("0", "1", "0")]
+    assert "diverged at t = " in (out / "summary.md").read_text()
+
+    # The same point through the master: the plant FMU refuses the step into the state reported.
+    spec = load_sweep(sweep).specs[1]
+    sim = closed_loop(fmus, get_scenario("paper"), spec.controller_values(), spec.plant_values())
+    with pytest.raises(SimulationError) as err:
+        sim.run(30.0, 0.01)
+    phi, p = (float(x) for x in re.search(r"state phi = (\S+) rad, p = (\S+) rad/s", str(err.value)).groups())
+    record = RunStore(out).load(spec)
+    assert record.info["divergence"]["phi"] == pytest.approx(phi, rel=1e-5)
+    assert record.info["divergence"]["p"] == pytest.approx(p, rel=1e-5)
+    t_refused = float(re.search(r"failed at t = (\S+) s", str(err.value)).group(1))
+    assert float(diverged["diverged_at_s"]) == pytest.approx(t_refused + 0.01, abs=1e-12)
+
+    # A diverged run is done: the same command runs nothing again.
+    assert sdmrac(*args) == 0 and "0 run(s) executed, 2 already done" in capsys.readouterr().out

@@ -3,7 +3,8 @@
 A *summary* of a group of runs (one configuration, different seeds) gives,
 for every quantity of :data:`QUANTITIES` (the per-run metrics plus
 ``wall_time_s``), the mean over the group's successful runs and the sample
-standard deviation (``ddof = 1``; undefined, NaN, for fewer than two runs).
+standard deviation (``ddof = 1``; undefined, NaN, for fewer than two runs),
+and how many runs diverged (a result without metrics) or failed.
 A NaN metric of one run (e.g. a band without a command change) makes the
 group's mean NaN: nothing is silently dropped.
 """
@@ -36,9 +37,10 @@ def value_of(entry: Mapping[str, Any], name: str) -> float:
 
 @dataclass(frozen=True)
 class Summary:
-    """Mean and sample std over the ``n_ok`` successful runs of a group."""
+    """Mean and sample std over the ``n_ok`` successful runs of a group; the others diverged or failed."""
 
     n_ok: int
+    n_diverged: int
     n_failed: int
     mean: dict[str, float]
     std: dict[str, float]
@@ -52,7 +54,8 @@ def summarize(entries: Sequence[Mapping[str, Any]]) -> Summary:
         values = np.array([value_of(e, q.name) for e in ok])
         mean[q.name] = float(np.mean(values)) if len(values) else math.nan
         std[q.name] = float(np.std(values, ddof=1)) if len(values) >= 2 else math.nan
-    return Summary(len(ok), len(entries) - len(ok), mean, std)
+    n_diverged = sum(e["status"] == "diverged" for e in entries)
+    return Summary(len(ok), n_diverged, len(entries) - len(ok) - n_diverged, mean, std)
 
 
 def format_number(x: float) -> str:

@@ -3,7 +3,7 @@
 :func:`add_commands` registers both on the ``sdmrac`` command line's
 subparsers.  User mistakes raise :class:`cosim.cli.UsageError` (one line,
 exit code 2); if some runs failed the outputs are still written and the exit
-code is 1; an interrupt keeps the finished runs and propagates to the CLI
+code is 1 (runs whose closed loop diverged are results: counted, listed, exit 0); an interrupt keeps the finished runs and propagates to the CLI
 (exit code 130), and the same command resumes.
 """
 from __future__ import annotations
@@ -64,16 +64,24 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def _report(failures: list[str], written: list[Path], out: Path, executed: int, skipped: int) -> int:
-    """Print what was done and written; exit code 1 if any run failed."""
+def _report(failures: list[str], diverged: list[str], total: int, written: list[Path], out: Path,
+            executed: int, skipped: int) -> int:
+    """Print what was done and written; exit code 1 if any run failed.
+
+    A run whose closed loop diverged is a result (:mod:`.divergence`), counted and listed,
+    not a failure.
+    """
     print(f"{executed} run(s) executed, {skipped} already done; results in {out}")
     print("wrote " + ", ".join(str(p) for p in written))
-    if failures:
-        print(f"{len(failures)} run(s) failed (see {out / 'index.json'}):")
-        for line in failures:
-            print(f"  {line}")
-        return 1
-    return 0
+    print(f"{total} run(s): {total - len(diverged) - len(failures)} ok, {len(diverged)} diverged, "
+          f"{len(failures)} failed")
+    for title, lines in (("diverged (a result: the state left the plant model's bound)", diverged),
+                         (f"failed (see {out / 'index.json'})", failures)):
+        if lines:
+            print(f"{len(lines)} run(s) {title}:")
+            for line in lines:
+                print(f"  {line}")
+    return 1 if failures else 0
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
@@ -93,8 +101,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
         raise _usage_error(str(exc)) from None
     for v in outcome.verdicts:
         print(f"claim {v.claim}: {v.status} — {v.statement}")
-    return _report(outcome.failures, outcome.written, args.out, len(outcome.report.executed),
-                   len(outcome.report.skipped))
+    return _report(outcome.failures, outcome.diverged, len(design.specs()), outcome.written, args.out,
+                   len(outcome.report.executed), len(outcome.report.skipped))
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -112,8 +120,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         outcome = run_sweep(plan, out, fmus, workers=args.workers, scheduler=args.scheduler)
     except ExecutionError as exc:
         raise _usage_error(str(exc)) from None
-    return _report(outcome.failures, outcome.written, out, len(outcome.report.executed),
-                   len(outcome.report.skipped))
+    return _report(outcome.failures, outcome.diverged, len(plan.specs), outcome.written, out,
+                   len(outcome.report.executed), len(outcome.report.skipped))
 
 
 def _executor_options(p: argparse.ArgumentParser) -> None:

@@ -32,7 +32,7 @@ import numpy as np
 from .progress import ProgressLine
 from .run import FmuBlob, digests, one_line, read_fmus, run_spec
 from .spec import RunSpec
-from .store import RunRecord, RunStore
+from .store import FAILED, RunRecord, RunStore
 
 #: How often the Dask loop looks for finished runs and refreshes the progress line [s].
 POLL_S = 0.2
@@ -80,9 +80,9 @@ def execute(specs: Sequence[RunSpec], store: RunStore, fmus: Mapping[str, Path],
         store.save(record)
         store.write_index(specs)
         report.executed.append(record.spec.key)
-        if not record.ok:
+        if record.status == FAILED:
             report.failed.append(record.spec.key)
-        line.update(record.ok)
+        line.update(record.status)
 
     try:
         if todo and scheduler is None and workers == 0:

@@ -28,6 +28,7 @@ from typing import Any, Mapping
 
 from ..results import atomic_write_text
 from .aggregate import QUANTITIES, csv_number, markdown_table, mean_pm_std, summarize, write_csv_rows
+from .divergence import Divergence, outcome_lines
 from .execute import ExecutionReport, execute
 from .figures import Run, plot_states, plot_uncertainty, plot_weights
 from .spec import DETERMINISTIC_MODES, RunSpec, SpecError, make_spec
@@ -93,6 +94,7 @@ class PaperOutcome:
     written: list[Path]
     verdicts: list[Verdict]
     failures: list[str]  # "key: error" of every failed run
+    diverged: list[str]  # "key: diverged at t = ..." of every run whose loop diverged
 
 
 def _entries(store: RunStore, specs: list[RunSpec]) -> list[Mapping[str, Any]]:
@@ -109,18 +111,21 @@ def _seed0_run(store: RunStore, design: PaperDesign, mode: str) -> Run:
     record = store.load(spec)
     if record is None:
         return Run(MODE_LABELS[mode], None, "no stored run")
+    if record.status == "diverged":
+        return Run(MODE_LABELS[mode], None, Divergence(**record.info["divergence"]).describe())
     if not record.ok:
         return Run(MODE_LABELS[mode], None, record.error or "failed")
     return Run(MODE_LABELS[mode], record.data)
 
 
 def write_outputs(design: PaperDesign, store: RunStore,
-                  out: Path) -> tuple[list[Path], list[Verdict], list[str]]:
-    """Figures, tables and verdicts from the stored runs; returns ``(paths, verdicts, failures)``."""
+                  out: Path) -> tuple[list[Path], list[Verdict], list[str], list[str]]:
+    """Figures, tables and verdicts from the stored runs; returns
+    ``(paths, verdicts, failures, diverged)``."""
     out = Path(out)
     by_mode = {m: _entries(store, design.mode_specs(m)) for m in design.modes}
     summaries = {m: summarize(e) for m, e in by_mode.items()}
-    failures = [f"{e['key']}: {e['error']}" for es in by_mode.values() for e in es if e["status"] != "ok"]
+    diverged, failures = outcome_lines([e for es in by_mode.values() for e in es])
 
     cand, ref = _seed0_run(store, design, design.candidate), _seed0_run(store, design, design.reference)
     horizon = design.mode_specs(design.candidate)[0].stop_time
@@ -135,10 +140,10 @@ def write_outputs(design: PaperDesign, store: RunStore,
                      out / "fig3_weights.png"),
     ]
 
-    rows = [[m, q.name, q.unit, s.n_ok, s.n_failed, csv_number(s.mean[q.name]), csv_number(s.std[q.name])]
-            for m, s in summaries.items() for q in QUANTITIES]
-    written.append(write_csv_rows(out / "metrics.csv",
-                                  ["mode", "quantity", "unit", "n_ok", "n_failed", "mean", "std"], rows))
+    rows = [[m, q.name, q.unit, s.n_ok, s.n_diverged, s.n_failed, csv_number(s.mean[q.name]),
+             csv_number(s.std[q.name])] for m, s in summaries.items() for q in QUANTITIES]
+    written.append(write_csv_rows(out / "metrics.csv", ["mode", "quantity", "unit", "n_ok", "n_diverged",
+                                                        "n_failed", "mean", "std"], rows))
     header = ["quantity [unit]", *(f"{MODE_LABELS[m]} (n = {summaries[m].n_ok})" for m in design.modes)]
     table = [[f"{q.name} [{q.unit}]", *(mean_pm_std(summaries[m].mean[q.name], summaries[m].std[q.name])
                                         for m in design.modes)] for q in QUANTITIES]
@@ -148,6 +153,9 @@ def write_outputs(design: PaperDesign, store: RunStore,
             f"Seeds: {design.seeds_note()}.", "", markdown_table(header, table),
             "Definitions:", ""]
     text += [f"- `{q.name}` [{q.unit}]: {q.definition}" for q in QUANTITIES]
+    if diverged:
+        text += ["", "Runs whose closed loop diverged (results, not in the statistics):", ""]
+        text += [f"- {d}" for d in diverged]
     if failures:
         text += ["", "Failed runs (not in the statistics):", ""] + [f"- {f}" for f in failures]
     written.append(atomic_write_text(out / "metrics.md", "\n".join(text) + "\n"))
@@ -165,5 +173,5 @@ def run_paper(design: PaperDesign, out: str | Path, fmus: Mapping[str, Path], wo
     out = Path(out)
     store = RunStore(out)
     report = execute(design.specs(), store, fmus, workers=workers, scheduler=scheduler)
-    written, verdicts, failures = write_outputs(design, store, out)
-    return PaperOutcome(report, written, verdicts, failures)
+    written, verdicts, failures, diverged = write_outputs(design, store, out)
+    return PaperOutcome(report, written, verdicts, failures, diverged)

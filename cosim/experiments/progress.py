@@ -35,20 +35,21 @@ class ProgressLine:
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.done = 0
-        self.failed = 0
+        self.counts: dict[str, int] = {}  # runs by status other than ok
         self.started = time.perf_counter()
         self._last_write = -float("inf")
 
-    def update(self, ok: bool) -> None:
+    def update(self, status: str) -> None:
+        """A run finished with ``status`` (``ok``, ``diverged``, ``failed``)."""
         self.done += 1
-        self.failed += not ok
+        if status != "ok":
+            self.counts[status] = self.counts.get(status, 0) + 1
         self.refresh(force=self.done == self.total)
 
     def text(self) -> str:
         elapsed = time.perf_counter() - self.started
         parts = [f"{self.label}: {self.done}/{self.total} done"]
-        if self.failed:
-            parts.append(f"{self.failed} failed")
+        parts += [f"{n} {status}" for status, n in sorted(self.counts.items())]
         parts.append(f"elapsed {format_duration(elapsed)}")
         if 0 < self.done < self.total:
             parts.append(f"remaining ~{format_duration(elapsed / self.done * (self.total - self.done))}")

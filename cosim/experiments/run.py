@@ -1,8 +1,9 @@
 """One run of a :class:`RunSpec` in this process, and the FMU files it needs.
 
 :func:`run_spec` co-simulates the spec through :func:`cosim.system.closed_loop`
-and turns every outcome into a :class:`RunRecord`: ``ok`` with metrics, or
-``failed`` with a one-line error (and the rows recorded before the failure).
+and turns every outcome into a :class:`RunRecord`: ``ok`` with metrics,
+``diverged`` with the time and the bound (:mod:`.divergence`), or ``failed``
+with a one-line error (both with the rows recorded before the stop).
 Only a user interrupt is not a result: it propagates as ``KeyboardInterrupt``.
 
 FMUs travel to other processes as :class:`FmuBlob` (bytes + SHA-256) and are
@@ -23,6 +24,7 @@ from fmu_common.scenarios import get_scenario
 from ..master import SimulationError
 from ..results import atomic_write_bytes
 from ..system import closed_loop
+from .divergence import divergence
 from .metrics import run_metrics
 from .spec import RunSpec
 from .store import RunRecord
@@ -81,7 +83,8 @@ def run_spec(spec: RunSpec, fmus: Mapping[str, Path], fmu_sha256: Mapping[str, s
     ``info`` of the record: ``wall_time_s`` (instantiation to results, s),
     ``worker``, ``fmu_sha256`` and the master's settings.  Any exception of the
     run (SimulationError, MasterError, an error computing the metrics, ...)
-    makes a ``failed`` record; an interrupt by the user raises
+    makes a ``failed`` record, unless the plant's state left its validity bound
+    (``diverged``, with ``info["divergence"]``); an interrupt by the user raises
     ``KeyboardInterrupt``.
     """
     info = {"worker": worker, "fmu_sha256": dict(fmu_sha256)}
@@ -97,6 +100,10 @@ def run_spec(spec: RunSpec, fmus: Mapping[str, Path], fmu_sha256: Mapping[str, s
         if exc.interrupted:
             raise KeyboardInterrupt from None
         info["wall_time_s"] = time.perf_counter() - started
+        diverged = divergence(exc.result.data, spec.step_size, spec.plant_values())
+        if diverged is not None:
+            info["divergence"] = diverged.as_dict()
+            return RunRecord(spec, "diverged", exc.result.data, info=info)
         return RunRecord(spec, "failed", exc.result.data, error=one_line(exc), info=info)
     except Exception as exc:  # noqa: BLE001 - any failure of one run is that run's result
         info["wall_time_s"] = time.perf_counter() - started

@@ -3,9 +3,10 @@
 Layout of a store folder::
 
     runs/<key>.npz   the recorded structured array ``data`` (rows so far for a
-                     failed run) and ``meta``, a UTF-8 JSON entry: spec,
-                     status ``ok``/``failed``, one-line error, metrics, wall
-                     time, SHA-256 of the FMUs that made it
+                     run that stopped) and ``meta``, a UTF-8 JSON entry: spec,
+                     status ``ok``/``diverged``/``failed``, one-line error,
+                     metrics, the divergence (time, state, bound), wall time,
+                     SHA-256 of the FMUs that made it
     index.json       one entry per run of the experiment (status, error,
                      metrics), rewritten after every stored run
 
@@ -13,7 +14,9 @@ Every file is written atomically (:func:`cosim.results.atomic_write_bytes`),
 so a crash never leaves a complete-looking half file.  A run is *done* when
 its file reads back, says ``ok`` and was made by the same FMUs; a missing,
 truncated or corrupt file, a failed run or a run of other FMUs is *pending*
-and is run again, so re-running an interrupted sweep redoes only those.
+and is run again, so re-running an interrupted sweep redoes only those.  A
+*diverged* run (see :mod:`cosim.experiments.divergence`) is a result, not a
+failure: it is done like an ``ok`` run, but has no metrics.
 """
 from __future__ import annotations
 
@@ -30,7 +33,10 @@ import numpy as np
 from ..results import atomic_write_bytes, atomic_write_text
 from .spec import RunSpec
 
-STATUSES = ("ok", "failed")
+OK, DIVERGED, FAILED = "ok", "diverged", "failed"
+STATUSES = (OK, DIVERGED, FAILED)
+#: Statuses that are results of the experiment (as opposed to failures of the software).
+RESULTS = (OK, DIVERGED)
 
 
 @dataclass
@@ -50,7 +56,7 @@ class RunRecord:
 
     @property
     def ok(self) -> bool:
-        return self.status == "ok"
+        return self.status == OK
 
     def entry(self) -> dict[str, Any]:
         """The JSON metadata entry (NaN metrics as ``null``)."""
@@ -126,9 +132,10 @@ class RunStore:
                          {k: v for k, v in entry.items() if k not in fixed})
 
     def is_done(self, spec: RunSpec, fmu_sha256: Mapping[str, str]) -> bool:
-        """Whether ``spec`` has an ``ok`` run made by FMUs with these digests (and its data reads)."""
+        """Whether ``spec`` has a result (``ok`` or ``diverged``) made by FMUs with these digests
+        (and its data reads)."""
         entry = self.entry(spec)
-        if entry is None or entry["status"] != "ok" or entry.get("fmu_sha256") != dict(fmu_sha256):
+        if entry is None or entry["status"] not in RESULTS or entry.get("fmu_sha256") != dict(fmu_sha256):
             return False
         return self.load(spec) is not None  # also reads the data: a corrupt member is not done
 

@@ -22,8 +22,11 @@ first seed.  Unknown keys, modes, scenarios or parameters and values of the
 wrong kind raise :class:`SweepFileError` with a one-line message; values out
 of a parameter's range (e.g. ``Gamma = -1``) make only those runs fail.
 
-Outputs: ``runs.csv`` (one row per run with status and error),
-``summary.csv`` and ``summary.md`` (mean ± std over seeds per configuration).
+Outputs: ``runs.csv`` (one row per run with status, error and, for a run
+whose closed loop diverged, the time it left the plant's bound),
+``summary.csv`` and ``summary.md`` (mean ± std over seeds per configuration,
+and how many runs diverged or failed).  A diverged run is a result (see
+:mod:`.divergence`), a failed one a problem of the software or the setup.
 """
 from __future__ import annotations
 
@@ -42,6 +45,7 @@ from fmu_controller.config import ControllerConfig
 from ..results import atomic_write_text
 from .aggregate import (QUANTITIES, csv_number, markdown_table, mean_pm_std, summarize, value_of,
                         write_csv_rows)
+from .divergence import outcome_lines
 from .execute import ExecutionReport, execute
 from .spec import DETERMINISTIC_MODES, RunSpec, SpecError, make_spec
 from .store import RunStore
@@ -140,11 +144,14 @@ def config_values(spec: RunSpec) -> list[Any]:
 class SweepOutcome:
     report: ExecutionReport
     written: list[Path]
-    failures: list[str]
+    failures: list[str]  # "key: error" of every failed run
+    diverged: list[str]  # "key: diverged at t = ..." of every run whose loop diverged
 
 
-def write_outputs(plan: SweepPlan, store: RunStore, out: Path) -> tuple[list[Path], list[str]]:
-    """``runs.csv``, ``summary.csv`` and ``summary.md`` from the stored runs."""
+def write_outputs(plan: SweepPlan, store: RunStore,
+                  out: Path) -> tuple[list[Path], list[str], list[str]]:
+    """``runs.csv``, ``summary.csv`` and ``summary.md`` from the stored runs;
+    returns ``(paths, failures, diverged)``."""
     out = Path(out)
     entries = []
     for spec in plan.specs:
@@ -153,10 +160,11 @@ def write_outputs(plan: SweepPlan, store: RunStore, out: Path) -> tuple[list[Pat
                         {"key": spec.key, "status": "failed", "error": "no stored run", "metrics": {}}))
     names = [q.name for q in QUANTITIES]
     run_rows = [[e["key"], *config_values(s), s.seed, s.stop_time, e["status"], e["error"] or "",
+                 csv_number(e["divergence"]["time_s"]) if e["status"] == "diverged" else "",
                  *(csv_number(value_of(e, n)) if e["status"] == "ok" else "" for n in names)]
                 for s, e in entries]
     written = [write_csv_rows(out / "runs.csv", ["key", *CONFIG_COLUMNS, "seed", "stop_time", "status",
-                                                 "error", *names], run_rows)]
+                                                 "error", "diverged_at_s", *names], run_rows)]
 
     groups: dict[tuple, list] = {}
     for spec, entry in entries:
@@ -165,25 +173,29 @@ def write_outputs(plan: SweepPlan, store: RunStore, out: Path) -> tuple[list[Pat
     for members in groups.values():
         cfg = config_values(members[0][0])
         s = summarize([e for _, e in members])
-        summary_rows.append([*cfg, s.n_ok, s.n_failed,
+        summary_rows.append([*cfg, s.n_ok, s.n_diverged, s.n_failed,
                              *(csv_number(x) for n in names for x in (s.mean[n], s.std[n]))])
-        md_rows.append([*cfg, s.n_ok, s.n_failed, *(mean_pm_std(s.mean[n], s.std[n]) for n in names)])
+        md_rows.append([*cfg, s.n_ok, s.n_diverged, s.n_failed,
+                        *(mean_pm_std(s.mean[n], s.std[n]) for n in names)])
     written.append(write_csv_rows(out / "summary.csv",
-                                  [*CONFIG_COLUMNS, "n_ok", "n_failed",
+                                  [*CONFIG_COLUMNS, "n_ok", "n_diverged", "n_failed",
                                    *(f"{n}_{stat}" for n in names for stat in ("mean", "std"))],
                                   summary_rows))
-    failures = [f"{e['key']}: {e['error']}" for _, e in entries if e["status"] != "ok"]
+    diverged, failures = outcome_lines([e for _, e in entries])
     text = ["# Sweep summary", "",
             f"Mean ± sample std (ddof = 1) over seeds {list(plan.seeds)} of the successful runs; "
             f"{', '.join(DETERMINISTIC_MODES)} have no random element and run with seed "
             f"{plan.seeds[0]} only.", "",
             f"Fixed: {plan.fixed}", "",
-            markdown_table([*CONFIG_COLUMNS, "n_ok", "n_failed",
+            markdown_table([*CONFIG_COLUMNS, "n_ok", "n_diverged", "n_failed",
                             *(f"{q.name} [{q.unit}]" for q in QUANTITIES)], md_rows)]
+    if diverged:
+        text += ["Runs whose closed loop diverged (results, not in the statistics):", ""]
+        text += [f"- {d}" for d in diverged] + [""]
     if failures:
         text += ["Failed runs:", ""] + [f"- {f}" for f in failures]
     written.append(atomic_write_text(out / "summary.md", "\n".join(text) + "\n"))
-    return written, failures
+    return written, failures, diverged
 
 
 def run_sweep(plan: SweepPlan, out: str | Path, fmus: Mapping[str, Path], workers: int = 2,
@@ -192,5 +204,5 @@ def run_sweep(plan: SweepPlan, out: str | Path, fmus: Mapping[str, Path], worker
     out = Path(out)
     store = RunStore(out)
     report = execute(plan.specs, store, fmus, workers=workers, scheduler=scheduler)
-    written, failures = write_outputs(plan, store, out)
-    return SweepOutcome(report, written, failures)
+    written, failures, diverged = write_outputs(plan, store, out)
+    return SweepOutcome(report, written, failures, diverged)
