@@ -9,7 +9,9 @@ from scipy import stats
 
 from cosim.experiments.aggregate import mean_pm_std, summarize
 from cosim.experiments.metrics import METRIC_NAMES, command_windows, run_metrics
-from cosim.experiments.verdicts import FAILS, HOLDS, UNDETERMINED, paper_verdicts
+from cosim.experiments.verdicts import (ALPHA, EFFECT_SEEN, FAILS, HOLDS, MIN_SEEDS, POWER, SD_RATIO_SEEN,
+                                       UNDECIDED, UNDETERMINED, paper_verdicts, verdicts_markdown,
+                                       welch_power)
 
 
 def recorded(**columns) -> np.ndarray:
@@ -122,3 +124,38 @@ def test_verdicts_are_not_evaluable_with_one_run_or_undefined_bands():
     assert [v.status for v in verdicts] == [UNDETERMINED] * 5
     assert "at least 2 successful runs" in verdicts[0].details[0]
     assert "undefined in some runs" in verdicts[4].details[0]
+
+
+def test_min_seeds_is_the_smallest_n_with_the_stated_power_of_the_welch_test():
+    # Monte Carlo of scipy's own Welch test on normal samples with the effect seen (d = 3.6, spreads 1:4).
+    rng = np.random.default_rng(1)
+    shift = EFFECT_SEEN * math.sqrt((1 + SD_RATIO_SEEN ** 2) / 2)
+
+    def simulated_power(n, reps=20_000):
+        a = rng.normal(0.0, 1.0, (reps, n))
+        b = rng.normal(shift, SD_RATIO_SEEN, (reps, n))
+        return float(np.mean(stats.ttest_ind(a, b, axis=1, equal_var=False, alternative="less").pvalue < ALPHA))
+
+    powers = {n: simulated_power(n) for n in (2, 3, 5)}
+    for n, p in powers.items():
+        assert welch_power(n, EFFECT_SEEN, SD_RATIO_SEEN) == pytest.approx(p, abs=0.03)
+    assert MIN_SEEDS == 3
+    assert powers[MIN_SEEDS - 1] < POWER - 0.2 and powers[MIN_SEEDS] > POWER + 0.05
+
+
+def _claim1(cand, ref):
+    return paper_verdicts([_entry(tv_e_phi=x, tv_e_p=x, noise_u_ad=1.0, noise_u_ad_mean=1.0,
+                                  tv_W_2nd_half=1.0, band_active=0.1, band_quiet=0.2) for x in cand],
+                          [_entry(tv_e_phi=x, tv_e_p=x, noise_u_ad=1.0, noise_u_ad_mean=1.0,
+                                  tv_W_2nd_half=1.0) for x in ref], "S", "D")[0]
+
+
+def test_two_seeds_leave_a_claim_undecided_unless_a_test_is_significant():
+    # Seeds 0 and 1 of the paper's TV(e_phi): one-sided p = 0.063, as `sdmrac paper --seeds 2` found.
+    v = _claim1([2.6707, 2.6321], [3.3142, 3.0798])
+    assert v.tests[0].p_less == pytest.approx(0.063, abs=0.001)
+    assert v.status == UNDECIDED and v.status_text == "undecided (n = 2 seeds; at least 3 needed for 80% power)"
+    assert "undecided (n = 2 seeds" in verdicts_markdown([v])
+    assert _claim1([2.6707, 2.6721], [3.3142, 3.3198]).status == HOLDS  # significant already with 2
+    assert _claim1([3.3142, 3.3198], [2.6707, 2.6721]).status == FAILS  # the opposite is significant
+    assert _claim1([2.6707, 2.6321, 2.70], [3.3142, 3.0798, 2.6]).status == FAILS  # enough seeds

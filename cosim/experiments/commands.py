@@ -100,7 +100,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     except ExecutionError as exc:
         raise _usage_error(str(exc)) from None
     for v in outcome.verdicts:
-        print(f"claim {v.claim}: {v.status} — {v.statement}")
+        print(f"claim {v.claim}: {v.status_text} — {v.statement}")
     return _report(outcome.failures, outcome.diverged, len(design.specs()), outcome.written, args.out,
                    len(outcome.report.executed), len(outcome.report.skipped))
 

@@ -20,10 +20,25 @@ against a *reference* (DMRAC), each on per-run metrics of
 Rule: claims 1-3 use a one-sided Welch t-test (unequal variances) of
 "candidate mean < reference mean" over seeds; claim 4 a one-sided paired
 t-test of "active < quiet" over the candidate's seeds.  A claim *holds* if
-every test it needs has ``p < ALPHA``; otherwise it *does not hold* (and the
-text says if the opposite direction is significant).  It is *not evaluable*
-with fewer than two successful runs per group, NaN metrics (no command
-change in the horizon) or no spread at all (the t statistic is undefined).
+every test it needs has ``p < ALPHA``.  Otherwise it *does not hold* if the
+opposite direction of one of its tests is significant, or if every group has
+at least :data:`MIN_SEEDS` runs; with fewer runs it is *undecided*: too few
+seeds for the test to have the power to find the effect (a significant result
+with few seeds still counts: the level of the test does not depend on ``n``).
+It is *not evaluable* with fewer than two successful runs per group, NaN
+metrics (no command change in the horizon) or no spread at all (the t
+statistic is undefined).
+
+:data:`MIN_SEEDS` is the smallest number of seeds per mode at which the
+one-sided Welch test at level :data:`ALPHA` has power :data:`POWER` for the
+smallest effect the claims' tests show in the committed 5-seed experiment
+(``docs/paper``): TV(e_phi) of claim 1, standardised difference
+``d = (mean_b - mean_a) / sqrt((s_a^2 + s_b^2) / 2) = 3.6`` with DMRAC's
+spread 4x S-DMRAC's (:data:`EFFECT_SEEN`, :data:`SD_RATIO_SEEN`).  With such
+unequal spreads the Welch test has about ``n - 1`` degrees of freedom, so
+with 2 seeds (one-sided critical t = 6.3 at 1 degree of freedom) it finds
+that effect only about half the time, and a "does not hold" from 2 seeds says
+nothing.  See :func:`welch_power`.
 """
 from __future__ import annotations
 
@@ -42,7 +57,42 @@ from .metrics import ACTIVE_WINDOW_S
 #: Significance level of every test.
 ALPHA = 0.05
 
-HOLDS, FAILS, UNDETERMINED = "holds", "does not hold", "not evaluable"
+HOLDS, FAILS, UNDECIDED, UNDETERMINED = "holds", "does not hold", "undecided", "not evaluable"
+
+#: Power asked of a test before a non-significant result counts as "does not hold".
+POWER = 0.8
+#: Smallest standardised effect among the claims' tests in the committed 5-seed run (claim 1,
+#: TV(e_phi): 2.67 +- 0.04 vs 3.07 +- 0.15 rad), and the ratio of the two modes' spreads there.
+EFFECT_SEEN, SD_RATIO_SEEN = 3.6, 4.0
+
+
+def welch_power(n: int, d: float, sd_ratio: float, alpha: float = ALPHA) -> float:
+    """Power of the one-sided Welch t-test at level ``alpha`` with ``n`` runs per group.
+
+    For normal samples with spreads ``1`` and ``sd_ratio`` whose means differ
+    by ``d * sqrt((1 + sd_ratio^2) / 2)``: ``P(T > t_{1-alpha, nu})`` with ``T``
+    non-central t of ``nu`` degrees of freedom and non-centrality
+    ``delta / sqrt((1 + sd_ratio^2) / n)``; ``nu`` is the Welch-Satterthwaite
+    value for the true spreads, ``(n - 1) (1 + r^2)^2 / (1 + r^4)``, ``r = sd_ratio``.
+    The test's own ``nu`` varies with the sample spreads; a simulation of
+    ``scipy.stats.ttest_ind`` agrees to 0.03 (tests/test_experiments_metrics.py).
+    """
+    v1, v2 = 1.0, sd_ratio ** 2
+    nu = (n - 1) * (v1 + v2) ** 2 / (v1 ** 2 + v2 ** 2)
+    noncentrality = d * math.sqrt((v1 + v2) / 2) / math.sqrt((v1 + v2) / n)
+    return float(stats.nct.sf(stats.t.isf(alpha, nu), nu, noncentrality))
+
+
+def seeds_needed(d: float, sd_ratio: float, power: float = POWER, alpha: float = ALPHA) -> int:
+    """Smallest ``n >= 2`` with :func:`welch_power` ``>= power``."""
+    n = 2
+    while welch_power(n, d, sd_ratio, alpha) < power:
+        n += 1
+    return n
+
+
+#: Seeds per mode below which a claim that is not significant is "undecided" (module docstring).
+MIN_SEEDS = seeds_needed(EFFECT_SEEN, SD_RATIO_SEEN)
 
 
 @dataclass
@@ -103,6 +153,13 @@ class Verdict:
     status: str
     details: list[str] = field(default_factory=list)
     tests: list[Test] = field(default_factory=list)
+    #: Why the status is what it is when that is not the tests alone (e.g. too few seeds).
+    note: str = ""
+
+    @property
+    def status_text(self) -> str:
+        """``status`` with its note, e.g. ``"undecided (n = 2 seeds; at least 3 needed)"``."""
+        return f"{self.status} ({self.note})" if self.note else self.status
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -113,12 +170,19 @@ class Verdict:
 
 def _verdict(claim: str, statement: str, measure: str, rule: str, tests: list[Test],
              a_label: str, b_label: str) -> Verdict:
+    note = ""
     if any(t.problem for t in tests):
         status = UNDETERMINED
+    elif all(t.significant for t in tests):
+        status = HOLDS
     else:
-        status = HOLDS if all(t.significant for t in tests) else FAILS
+        status = FAILS
+        n = min(min(len(t.a), len(t.b)) for t in tests)
+        if n < MIN_SEEDS and not any(t.p_greater < ALPHA for t in tests):
+            status = UNDECIDED
+            note = f"n = {n} seeds; at least {MIN_SEEDS} needed for {POWER:.0%} power"
     return Verdict(claim, statement, measure, rule, status,
-                   [t.describe(a_label, b_label) for t in tests], tests)
+                   [t.describe(a_label, b_label) for t in tests], tests, note)
 
 
 def _values(entries: Sequence[Mapping[str, Any]], name: str) -> list[float]:
@@ -173,7 +237,7 @@ def verdicts_markdown(verdicts: Sequence[Verdict]) -> str:
     """The verdicts as a markdown document."""
     lines = ["# Verdicts on the paper's claims", ""]
     for v in verdicts:
-        lines += [f"## Claim {v.claim}: {v.statement} — **{v.status}**", "",
+        lines += [f"## Claim {v.claim}: {v.statement} — **{v.status_text}**", "",
                   f"- measure: {v.measure}", f"- rule: {v.rule}"]
         lines += [f"- {d}" for d in v.details]
         lines.append("")
