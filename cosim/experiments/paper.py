@@ -164,7 +164,7 @@ def write_outputs(design: PaperDesign, store: RunStore,
     written.append(atomic_write_text(out / "verdicts.md", verdicts_markdown(verdicts)))
     written.append(atomic_write_text(out / "verdicts.json", json.dumps(
         [v.as_dict() for v in verdicts], indent=1) + "\n"))
-    return written, verdicts, failures
+    return written, verdicts, failures, diverged
 
 
 def run_paper(design: PaperDesign, out: str | Path, fmus: Mapping[str, Path], workers: int = 2,
