@@ -81,6 +81,12 @@ def total_variation(x: np.ndarray) -> float:
     return float(np.sum(np.abs(np.diff(x))))
 
 
+def running_total_variation(x: np.ndarray) -> np.ndarray:
+    """``TV_k = sum_{j < k} |x_{j+1} - x_j|`` for every row ``k`` (``TV_0 = 0``); the last value
+    is :func:`total_variation`."""
+    return np.concatenate(([0.0], np.cumsum(np.abs(np.diff(x))))) if len(x) else np.zeros(0)
+
+
 def second_half(t: np.ndarray) -> np.ndarray:
     """Mask of the rows with ``t_k >= (t_0 + t_K) / 2``."""
     return t >= 0.5 * (t[0] + t[-1])

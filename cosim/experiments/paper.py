@@ -10,7 +10,8 @@ Outputs in the output folder (besides the store's ``runs/`` and
 ``index.json``):
 
 * ``fig1_states.png``, ``fig2_uncertainty.png``, ``fig3_weights.png`` — the
-  paper's three figures from seed 0 of S-DMRAC and DMRAC;
+  paper's three figures from every seed of S-DMRAC and DMRAC: the spread over
+  the seeds and each claim's measure per seed (:mod:`.figures`);
 * ``metrics.md`` / ``metrics.csv`` — mean ± std over seeds of every metric
   and of the wall time, per mode;
 * ``verdicts.md`` / ``verdicts.json`` — one verdict per claim
@@ -30,7 +31,7 @@ from ..results import atomic_write_text
 from .aggregate import QUANTITIES, csv_number, markdown_table, mean_pm_std, summarize, write_csv_rows
 from .divergence import Divergence, outcome_lines
 from .execute import ExecutionReport, execute
-from .figures import Run, plot_states, plot_uncertainty, plot_weights
+from .figures import CANDIDATE_COLOR, REFERENCE_COLOR, Runs, plot_states, plot_uncertainty, plot_weights
 from .spec import DETERMINISTIC_MODES, RunSpec, SpecError, make_spec
 from .store import RunStore
 from .verdicts import Verdict, paper_verdicts, verdicts_markdown
@@ -106,16 +107,23 @@ def _entries(store: RunStore, specs: list[RunSpec]) -> list[Mapping[str, Any]]:
     return out
 
 
-def _seed0_run(store: RunStore, design: PaperDesign, mode: str) -> Run:
-    spec = design.mode_specs(mode)[0]
-    record = store.load(spec)
-    if record is None:
-        return Run(MODE_LABELS[mode], None, "no stored run")
-    if record.status == "diverged":
-        return Run(MODE_LABELS[mode], None, Divergence(**record.info["divergence"]).describe())
-    if not record.ok:
-        return Run(MODE_LABELS[mode], None, record.error or "failed")
-    return Run(MODE_LABELS[mode], record.data)
+def _mode_runs(store: RunStore, design: PaperDesign, mode: str, color: str) -> Runs:
+    """Every successful seed of ``mode`` for the figures; the note says why the first seed is
+    missing when none succeeded."""
+    seeds, data, metrics, notes = [], [], [], []
+    for spec in design.mode_specs(mode):
+        record = store.load(spec)
+        if record is None:
+            notes.append(f"seed {spec.seed}: no stored run")
+        elif record.status == "diverged":
+            notes.append(f"seed {spec.seed}: {Divergence(**record.info['divergence']).describe()}")
+        elif not record.ok:
+            notes.append(f"seed {spec.seed}: {record.error or 'failed'}")
+        else:
+            seeds.append(spec.seed)
+            data.append(record.data)
+            metrics.append(record.metrics)
+    return Runs(MODE_LABELS[mode], color, seeds, data, metrics, notes[0] if notes and not data else "")
 
 
 def write_outputs(design: PaperDesign, store: RunStore,
@@ -127,16 +135,18 @@ def write_outputs(design: PaperDesign, store: RunStore,
     summaries = {m: summarize(e) for m, e in by_mode.items()}
     diverged, failures = outcome_lines([e for es in by_mode.values() for e in es])
 
-    cand, ref = _seed0_run(store, design, design.candidate), _seed0_run(store, design, design.reference)
+    cand = _mode_runs(store, design, design.candidate, CANDIDATE_COLOR)
+    ref = _mode_runs(store, design, design.reference, REFERENCE_COLOR)
     horizon = design.mode_specs(design.candidate)[0].stop_time
-    where = f"scenario '{design.scenario}', seed 0, h = {design.step_size:g} s, {horizon:g} s"
+    where = f"scenario '{design.scenario}', h = {design.step_size:g} s, {horizon:g} s"
     c_label, r_label = MODE_LABELS[design.candidate], MODE_LABELS[design.reference]
     written = [
-        plot_states(cand, ref, f"Roll angle and rate: {c_label} vs {r_label} ({where})",
+        plot_states(cand, ref, f"Claim 1, tracking and oscillation: {c_label} vs {r_label} ({where})",
                     out / "fig1_states.png"),
-        plot_uncertainty(cand, ref, f"Uncertainty estimate: {c_label} vs {r_label} ({where})",
+        plot_uncertainty(cand, ref, f"Claims 2 and 4, uncertainty estimate and band: {c_label} vs "
+                                    f"{r_label} ({where})",
                          out / "fig2_uncertainty.png"),
-        plot_weights(cand, ref, f"Outer-layer weights W: {c_label} vs {r_label} ({where})",
+        plot_weights(cand, ref, f"Claim 3, outer-layer weights W: {c_label} vs {r_label} ({where})",
                      out / "fig3_weights.png"),
     ]
 
