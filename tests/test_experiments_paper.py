@@ -92,8 +92,9 @@ def test_paper_command_compares_the_deep_modes_on_a_local_cluster(fmus, tmp_path
     assert float(rows[("dmrac", "band_active")]["mean"]) == 0  # deterministic features
     verdicts = json.loads((out / "verdicts.json").read_text())
     assert [v["claim"] for v in verdicts] == ["1", "2a", "2b", "3", "4"]
-    assert all(v["status"] in ("holds", "does not hold") for v in verdicts)  # all evaluable
-    for v in verdicts:
+    assert all(v["status"] in ("holds", "does not hold", "undecided") for v in verdicts)  # all evaluable
+    for v in verdicts:  # 2 seeds are too few to refute a claim: what is not significant is undecided
+        assert (v["status"] == "undecided") == (v["note"] == "n = 2 seeds; at least 3 needed for 80% power")
         assert f"claim {v['claim']}: {v['status']}" in stdout
         assert all(t["p_less"] is not None and 0 <= t["p_less"] <= 1 for t in v["tests"])
     assert "wrote " in stdout and str(out) in stdout
