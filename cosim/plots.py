@@ -38,12 +38,12 @@ def plot_run(data: np.ndarray, title: str, path: str | Path) -> Path:
     ax.set_ylabel(r"$u = \delta_a$ [rad/s$^2$]")
     ax = axes[2]
     ax.plot(t, data["plant.Delta"], "k", lw=1, label=r"true $\Delta(x)$")
-    ax.plot(t, data["controller.u_ad"], "C3", lw=0.8, label=r"$u_{ad}$")
+    ax.plot(t, data["controller.u_ad"], "C3", lw=0.5, label=r"applied $u_{ad}$")
     if np.any(data["controller.u_ad_std"] > 0):  # the band is centred on the mean over the draws
         m, s = data["controller.u_ad_mean"], data["controller.u_ad_std"]
-        ax.fill_between(t, m - 2 * s, m + 2 * s, color="C3", alpha=0.25, lw=0,
+        ax.fill_between(t, m - 2 * s, m + 2 * s, color="C1", alpha=0.45, lw=0,
                         label=r"mean $\pm 2\sigma$")
-    ax.set_ylabel(r"[rad/s$^2$]")
+    ax.set_ylabel(r"$u_{ad}$ and $\Delta$ [rad/s$^2$]")
     ax.set_xlabel("time [s]")
     ax.legend(loc="upper right", ncol=3)
     for a in axes:
