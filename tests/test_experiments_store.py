@@ -41,7 +41,8 @@ def test_spec_resolves_the_horizon_and_scales_the_plant_weights():
 @pytest.mark.parametrize("kwargs,fragment", [
     ({"mode": "smrac"}, "unknown mode 'smrac'"),
     ({"mode": "mrac", "scenario": "nope"}, "unknown scenario 'nope'"),
-    ({"mode": "mrac", "controller": {"Gama": 1.0}}, "unknown controller parameter(s): Gama"),
+    ({"mode": "mrac", "controller": {"Gama": 1.0}}, "unknown controller parameter(s): Gama (did you mean 'Gamma'?)"),
+    ({"mode": "mrac", "step_size": 50.0, "stop_time": 100.0}, "communication step must be in (0, 10] s"),
     ({"mode": "mrac", "plant": {"W9": 1.0}}, "unknown plant parameter(s): W9"),
     ({"mode": "mrac", "controller": {"features": 2.5}}, "features = 2.5 must be an integer"),
     ({"mode": "mrac", "controller": {"seed": 2}}, "seed: a field of the run"),

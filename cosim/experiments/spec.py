@@ -26,6 +26,7 @@ from fmu_plant.wing_rock import PAPER_WEIGHTS
 
 from ..master import ALGORITHMS
 from ..names import CONTROLLER_PARAMETERS, PLANT_PARAMETERS, unknown_names
+from ..system import step_problem
 
 #: Modes without any random element (no feature draws, no network): the seed
 #: changes nothing, so experiments run them once.
@@ -140,8 +141,8 @@ def make_spec(mode: str, seed: int = 0, scenario: str = "paper", step_size: floa
             (("stop_time", stop_time),) if stop_time is not None else ()):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise SpecError(f"{name} = {value!r} must be a finite number")
-    if step_size <= 0:
-        raise SpecError(f"step_size = {step_size!r} must be positive [s]")
+    if step_problem(step_size):
+        raise SpecError(f"step_size = {step_size!r}: {step_problem(step_size)}")
     controller = dict(controller or {})
     clash = sorted(set(controller) & set(_SPEC_FIELDS))
     if clash:
