@@ -33,6 +33,10 @@ from fmu_plant.sensor_noise import SensorNoise
 
 #: Largest communication step the FMU accepts [s].
 MAX_COMMUNICATION_STEP = 10.0
+#: The validity bound of the model, and the words of the refusal when a step would leave it
+#: (a master tells a diverging closed loop from other refusals by them).
+BOUND = f"|phi| <= {wing_rock.PHI_LIMIT:g} rad, |p| <= {wing_rock.P_LIMIT:g} rad/s"
+LEAVES_BOUND = "leaves the model's validity bound"
 
 _W_DESCRIPTIONS = (
     "bias", "roll-angle coefficient", "roll-rate coefficient",
@@ -183,8 +187,7 @@ class WingRockPlantBehaviour(SlaveCore):
         if not (abs(phi) <= wing_rock.PHI_LIMIT and abs(p) <= wing_rock.P_LIMIT):
             return self.refuse_step(
                 f"step at t = {current_time:g} s refused: state phi = {phi:.6g} rad, p = {p:.6g} rad/s "
-                f"leaves the model's validity bound |phi| <= {wing_rock.PHI_LIMIT:g} rad, "
-                f"|p| <= {wing_rock.P_LIMIT:g} rad/s (delta_a = {self.values['delta_a']:.6g})")
+                f"{LEAVES_BOUND} {BOUND} (delta_a = {self.values['delta_a']:.6g})")
         self.state, self.actuator_state = (phi, p), actuator_state
         self.noise.advance()
         self.mark_outputs_stale()

@@ -1,56 +1,50 @@
-"""A run that stops because the plant's state leaves its bound is a divergence, told apart from
-a failure by stepping the plant model once more (checked against scipy's ODE solver)."""
+"""A run that stops because the plant refused to leave its validity bound is a divergence (a
+result); any other refusal is a failure."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
-from cosim.experiments.divergence import BOUND, divergence
-from fmu_plant.wing_rock import PAPER_WEIGHTS, PHI_LIMIT
+from cosim.experiments.divergence import Divergence, divergence, outcome_lines
+from cosim.master import LogRecord
+from fmu_plant.plant_behaviour import BOUND
 
 H = 0.01
+BOUND_REFUSAL = ("step at t = 12.34 s refused: state phi = 10.1 rad, p = 27 rad/s leaves the model's "
+                 f"validity bound {BOUND} (delta_a = -80)")
 
 
-def _rows(phi: float, p: float, delta_a: float, t_last: float = 12.34) -> np.ndarray:
-    data = np.zeros(2, dtype=[("time", "f8"), ("plant.phi", "f8"), ("plant.p", "f8"),
-                              ("controller.delta_a", "f8")])
-    data["time"] = [t_last - H, t_last]
-    data["plant.phi"][-1], data["plant.p"][-1], data["controller.delta_a"][-1] = phi, p, delta_a
+def _rows(t_last: float = 12.34) -> np.ndarray:
+    data = np.zeros(3, dtype=[("time", "f8")])
+    data["time"] = [t_last - 2 * H, t_last - H, t_last]
     return data
 
 
-def _scipy_step(W, phi, p, u, h):
-    def f(_, x):
-        a, b = x
-        return [b, u + W[0] + W[1] * a + W[2] * b + W[3] * abs(a) * b + W[4] * abs(b) * b + W[5] * a ** 3]
-    return solve_ivp(f, (0.0, h), [phi, p], rtol=1e-11, atol=1e-12).y[:, -1]
+def test_a_refusal_for_the_bound_is_a_divergence_at_the_end_of_that_step():
+    log = [LogRecord("plant", "info", "", "started"), LogRecord("plant", "discard", "", BOUND_REFUSAL)]
+    d = divergence(log, _rows(), H)
+    assert d.time_s == pytest.approx(12.35, abs=1e-12) and d.bound == BOUND == "|phi| <= 10 rad, |p| <= 100 rad/s"
+    assert d.message == BOUND_REFUSAL
+    assert d.describe().startswith("diverged at t = 12.35 s (bound |phi| <= 10 rad, |p| <= 100 rad/s): step at")
 
 
-def test_a_step_out_of_the_bound_is_a_divergence_with_the_state_it_reaches():
-    phi, p, u = 9.9, 25.0, -80.0
-    d = divergence(_rows(phi, p, u), H, {})
-    expected = _scipy_step(PAPER_WEIGHTS, phi, p, u, H)
-    assert expected[0] > PHI_LIMIT
-    assert (d.phi, d.p) == pytest.approx(tuple(expected), rel=1e-6)
-    assert d.time_s == 12.34 + H and d.bound == BOUND == "|phi| <= 10 rad, |p| <= 100 rad/s"
-    assert "diverged at t = 12.35 s: phi = 10.1" in d.describe()
-
-
-def test_the_run_s_plant_parameters_decide():
-    # With the uncertainty scaled down the same step stays inside the bound.
-    phi, p, u = 9.9, 9.0, -80.0
-    W2 = {f"W{i}": 2 * w for i, w in enumerate(PAPER_WEIGHTS)}
-    assert divergence(_rows(phi, p, u), H, W2) is not None
-    assert _scipy_step([2 * w for w in PAPER_WEIGHTS], phi, p, u, H)[0] > PHI_LIMIT
-    assert divergence(_rows(phi, p, u), H, {f"W{i}": 0.0 for i in range(6)}) is None
-    assert _scipy_step([0.0] * 6, phi, p, u, H)[0] <= PHI_LIMIT
-
-
-@pytest.mark.parametrize("phi,p,u", [(0.1, 0.0, 0.0), (9.9, 25.0, float("nan"))])
-def test_a_stop_inside_the_bound_or_from_a_bad_control_is_a_failure(phi, p, u):
-    assert divergence(_rows(phi, p, u), H, {}) is None
+@pytest.mark.parametrize("log", [
+    [],
+    [LogRecord("plant", "discard", "", "step at t = 0 s refused: communication step size 50.0 s is not valid")],
+    [LogRecord("controller", "discard", "", BOUND_REFUSAL)],  # only the plant's refusal counts
+    [LogRecord("plant", "warning", "", BOUND_REFUSAL)],
+])
+def test_any_other_stop_is_a_failure(log):
+    assert divergence(log, _rows(), H) is None
 
 
 def test_no_rows_is_a_failure():
-    assert divergence(_rows(0.0, 0.0, 0.0)[:0], H, {}) is None
+    assert divergence([LogRecord("plant", "discard", "", BOUND_REFUSAL)], _rows()[:0], H) is None
+
+
+def test_outcome_lines_tell_diverged_from_failed_runs():
+    entries = [{"key": "a", "status": "ok"},
+               {"key": "b", "status": "diverged", "divergence": Divergence(1.5, "it left").as_dict()},
+               {"key": "c", "status": "failed", "error": "it broke"}]
+    assert outcome_lines(entries) == (
+        [f"b: diverged at t = 1.5 s (bound {BOUND}): it left"], ["c: it broke"])

@@ -126,17 +126,17 @@ def test_a_diverging_point_is_a_result_not_a_failure(fmus, tmp_path, sdmrac, cap
         ("1", "0", "0"), ("0", "1", "0")]
     assert "diverged at t = " in (out / "summary.md").read_text()
 
-    # The same point through the master: the plant FMU refuses the step into the state reported.
+    # The same point through the master: the plant FMU refuses the step from the last recorded row.
     spec = load_sweep(sweep).specs[1]
     sim = closed_loop(fmus, get_scenario("paper"), spec.controller_values(), spec.plant_values())
     with pytest.raises(SimulationError) as err:
         sim.run(30.0, 0.01)
-    phi, p = (float(x) for x in re.search(r"state phi = (\S+) rad, p = (\S+) rad/s", str(err.value)).groups())
-    record = RunStore(out).load(spec)
-    assert record.info["divergence"]["phi"] == pytest.approx(phi, rel=1e-5)
-    assert record.info["divergence"]["p"] == pytest.approx(p, rel=1e-5)
     t_refused = float(re.search(r"failed at t = (\S+) s", str(err.value)).group(1))
+    record = RunStore(out).load(spec)
+    assert record.data["time"][-1] == pytest.approx(t_refused, abs=1e-12)
     assert float(diverged["diverged_at_s"]) == pytest.approx(t_refused + 0.01, abs=1e-12)
+    phi = float(re.search(r"state phi = (\S+) rad", record.info["divergence"]["message"]).group(1))
+    assert abs(phi) > 10 and record.info["divergence"]["bound"] == "|phi| <= 10 rad, |p| <= 100 rad/s"
 
     # A diverged run is done: the same command runs nothing again.
     assert sdmrac(*args) == 0 and "0 run(s) executed, 2 already done" in capsys.readouterr().out

@@ -83,8 +83,8 @@ def run_spec(spec: RunSpec, fmus: Mapping[str, Path], fmu_sha256: Mapping[str, s
     ``info`` of the record: ``wall_time_s`` (instantiation to results, s),
     ``worker``, ``fmu_sha256`` and the master's settings.  Any exception of the
     run (SimulationError, MasterError, an error computing the metrics, ...)
-    makes a ``failed`` record, unless the plant's state left its validity bound
-    (``diverged``, with ``info["divergence"]``); an interrupt by the user raises
+    makes a ``failed`` record, unless the plant refused a step because its state would
+    leave its validity bound (``diverged``, with ``info["divergence"]``); an interrupt by the user raises
     ``KeyboardInterrupt``.
     """
     info = {"worker": worker, "fmu_sha256": dict(fmu_sha256)}
@@ -100,7 +100,7 @@ def run_spec(spec: RunSpec, fmus: Mapping[str, Path], fmu_sha256: Mapping[str, s
         if exc.interrupted:
             raise KeyboardInterrupt from None
         info["wall_time_s"] = time.perf_counter() - started
-        diverged = divergence(exc.result.data, spec.step_size, spec.plant_values())
+        diverged = divergence(exc.result.log, exc.result.data, spec.step_size)
         if diverged is not None:
             info["divergence"] = diverged.as_dict()
             return RunRecord(spec, "diverged", exc.result.data, info=info)
