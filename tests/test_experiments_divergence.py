@@ -25,7 +25,7 @@ def test_a_refusal_for_the_bound_is_a_divergence_at_the_end_of_that_step():
     d = divergence(log, _rows(), H)
     assert d.time_s == pytest.approx(12.35, abs=1e-12) and d.bound == BOUND == "|phi| <= 10 rad, |p| <= 100 rad/s"
     assert d.message == BOUND_REFUSAL
-    assert d.describe().startswith("diverged at t = 12.35 s (bound |phi| <= 10 rad, |p| <= 100 rad/s): step at")
+    assert d.describe() == f"diverged at t = 12.35 s: {BOUND_REFUSAL}"
 
 
 @pytest.mark.parametrize("log", [
@@ -47,4 +47,4 @@ def test_outcome_lines_tell_diverged_from_failed_runs():
                {"key": "b", "status": "diverged", "divergence": Divergence(1.5, "it left").as_dict()},
                {"key": "c", "status": "failed", "error": "it broke"}]
     assert outcome_lines(entries) == (
-        [f"b: diverged at t = 1.5 s (bound {BOUND}): it left"], ["c: it broke"])
+        ["b: diverged at t = 1.5 s: it left"], ["c: it broke"])

@@ -35,7 +35,7 @@ class Divergence:
     bound: str = BOUND
 
     def describe(self) -> str:
-        return f"diverged at t = {self.time_s:g} s (bound {self.bound}): {self.message}"
+        return f"diverged at t = {self.time_s:g} s: {self.message}"  # the message names the bound
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
