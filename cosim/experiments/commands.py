@@ -3,7 +3,7 @@
 :func:`add_commands` registers both on the ``sdmrac`` command line's
 subparsers.  User mistakes raise :class:`cosim.cli.UsageError` (one line,
 exit code 2); if some runs failed the outputs are still written and the exit
-code is 1; an interrupt keeps the finished runs and propagates to the CLI
+code is 1 (runs whose closed loop diverged are results: counted, listed, exit 0); an interrupt keeps the finished runs and propagates to the CLI
 (exit code 130), and the same command resumes.
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..build import DEFAULT_BUILD_DIR, RECIPES, build_fmu
+from ..build import DEFAULT_BUILD_DIR, RECIPES, build_fmu, missing_build_dir
 
 #: The FMU roles an experiment runs.
 ROLES = ("plant", "controller")
@@ -23,8 +23,18 @@ def _usage_error(message: str) -> Exception:
     return UsageError(message)
 
 
-def _build(build_dir: Path) -> dict[str, Path]:
-    return {role: build_fmu(RECIPES[role], build_dir)[0] for role in ROLES}
+def _build(build_dir: Path | None) -> dict[str, Path]:
+    """The FMUs in ``build_dir`` (``None``: the default folder), built where missing or outdated;
+    a folder the user names must exist (see :func:`cosim.build.missing_build_dir`)."""
+    problem = missing_build_dir(build_dir)
+    if problem:
+        raise _usage_error(problem)
+    paths = {}
+    for role in ROLES:
+        paths[role], rebuilt = build_fmu(RECIPES[role], DEFAULT_BUILD_DIR if build_dir is None else build_dir)
+        if rebuilt:
+            print(f"built  {paths[role]}")
+    return paths
 
 
 def _int_at_least(minimum: int, meaning: str):
@@ -54,16 +64,24 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def _report(failures: list[str], written: list[Path], out: Path, executed: int, skipped: int) -> int:
-    """Print what was done and written; exit code 1 if any run failed."""
+def _report(failures: list[str], diverged: list[str], total: int, written: list[Path], out: Path,
+            executed: int, skipped: int) -> int:
+    """Print what was done and written; exit code 1 if any run failed.
+
+    A run whose closed loop diverged is a result (:mod:`.divergence`), counted and listed,
+    not a failure.
+    """
     print(f"{executed} run(s) executed, {skipped} already done; results in {out}")
     print("wrote " + ", ".join(str(p) for p in written))
-    if failures:
-        print(f"{len(failures)} run(s) failed (see {out / 'index.json'}):")
-        for line in failures:
-            print(f"  {line}")
-        return 1
-    return 0
+    print(f"{total} run(s): {total - len(diverged) - len(failures)} ok, {len(diverged)} diverged, "
+          f"{len(failures)} failed")
+    for title, lines in (("diverged (a result: the state left the plant model's bound)", diverged),
+                         (f"failed (see {out / 'index.json'})", failures)):
+        if lines:
+            print(f"{len(lines)} run(s) {title}:")
+            for line in lines:
+                print(f"  {line}")
+    return 1 if failures else 0
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
@@ -82,9 +100,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
     except ExecutionError as exc:
         raise _usage_error(str(exc)) from None
     for v in outcome.verdicts:
-        print(f"claim {v.claim}: {v.status} — {v.statement}")
-    return _report(outcome.failures, outcome.written, args.out, len(outcome.report.executed),
-                   len(outcome.report.skipped))
+        print(f"claim {v.claim}: {v.status_text} — {v.statement}")
+    return _report(outcome.failures, outcome.diverged, len(design.specs()), outcome.written, args.out,
+                   len(outcome.report.executed), len(outcome.report.skipped))
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -102,8 +120,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         outcome = run_sweep(plan, out, fmus, workers=args.workers, scheduler=args.scheduler)
     except ExecutionError as exc:
         raise _usage_error(str(exc)) from None
-    return _report(outcome.failures, outcome.written, out, len(outcome.report.executed),
-                   len(outcome.report.skipped))
+    return _report(outcome.failures, outcome.diverged, len(plan.specs), outcome.written, out,
+                   len(outcome.report.executed), len(outcome.report.skipped))
 
 
 def _executor_options(p: argparse.ArgumentParser) -> None:
@@ -111,8 +129,9 @@ def _executor_options(p: argparse.ArgumentParser) -> None:
                    help="Dask worker processes of the embedded cluster (default 2; 0: run in this process)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="use this existing Dask cluster instead of an embedded one")
-    p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR,
-                   help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR})")
+    p.add_argument("--build-dir", type=Path, default=None,
+                   help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR}; a folder given here "
+                        f"must exist)")
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:

@@ -10,7 +10,8 @@ Outputs in the output folder (besides the store's ``runs/`` and
 ``index.json``):
 
 * ``fig1_states.png``, ``fig2_uncertainty.png``, ``fig3_weights.png`` — the
-  paper's three figures from seed 0 of S-DMRAC and DMRAC;
+  paper's three figures from every seed of S-DMRAC and DMRAC: the spread over
+  the seeds and each claim's measure per seed (:mod:`.figures`);
 * ``metrics.md`` / ``metrics.csv`` — mean ± std over seeds of every metric
   and of the wall time, per mode;
 * ``verdicts.md`` / ``verdicts.json`` — one verdict per claim
@@ -28,8 +29,9 @@ from typing import Any, Mapping
 
 from ..results import atomic_write_text
 from .aggregate import QUANTITIES, csv_number, markdown_table, mean_pm_std, summarize, write_csv_rows
+from .divergence import Divergence, outcome_lines
 from .execute import ExecutionReport, execute
-from .figures import Run, plot_states, plot_uncertainty, plot_weights
+from .figures import CANDIDATE_COLOR, REFERENCE_COLOR, Runs, plot_states, plot_uncertainty, plot_weights
 from .spec import DETERMINISTIC_MODES, RunSpec, SpecError, make_spec
 from .store import RunStore
 from .verdicts import Verdict, paper_verdicts, verdicts_markdown
@@ -93,6 +95,7 @@ class PaperOutcome:
     written: list[Path]
     verdicts: list[Verdict]
     failures: list[str]  # "key: error" of every failed run
+    diverged: list[str]  # "key: diverged at t = ..." of every run whose loop diverged
 
 
 def _entries(store: RunStore, specs: list[RunSpec]) -> list[Mapping[str, Any]]:
@@ -104,41 +107,53 @@ def _entries(store: RunStore, specs: list[RunSpec]) -> list[Mapping[str, Any]]:
     return out
 
 
-def _seed0_run(store: RunStore, design: PaperDesign, mode: str) -> Run:
-    spec = design.mode_specs(mode)[0]
-    record = store.load(spec)
-    if record is None:
-        return Run(MODE_LABELS[mode], None, "no stored run")
-    if not record.ok:
-        return Run(MODE_LABELS[mode], None, record.error or "failed")
-    return Run(MODE_LABELS[mode], record.data)
+def _mode_runs(store: RunStore, design: PaperDesign, mode: str, color: str) -> Runs:
+    """Every successful seed of ``mode`` for the figures; the note says why the first seed is
+    missing when none succeeded."""
+    seeds, data, metrics, notes = [], [], [], []
+    for spec in design.mode_specs(mode):
+        record = store.load(spec)
+        if record is None:
+            notes.append(f"seed {spec.seed}: no stored run")
+        elif record.status == "diverged":
+            notes.append(f"seed {spec.seed}: {Divergence(**record.info['divergence']).describe()}")
+        elif not record.ok:
+            notes.append(f"seed {spec.seed}: {record.error or 'failed'}")
+        else:
+            seeds.append(spec.seed)
+            data.append(record.data)
+            metrics.append(record.metrics)
+    return Runs(MODE_LABELS[mode], color, seeds, data, metrics, notes[0] if notes and not data else "")
 
 
 def write_outputs(design: PaperDesign, store: RunStore,
-                  out: Path) -> tuple[list[Path], list[Verdict], list[str]]:
-    """Figures, tables and verdicts from the stored runs; returns ``(paths, verdicts, failures)``."""
+                  out: Path) -> tuple[list[Path], list[Verdict], list[str], list[str]]:
+    """Figures, tables and verdicts from the stored runs; returns
+    ``(paths, verdicts, failures, diverged)``."""
     out = Path(out)
     by_mode = {m: _entries(store, design.mode_specs(m)) for m in design.modes}
     summaries = {m: summarize(e) for m, e in by_mode.items()}
-    failures = [f"{e['key']}: {e['error']}" for es in by_mode.values() for e in es if e["status"] != "ok"]
+    diverged, failures = outcome_lines([e for es in by_mode.values() for e in es])
 
-    cand, ref = _seed0_run(store, design, design.candidate), _seed0_run(store, design, design.reference)
+    cand = _mode_runs(store, design, design.candidate, CANDIDATE_COLOR)
+    ref = _mode_runs(store, design, design.reference, REFERENCE_COLOR)
     horizon = design.mode_specs(design.candidate)[0].stop_time
-    where = f"scenario '{design.scenario}', seed 0, h = {design.step_size:g} s, {horizon:g} s"
+    where = f"scenario '{design.scenario}', h = {design.step_size:g} s, {horizon:g} s"
     c_label, r_label = MODE_LABELS[design.candidate], MODE_LABELS[design.reference]
     written = [
-        plot_states(cand, ref, f"Roll angle and rate: {c_label} vs {r_label} ({where})",
+        plot_states(cand, ref, f"Claim 1, tracking and oscillation: {c_label} vs {r_label} ({where})",
                     out / "fig1_states.png"),
-        plot_uncertainty(cand, ref, f"Uncertainty estimate: {c_label} vs {r_label} ({where})",
+        plot_uncertainty(cand, ref, f"Claims 2 and 4, uncertainty estimate and band: {c_label} vs "
+                                    f"{r_label} ({where})",
                          out / "fig2_uncertainty.png"),
-        plot_weights(cand, ref, f"Outer-layer weights W: {c_label} vs {r_label} ({where})",
+        plot_weights(cand, ref, f"Claim 3, outer-layer weights W: {c_label} vs {r_label} ({where})",
                      out / "fig3_weights.png"),
     ]
 
-    rows = [[m, q.name, q.unit, s.n_ok, s.n_failed, csv_number(s.mean[q.name]), csv_number(s.std[q.name])]
-            for m, s in summaries.items() for q in QUANTITIES]
-    written.append(write_csv_rows(out / "metrics.csv",
-                                  ["mode", "quantity", "unit", "n_ok", "n_failed", "mean", "std"], rows))
+    rows = [[m, q.name, q.unit, s.n_ok, s.n_diverged, s.n_failed, csv_number(s.mean[q.name]),
+             csv_number(s.std[q.name])] for m, s in summaries.items() for q in QUANTITIES]
+    written.append(write_csv_rows(out / "metrics.csv", ["mode", "quantity", "unit", "n_ok", "n_diverged",
+                                                        "n_failed", "mean", "std"], rows))
     header = ["quantity [unit]", *(f"{MODE_LABELS[m]} (n = {summaries[m].n_ok})" for m in design.modes)]
     table = [[f"{q.name} [{q.unit}]", *(mean_pm_std(summaries[m].mean[q.name], summaries[m].std[q.name])
                                         for m in design.modes)] for q in QUANTITIES]
@@ -148,6 +163,9 @@ def write_outputs(design: PaperDesign, store: RunStore,
             f"Seeds: {design.seeds_note()}.", "", markdown_table(header, table),
             "Definitions:", ""]
     text += [f"- `{q.name}` [{q.unit}]: {q.definition}" for q in QUANTITIES]
+    if diverged:
+        text += ["", "Runs whose closed loop diverged (results, not in the statistics):", ""]
+        text += [f"- {d}" for d in diverged]
     if failures:
         text += ["", "Failed runs (not in the statistics):", ""] + [f"- {f}" for f in failures]
     written.append(atomic_write_text(out / "metrics.md", "\n".join(text) + "\n"))
@@ -156,7 +174,7 @@ def write_outputs(design: PaperDesign, store: RunStore,
     written.append(atomic_write_text(out / "verdicts.md", verdicts_markdown(verdicts)))
     written.append(atomic_write_text(out / "verdicts.json", json.dumps(
         [v.as_dict() for v in verdicts], indent=1) + "\n"))
-    return written, verdicts, failures
+    return written, verdicts, failures, diverged
 
 
 def run_paper(design: PaperDesign, out: str | Path, fmus: Mapping[str, Path], workers: int = 2,
@@ -165,5 +183,5 @@ def run_paper(design: PaperDesign, out: str | Path, fmus: Mapping[str, Path], wo
     out = Path(out)
     store = RunStore(out)
     report = execute(design.specs(), store, fmus, workers=workers, scheduler=scheduler)
-    written, verdicts, failures = write_outputs(design, store, out)
-    return PaperOutcome(report, written, verdicts, failures)
+    written, verdicts, failures, diverged = write_outputs(design, store, out)
+    return PaperOutcome(report, written, verdicts, failures, diverged)
