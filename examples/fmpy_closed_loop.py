@@ -18,15 +18,24 @@ Stepping order (Gauss-Seidel, controller first), at every t_k = k h:
 Usage::
 
     python examples/fmpy_closed_loop.py WingRockPlant.fmu SDMRACController.fmu \\
-        [--mode mrac] [--step 0.01] [--stop-time 100] [--out loop.csv]
+        [--mode mrac] [--step 0.01] [--stop-time 100] [--out loop.csv] \\
+        [--set seed=3 --set trainer=async --set plant.W0=2 ...]
 
-The numpy, scipy and torch that the controller FMU imports must be
-installed in the Python that runs this script.
+``--set NAME=VALUE`` sets a controller parameter (``plant.NAME=VALUE`` one of
+the plant), converted to the type the modelDescription declares (Real,
+Integer, Boolean or String); an unknown name or a value of the wrong type
+stops the script with a one-line message and exit code 2.
+
+The controller FMU imports numpy and scipy (and threadpoolctl, to keep its
+BLAS to one thread) from the Python that runs this script; torch is needed
+only to load or save a trained network (``weights_file``,
+``save_weights_file``).
 """
 from __future__ import annotations
 
 import argparse
 import csv
+import difflib
 import math
 import shutil
 import sys
@@ -46,7 +55,7 @@ def command(t: float) -> float:
 
 
 class Instance:
-    """One FMU instance with name-based access to its Real variables."""
+    """One FMU instance with name-based access to its variables."""
 
     def __init__(self, path: str, name: str, start: dict[str, object], start_time: float) -> None:
         md = read_model_description(path)
@@ -58,10 +67,8 @@ class Instance:
         self.fmu.instantiate(loggingOn=True)  # fmpy passes a logger and memory callbacks
         self.fmu.setupExperiment(startTime=start_time)
         for var, value in start.items():
-            if self.types[var] == "String":
-                self.fmu.setString([self.vr[var]], [str(value)])
-            else:
-                self.fmu.setReal([self.vr[var]], [float(value)])
+            setter = getattr(self.fmu, SETTERS[self.types[var]])
+            setter([self.vr[var]], [value])
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
 
@@ -72,16 +79,68 @@ class Instance:
         return self.fmu.getReal([self.vr[n] for n in names])
 
     def close(self) -> None:
-        self.fmu.terminate()
-        self.fmu.freeInstance()
-        shutil.rmtree(self.unzipped, ignore_errors=True)
+        """Terminate and free the instance; free it even if terminate fails."""
+        try:
+            self.fmu.terminate()
+        finally:
+            self.fmu.freeInstance()
+            shutil.rmtree(self.unzipped, ignore_errors=True)
 
 
-def simulate(plant_fmu: str, controller_fmu: str, mode: str, h: float, stop: float) -> list[dict]:
+#: fmpy's setter per modelDescription type.
+SETTERS = {"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean", "String": "setString"}
+
+
+def _boolean(text: str) -> bool:
+    if text.lower() in ("1", "true"):
+        return True
+    if text.lower() in ("0", "false"):
+        return False
+    raise ValueError(f"{text!r} is not true/false/1/0")
+
+
+#: How a command-line value becomes a value of each modelDescription type.
+PARSERS = {"Real": float, "Integer": int, "Boolean": _boolean, "String": str}
+
+
+def parse_settings(settings: list[str], fmus: dict[str, str]) -> dict[str, dict[str, object]]:
+    """``--set [plant.]NAME=VALUE`` strings as ``{"controller": {...}, "plant": {...}}``, each
+    value converted to its parameter's declared type; ``ValueError`` names a bad one."""
+    params = {role: {v.name: v for v in read_model_description(path).modelVariables
+                     if v.causality == "parameter"} for role, path in fmus.items()}
+    out: dict[str, dict[str, object]] = {role: {} for role in fmus}
+    for item in settings:
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set {item!r}: expected NAME=VALUE")
+        role, _, short = name.rpartition(".")
+        role = role or "controller"
+        if role not in params:
+            raise ValueError(f"--set {item!r}: prefix {role!r} is not 'plant' (controller "
+                             f"parameters take no prefix)")
+        var = params[role].get(short)
+        if var is None:
+            close = difflib.get_close_matches(short, params[role], n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ValueError(f"--set {item!r}: the {role} has no parameter {short!r}{hint}")
+        try:
+            out[role][short] = PARSERS[var.type](text)
+        except ValueError:
+            raise ValueError(f"--set {item!r}: {short} is {var.type}, {text!r} is not "
+                             f"a valid value") from None
+    return out
+
+
+def simulate(plant_fmu: str, controller_fmu: str, controller_params: dict[str, object],
+             plant_params: dict[str, object], h: float, stop: float) -> list[dict]:
     """Rows of ``t, r, phi, p, delta_a, phi_m, u_ad, Delta`` at every communication point."""
     x0 = math.radians(1.0)
-    plant = Instance(plant_fmu, "plant", {"phi0": x0, "p0": x0}, 0.0)
-    controller = Instance(controller_fmu, "controller", {"mode": mode}, 0.0)
+    plant = Instance(plant_fmu, "plant", {"phi0": x0, "p0": x0, **plant_params}, 0.0)
+    try:
+        controller = Instance(controller_fmu, "controller", controller_params, 0.0)
+    except BaseException:
+        plant.close()
+        raise
     rows = []
     try:
         n = round(stop / h)
@@ -97,8 +156,10 @@ def simulate(plant_fmu: str, controller_fmu: str, mode: str, h: float, stop: flo
                 controller.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
                 plant.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
     finally:
-        controller.close()
-        plant.close()
+        try:
+            controller.close()
+        finally:
+            plant.close()
     return rows
 
 
@@ -110,8 +171,22 @@ def main() -> int:
     parser.add_argument("--step", type=float, default=0.01, help="communication step [s]")
     parser.add_argument("--stop-time", type=float, default=100.0, help="horizon [s]")
     parser.add_argument("--out", help="write every row to this CSV file")
+    parser.add_argument("--set", action="append", default=[], metavar="[plant.]NAME=VALUE",
+                        help="a controller (or plant.) parameter, typed from the modelDescription "
+                             "(repeatable)")
     args = parser.parse_args()
-    rows = simulate(args.plant, args.controller, args.mode, args.step, args.stop_time)
+    for path in (args.plant, args.controller):
+        if not os.path.isfile(path):
+            print(f"error: no such FMU: {path}", file=sys.stderr)
+            return 2
+    try:
+        params = parse_settings([f"mode={args.mode}", *args.set],
+                                {"controller": args.controller, "plant": args.plant})
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    rows = simulate(args.plant, args.controller, params["controller"], params["plant"],
+                    args.step, args.stop_time)
     if args.out:
         with open(args.out, "w", newline="") as f:
             writer = csv.writer(f)
@@ -120,7 +195,7 @@ def main() -> int:
     rms_e = math.sqrt(sum((r["phi"] - r["phi_m"]) ** 2 for r in rows) / len(rows))
     late = [r for r in rows if r["t"] >= 50.0] or rows
     rms_d = math.sqrt(sum((r["u_ad"] - r["Delta"]) ** 2 for r in late) / len(late))
-    print(f"{len(rows)} points, h = {args.step:g} s, mode {args.mode}")
+    print(f"{len(rows)} points, h = {args.step:g} s, mode {params['controller']['mode']}")
     print(f"rms tracking error phi - phi_m: {rms_e:.6g} rad")
     print(f"rms estimation error u_ad - Delta (t >= 50 s): {rms_d:.6g} rad/s^2")
     print(f"final phi = {rows[-1]['phi']:.6g} rad, p = {rows[-1]['p']:.6g} rad/s")
