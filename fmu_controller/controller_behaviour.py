@@ -12,6 +12,9 @@ weights with the inputs of ``t_k``.
 The FMU scripts combine :class:`SDMRACControllerBehaviour` with an FMI
 adapter: :mod:`fmu_controller.controller_fmu` (FMI 2.0) and
 :mod:`fmu_controller.controller_fmu3` (FMI 3.0).
+
+Every callback that computes runs with one BLAS thread and gives the host
+its own thread counts back on return (:mod:`fmu_controller.blas_threads`).
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ from dataclasses import replace
 
 from fmu_common.slave_core import DefaultExperiment, SlaveCore
 from fmu_common.variables import Variable
+from fmu_controller.blas_threads import limiting_available, one_blas_thread
 from fmu_controller.config import MAX_WEIGHTS, PARAMETERS, ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
 
@@ -77,6 +81,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         super().__init__(**kwargs)
         self.core = None
 
+    @one_blas_thread
     def exit_initialization_mode(self) -> None:
         self.initialized = True
         self.mark_outputs_stale()
@@ -88,15 +93,21 @@ class SDMRACControllerBehaviour(SlaveCore):
             self.config_error = str(exc)
             self.log_error(f"initialization failed: {exc}")
             return
+        if config.deep and not limiting_available():
+            self.log_warning("threadpoolctl is not installed: the controller computes with the "
+                             "host's BLAS threads, which can make it several times slower on a "
+                             "busy machine; install threadpoolctl")
         if config.gain_mismatch() > 1e-9:
             self.log_warning(
                 f"gains Kx = ({config.Kx_phi:g}, {config.Kx_p:g}), kr = {config.kr:g} do not match "
                 f"the reference model (omega_n = {config.omega_n:g}, zeta = {config.zeta:g}) for "
                 f"the double integrator; the mismatch is left to the adaptive element")
 
+    @one_blas_thread
     def core_state(self) -> dict | None:
         return self.core.get_state() if self.core is not None else None
 
+    @one_blas_thread
     def restore_core_state(self, state: dict | None, values: dict) -> None:
         core = None
         if state is not None:  # a new core, so a failure leaves the current one untouched
@@ -111,6 +122,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         if self.core is not None:
             self.core.config = replace(self.core.config, **{name: self.values[name]})
 
+    @one_blas_thread
     def compute_outputs(self) -> None:
         core = self.core
         if core is None:
@@ -132,6 +144,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         stats = core.learner_stats()
         v.update((name, stats[name]) for name in _STAT_NAMES)
 
+    @one_blas_thread
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.core is None:
             return self.refuse_step(f"not initialized: {self.config_error or 'no configuration'}")
@@ -153,6 +166,7 @@ class SDMRACControllerBehaviour(SlaveCore):
             else:
                 self.log_event(msg)
 
+    @one_blas_thread
     def terminate(self) -> None:
         if self.core is not None:
             self.core.close()

@@ -1,0 +1,96 @@
+"""One BLAS thread while the controller FMU computes, the host's setting restored on return.
+
+Why: the controller's matrices are small (a ``(5, 100) @ (100, 200)`` product
+per step, minibatches of 100 in a training round), so a second BLAS thread
+gains nothing, and on a busy machine OpenBLAS's spinning worker threads fight
+the host's own work: a 30 s ``sdmrac`` run through a plain fmpy script took
+4-5x as long with numpy's default threads.  The FMU runs inside the host's
+process and shares its numpy, so it cannot choose the threads at import time
+(``OPENBLAS_NUM_THREADS`` is read once, before the host imported numpy).
+
+How: :func:`one_blas_thread` wraps every FMU callback that computes.  On
+entry it sets each BLAS library of the process (found by ``threadpoolctl``)
+that runs more than one thread to one, and on leaving it restores exactly
+the counts it found, so after every FMI call the host's limits are what they
+were.  The limit is reference-counted over the process (several instances,
+or a host calling them from several threads): the first entry saves and
+sets, the last exit restores.
+
+Cost: ``threadpoolctl.threadpool_limits(1)`` re-scans the loaded libraries
+at every use (about 1 ms here, 20 doSteps' worth); the libraries are found
+once per process instead, and entering and leaving costs a few microseconds
+(a ``get``/``set_num_threads`` call per library; see
+``benchmarks/blas_limit.py``).
+
+Without ``threadpoolctl`` installed the callbacks run with the host's threads
+and :func:`limiting_available` says so (the FMU logs a warning).
+"""
+from __future__ import annotations
+
+import functools
+import threading
+from typing import Any, Callable, TypeVar
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+_lock = threading.Lock()
+_depth = 0  # callbacks currently inside the limit, over all threads and instances
+_libraries: list[Any] | None = None  # threadpoolctl's controllers of the BLAS libraries
+_saved: list[tuple[Any, int]] = []  # (library, the host's thread count) to restore
+_missing = False  # threadpoolctl cannot be imported
+
+
+def _blas_libraries() -> list[Any]:
+    global _libraries, _missing
+    if _libraries is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:
+            _missing = True
+            _libraries = []
+        else:
+            _libraries = list(ThreadpoolController().select(user_api="blas").lib_controllers)
+    return _libraries
+
+
+def limiting_available() -> bool:
+    """Whether BLAS threads can be limited (``threadpoolctl`` is installed)."""
+    _blas_libraries()
+    return not _missing
+
+
+def enter() -> None:
+    """Limit every BLAS library to one thread (the first of nested entries saves the counts)."""
+    global _depth
+    with _lock:
+        if _depth == 0:
+            for lib in _blas_libraries():
+                n = lib.num_threads
+                if n != 1:
+                    lib.set_num_threads(1)
+                    _saved.append((lib, n))
+        _depth += 1
+
+
+def leave() -> None:
+    """Undo :func:`enter`; the last one restores the host's counts."""
+    global _depth
+    with _lock:
+        _depth -= 1
+        if _depth == 0:
+            while _saved:
+                lib, n = _saved.pop()
+                lib.set_num_threads(n)
+
+
+def one_blas_thread(method: F) -> F:
+    """Decorator: run ``method`` within :func:`enter` / :func:`leave`."""
+    @functools.wraps(method)
+    def limited(*args: Any, **kwargs: Any) -> Any:
+        enter()
+        try:
+            return method(*args, **kwargs)
+        finally:
+            leave()
+
+    return limited  # type: ignore[return-value]
