@@ -81,9 +81,15 @@ PARAMETERS: tuple[Variable, ...] = (
        "(in units of u_ad)", unit="rad/s2", min=1e-9, max=1e6),
     _p("training_precision", "String", "float32", "Floating-point format of the training "
        "rounds (the control step always runs in float64)", choices=PRECISIONS),
-    _p("trainer", "String", "sync", "Where training runs: sync (inside doStep, deterministic) "
-       "or async (a worker process, or a thread where Python has no executable; the result "
-       "is swapped in at a later communication point)", choices=TRAINERS),
+    _p("trainer", "String", "sync", "Where training runs: sync (inside doStep) or async (a "
+       "worker process, or a thread where Python has no executable; the result is swapped in "
+       "train_lag of simulated time after the round started, waiting for it if need be). Both "
+       "are deterministic: a seed gives the same numbers on every host", choices=TRAINERS),
+    _p("train_lag", "Real", 1.0, "trainer=async: simulated time from the start of a round to "
+       "its swap-in, at the first communication point at or after it, where the step waits "
+       "for the round if need be (the adaptation of W meanwhile is carried onto the trained "
+       "head; a lag above train_interval skips the rounds falling due meanwhile)", unit="s",
+       min=0.0, max=1e9),
     _p("weights_file", "String", "", "Trained network to load at initialisation (empty: none)"),
     _p("save_weights_file", "String", "", "Where to save the trained network at terminate "
        "(empty: do not save)"),
@@ -127,6 +133,7 @@ class ControllerConfig:
     noise_sigma: float = 0.3
     training_precision: str = "float32"
     trainer: str = "sync"
+    train_lag: float = 1.0
     weights_file: str = ""
     save_weights_file: str = ""
 

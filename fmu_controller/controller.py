@@ -181,7 +181,8 @@ class AdaptiveController:
         return self.learner.stats()
 
     def drain_messages(self) -> list[tuple[str, str]]:
-        """``(level, text)`` events since the last call; level is ``"info"`` or ``"warning"``."""
+        """``(level, text)`` events since the last call; level is ``"info"``, ``"warning"`` or
+        ``"error"`` (something the user asked for failed, e.g. saving the network)."""
         return self.learner.drain_messages() if self.learner is not None else []
 
     def close(self, save: bool = True) -> None:

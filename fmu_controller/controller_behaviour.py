@@ -160,14 +160,18 @@ class SDMRACControllerBehaviour(SlaveCore):
         return True
 
     def _log_core_messages(self) -> None:
+        log = {"error": self.log_error, "warning": self.log_warning}
         for level, msg in self.core.drain_messages():
-            if level == "warning":
-                self.log_warning(msg)
-            else:
-                self.log_event(msg)
+            log.get(level, self.log_event)(msg)
 
     @one_blas_thread
     def terminate(self) -> None:
-        if self.core is not None:
+        # Never raises (that would be fmi2Fatal and keep the host from freeing the instance): a
+        # failed save comes back as an error message of the core, anything unexpected is logged.
+        if self.core is None:
+            return
+        try:
             self.core.close()
-            self._log_core_messages()
+        except Exception as exc:  # noqa: BLE001 (reported through FMI, not raised)
+            self.log_error(f"terminate: {type(exc).__name__}: {exc}")
+        self._log_core_messages()

@@ -26,8 +26,35 @@ at the switch, whereas keeping the old ``W`` with new features would make
 ``u_ad`` jump arbitrarily (the new features are a different basis).  ``W_new``
 is then scaled into the projection ball ``|W| <= W_max`` if needed, because the
 MRAC law's projection (and its Lyapunov argument) assumes ``W`` starts inside
-it.  In ``async`` mode the adaptation of ``W`` made while the round ran is
-replaced by the head trained from the snapshot's ``W``.
+it.
+
+When a round is swapped in: ``sync`` at the step that starts it (at
+``t = n train_interval``).  ``async`` at the first communication point
+``t' >= t + train_lag`` (and ``t' > t``) in *simulated* time, waiting there
+for the worker if it is not done yet: so the controller's behaviour does not
+depend on the host's speed or load (a seed gives the same numbers on every
+host), and a fast host loses no round.  A round that falls due while
+another is in flight (``train_lag > train_interval``) is skipped, which also
+depends on simulated time only.
+
+The adaptation made while a round was in flight is carried over::
+
+    W_new = head_trained + (W(t') - W(t))
+
+The head was trained from ``W(t)``, and the MRAC law moved ``W`` by
+``W(t') - W(t)`` in the old features since; a round changes the features
+only a little (100 Adam steps from the network in use), so the same change
+applied to the new head keeps that adaptation, where dropping it would throw
+away ``train_lag`` seconds of learning at every swap.  Paper scenario, seed
+0, RMS ``e_phi``: 0.0328 sync; 0.0331 / 0.0333 / 0.0308 at ``train_lag`` =
+1 / 2 / 5 s with the carry-over, 0.0364 / 0.0359 / 0.0795 without.  For
+``sync`` the difference is zero (the round starts and ends in one step).
+
+Why no free-running variant (swap in whenever the worker is done): its
+results depend on the host's speed (a busy host applied 1 of 20 rounds where
+a quiet one applied 8), so runs cannot be reproduced; a real-time host gets
+the same never-waiting behaviour from a ``train_lag`` above a round's wall
+time, with reproducible results.
 
 Randomness comes only from ``config.seed``: the numpy ``Generator`` of
 :func:`~fmu_controller.trainer.training_rng` ``(seed, 0)`` initialises the
@@ -39,12 +66,14 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 from typing import Any
 
 import numpy as np
 from .buffer import KernelBuffer
 from .config import ControllerConfig
-from .network import Architecture, FeatureNetwork, NumpyFeatures, load_network, save_network
+from .network import (Architecture, FeatureNetwork, NumpyFeatures, WeightsFileError, load_network,
+                      require_torch, save_network)
 from .trainer import Adam, RoundResult, Trainer, training_rng
 
 #: Key of the numpy stream of per-step feature noise (the trainer uses other keys).
@@ -55,7 +84,16 @@ CLOSE_TIMEOUT = 5.0
 STATE_TIMEOUT = 120.0
 #: Relative tolerance on the simulated time when a training round falls due.
 _TIME_TOL = 1e-9
-STATE_VERSION = 2
+STATE_VERSION = 3
+
+
+def check_save_target(path: str) -> None:
+    """:class:`WeightsFileError` unless ``save_weights_file = path`` can be written at the end:
+    torch importable and the folder existing (checked at initialisation, not after the run)."""
+    require_torch("save_weights_file", path)
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise WeightsFileError(f"save_weights_file = {path!r}: the folder {folder!r} does not exist")
 
 
 class DeepFeatures:
@@ -104,6 +142,8 @@ class DeepLearner:
     def __init__(self, config: ControllerConfig) -> None:
         self.config = config
         self.arch = Architecture.from_config(config)
+        if config.save_weights_file:
+            check_save_target(config.save_weights_file)
         self._loaded = bool(config.weights_file)
         if self._loaded:
             self.net = load_network(config.weights_file, self.arch, config.prior_sigma,
@@ -116,13 +156,22 @@ class DeepLearner:
         self.trainer = Trainer(config)
         self._messages: list[tuple[str, str]] = []
         if self.trainer.asynchronous:
-            self._messages.append(("info", self.trainer.describe()))
+            self._messages.append(("info", f"{self.trainer.describe()}; each is swapped in "
+                                   f"train_lag = {config.train_lag:g} s of simulated time after "
+                                   f"it started"))
+            if config.train_lag > config.train_interval:
+                self._messages.append((
+                    "warning", f"train_lag = {config.train_lag:g} s exceeds train_interval = "
+                    f"{config.train_interval:g} s: rounds that fall due while one is in flight "
+                    f"are skipped"))
         draws = config.mc_samples if self.arch.bayesian else 1
         self.features = DeepFeatures(self.net.inference(), config.features + 1,
                                      self.net.noise_widths(), draws,
                                      np.random.default_rng([config.seed, NOISE_STREAM]))
         self._W = np.zeros(self.features.size)
         self._next_round = 1  # a round is due once t >= _next_round * train_interval
+        self._apply_at: float | None = None  # when the async round in flight is swapped in [s]
+        self._W_start = self._W.copy()  # W when the last round started
         self._train_count = 0
         self._train_rejected = 0
         self._train_loss = 0.0
@@ -146,12 +195,11 @@ class DeepLearner:
             self._messages.append(("warning", f"non-finite data point at t = {t:g} s (x = {x}, "
                                    f"target = {target}) not stored; further ones are not reported"))
         new_w = None
-        if self.trainer.asynchronous:
-            result = self.trainer.poll()
-            if result is not None:
-                new_w = self._finish(result, t)
-        interval = self.config.train_interval
         t_tol = t + _TIME_TOL * max(1.0, abs(t))
+        if self._apply_at is not None and t_tol >= self._apply_at:
+            self._apply_at = None
+            new_w = self._finish(self.trainer.collect(), t)  # waits for the worker if need be
+        interval = self.config.train_interval
         if t_tol >= self._next_round * interval:
             self._next_round = math.floor(t_tol / interval) + 1
             new_w = self._start_round(t, new_w) if self.buffer.size else new_w
@@ -171,7 +219,8 @@ class DeepLearner:
 
         The saved head is the current ``W``, so loading the file resumes with
         the features and weights in use at the end.  A failed save is reported
-        as a warning message, not raised (this runs at FMI terminate).
+        as an error message, never raised (this runs at FMI terminate); the
+        background work is stopped first in any case.
         """
         if self._closed:
             return
@@ -184,8 +233,9 @@ class DeepLearner:
             self.net.set_head(self._W)
             try:
                 save_network(path, self.net)
-            except (OSError, RuntimeError) as exc:
-                self._messages.append(("warning", f"could not save the network to {path!r}: {exc}"))
+            except (OSError, RuntimeError, WeightsFileError) as exc:
+                self._messages.append(("error", f"save_weights_file: could not save the network "
+                                       f"to {path!r}: {exc}"))
             else:
                 self._messages.append(("info", f"network saved to {path!r}"))
 
@@ -214,6 +264,8 @@ class DeepLearner:
             "trainer": self.trainer.get_state(),
             "W": self._W.copy(),
             "next_round": self._next_round,
+            "apply_at": self._apply_at,
+            "W_start": self._W_start.copy(),
             "train_count": self._train_count,
             "train_rejected": self._train_rejected,
             "train_loss": self._train_loss,
@@ -235,6 +287,8 @@ class DeepLearner:
         self.trainer.set_state(state["trainer"])
         self._W = state["W"].copy()
         self._next_round = int(state["next_round"])
+        self._apply_at = None if state["apply_at"] is None else float(state["apply_at"])
+        self._W_start = state["W_start"].copy()
         self._train_count = int(state["train_count"])
         self._train_rejected = int(state["train_rejected"])
         self._train_loss = float(state["train_loss"])
@@ -242,13 +296,18 @@ class DeepLearner:
 
     # ------------------------------------------------------------------ rounds
     def _start_round(self, t: float, new_w: np.ndarray | None) -> np.ndarray | None:
-        if not self.trainer.idle:
+        if self._apply_at is not None:
             self._messages.append(("info", f"training round due at t = {t:g} s skipped: the "
-                                   f"previous round is still running"))
+                                   f"previous round is swapped in at t = {self._apply_at:g} s "
+                                   f"(train_lag > train_interval)"))
             return new_w
+        self._W_start = self._W.copy()
         result = self.trainer.start(self.net, self.optimizer, self._W, self.buffer.x,
                                     self.buffer.y, t)
-        return new_w if result is None else self._finish(result, t)
+        if result is None:  # async: swapped in train_lag later
+            self._apply_at = t + self.config.train_lag
+            return new_w
+        return self._finish(result, t)
 
     def _finish(self, result: RoundResult, t: float) -> np.ndarray | None:
         """Swap in an accepted round (returning the new ``W``) or count a rejected one."""
@@ -264,7 +323,7 @@ class DeepLearner:
             return None
         self.net, self.optimizer = result.net, result.optimizer
         self.features.set_network(self.net.inference())
-        self._W = self._into_ball(self.net.head_weights())
+        self._W = self._into_ball(self.net.head_weights() + (self._W - self._W_start))
         self._train_count += 1
         self._train_loss = result.loss
         self._messages.append(("info", f"training round {result.index} {when}: loss "

@@ -35,8 +35,9 @@ A trained network is saved with ``torch.save`` as a plain dict of tensors
 of shape ``(out, in)``, ...) and metadata (format tag, version, mode,
 architecture), and loaded with ``torch.load(path, weights_only=True)``, which
 cannot run code.  torch is imported only for these files.  A missing,
-unreadable or mismatched file raises :class:`WeightsFileError`, whose message
-names the file and the problem.
+unreadable or mismatched file, or torch missing, raises
+:class:`WeightsFileError`, whose message names the parameter, the file and the
+problem.
 """
 from __future__ import annotations
 
@@ -379,18 +380,24 @@ class NumpyFeatures:
 
 
 # ------------------------------------------------------------------ file format
-def _torch(path: str) -> Any:
+def require_torch(parameter: str, path: str) -> Any:
+    """The torch module, or :class:`WeightsFileError` naming ``parameter`` and saying to install it.
+
+    Called when the configuration is checked (the FMU's initialisation), so a
+    run that could not save its network at the end is refused before it starts.
+    """
     try:
         import torch
     except ImportError:
-        raise WeightsFileError(f"weights file {path!r}: reading and writing network files "
-                               f"needs torch, which is not installed") from None
+        raise WeightsFileError(f"{parameter} = {path!r}: reading and writing network files needs "
+                               f"torch, which cannot be imported in this Python; install torch "
+                               f"or leave {parameter} empty") from None
     return torch
 
 
 def save_network(path: str, net: FeatureNetwork) -> None:
     """Write ``net`` to ``path`` atomically (a temporary file renamed over the target)."""
-    torch = _torch(path)
+    torch = require_torch("save_weights_file", path)
     payload = {"format": FILE_FORMAT, "version": FILE_VERSION,
                "architecture": net.arch.as_dict(),
                "state": {k: torch.from_numpy(v) for k, v in net.state_arrays().items()}}
@@ -409,7 +416,7 @@ def load_network(path: str, arch: Architecture, prior_sigma: float,
     """Read a network saved by :func:`save_network` that must have architecture ``arch``."""
     if not os.path.isfile(path):
         raise WeightsFileError(f"weights_file {path!r}: no such file")
-    torch = _torch(path)
+    torch = require_torch("weights_file", path)
     try:
         payload = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as exc:  # torch raises pickle, zip and runtime errors alike

@@ -25,7 +25,9 @@ seeded from ``(seed, n)`` (:func:`training_rng`), so a round's result depends
 only on its inputs, whichever thread runs it and whenever.
 
 ``async`` runs the round in the background while stepping continues; at most
-one round is in flight; :meth:`Trainer.poll` hands over the finished result.
+one round is in flight; :meth:`Trainer.collect` hands over its result,
+waiting for it if needed (the learner collects it at a fixed simulated time,
+``train_lag`` after the start, so results do not depend on the host's speed).
 The round runs in a worker process (:mod:`fmu_controller.train_worker`), so
 it takes the second core without contending for the stepping thread's
 interpreter lock; a daemon thread waits for the reply.  Where no Python
@@ -259,7 +261,7 @@ class Trainer:
         """Start a round on copies of ``net``/``optimizer`` with the head set to ``W``.
 
         Synchronous: returns the result.  Asynchronous: returns ``None``; the
-        result comes from :meth:`poll`.  Refuses (``RuntimeError``) while a round
+        result comes from :meth:`collect`.  Refuses (``RuntimeError``) while a round
         is in flight or its result has not been collected.
         """
         if not self.idle:
@@ -281,12 +283,13 @@ class Trainer:
             raise
         return None
 
-    def poll(self) -> RoundResult | None:
-        """The finished background round, once (``None`` while running or idle)."""
-        if self._result is None or self.busy:
-            return None
-        result, self._result = self._result, None
-        self._thread = None
+    def collect(self) -> RoundResult:
+        """The result of the background round, waiting for it as long as it runs."""
+        if self._thread is not None:
+            self._thread.join()
+        result, self._result, self._thread = self._result, None, None
+        if result is None:
+            raise RuntimeError("no training round to collect")
         return result
 
     def wait(self, timeout: float) -> bool:

@@ -54,13 +54,22 @@ def test_buffer_respects_its_budget(runs):
     assert 0 < runs["sdmrac"]["controller.buffer_size"].max() <= 200
 
 
-def test_async_trainer_completes_with_comparable_tracking(runs):
-    """Rounds run in the background while the master steps on; at faster than real time most
-    rounds fall due while the previous one still runs and are skipped, so fewer complete."""
+def test_async_trainer_swaps_every_round_in_train_lag_later_with_comparable_tracking(runs):
+    """Rounds start every 5 s and are swapped in train_lag = 1 s later in simulated time, on any
+    host: the 19 rounds started at 5 .. 95 s arrive at 6 .. 96 s (the one at 100 s is too late)."""
     a, s = runs["async"], runs["sdmrac"]
-    assert len(a.data) == len(s.data) and a["controller.train_count"][-1] >= 1
-    assert a["controller.train_rejected"][-1] == 0
+    count = a["controller.train_count"]
+    arrived = a["time"][1:][np.diff(count) > 0]
+    np.testing.assert_allclose(arrived, np.arange(6.0, 96.5, 5.0), rtol=0, atol=1e-9)
+    assert count[-1] == 19 and a["controller.train_rejected"][-1] == 0
     assert rms(a["controller.e_phi"]) < 1.5 * rms(s["controller.e_phi"])
+
+
+def test_async_fmu_equals_the_inprocess_core(runs):
+    data, info = run_inprocess(PAPER, H, {"mode": "sdmrac", "trainer": "async"})
+    for col in ("plant.phi", "controller.u_ad", "controller.u_ad_std", "controller.W_norm"):
+        assert np.array_equal(runs["async"][col], data[col]), col
+    assert info["train_count"] == runs["async"]["controller.train_count"][-1] == 19
 
 
 def test_same_seed_gives_bit_identical_cosimulations(fmus, runs):

@@ -51,12 +51,11 @@ class Loop:
 SMALL_SDMRAC = {"mode": "sdmrac", "hidden_sizes": "16,16", "features": 6, "train_interval": 2.0}
 
 
-@pytest.mark.parametrize("params", [{"mode": "mrac"}, {"mode": "mrac", "basis": "rbf"}, SMALL_SDMRAC])
+@pytest.mark.parametrize("params", [{"mode": "mrac"}, {"mode": "mrac", "basis": "rbf"}, SMALL_SDMRAC,
+                                    {**SMALL_SDMRAC, "trainer": "async", "train_lag": 1.5}])
 def test_restore_at_30s_replays_30_to_60s_identically(fmus, params):
-    """Synchronous training (the default) is deterministic, so a replay is bit-identical.
-
-    With the asynchronous trainer, when a round completes depends on wall-clock
-    scheduling, so a replay is not reproducible in general (documented)."""
+    """Training is deterministic with either trainer (async rounds are swapped in at a fixed
+    simulated time), so a replay is bit-identical; at 30 s an async round is in flight."""
     loop = Loop(fmus, params)
     loop.run(30.0)
     saved = loop.get_state()

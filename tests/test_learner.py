@@ -128,11 +128,33 @@ def test_missing_or_garbage_weights_file_is_a_clear_error(tmp_path):
     assert issubclass(WeightsFileError, ValueError)
 
 
-def test_failed_save_is_a_warning_not_an_exception(tmp_path):
-    learner = _learner(mode="dmrac", save_weights_file=str(tmp_path / "no" / "dir" / "x.pt"))
+def test_save_into_a_missing_folder_is_refused_at_initialisation(tmp_path):
+    path = str(tmp_path / "no" / "dir" / "x.pt")
+    with pytest.raises(WeightsFileError, match="save_weights_file .* does not exist"):
+        _learner(mode="dmrac", save_weights_file=path)
+
+
+def test_failed_save_at_close_is_an_error_message_not_an_exception(tmp_path):
+    folder = tmp_path / "out"
+    folder.mkdir()
+    learner = _learner(mode="dmrac", save_weights_file=str(folder / "x.pt"))
+    folder.rmdir()  # gone by the end of the run
     learner.close()
-    levels = [level for level, text in learner.drain_messages() if "could not save" in text]
-    assert levels == ["warning"]
+    messages = [(level, text) for level, text in learner.drain_messages() if "could not save" in text]
+    assert [level for level, _ in messages] == ["error"]
+    assert messages[0][1].startswith("save_weights_file: ")
+
+
+@pytest.mark.parametrize("parameter", ["weights_file", "save_weights_file"])
+def test_without_torch_a_weights_file_is_refused_at_initialisation_naming_it(
+        tmp_path, monkeypatch, parameter):
+    path = tmp_path / "net.pt"
+    save_network(str(path), _learner(mode="sdmrac").net)  # an existing, valid file
+    monkeypatch.setitem(sys.modules, "torch", None)  # import torch now raises ImportError
+    with pytest.raises(WeightsFileError) as err:
+        _learner(mode="sdmrac", **{parameter: str(path)})
+    assert str(err.value).startswith(f"{parameter} = {str(path)!r}: ")
+    assert "install torch" in str(err.value)
 
 
 # ------------------------------------------------------------------ determinism and state
@@ -177,15 +199,15 @@ def test_set_state_of_get_state_reproduces_the_future_exactly(mode):
 
 
 def test_async_state_holds_a_finished_round_that_both_copies_swap_in_identically():
-    a = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
-    _feed(a, 60)  # crosses t = 0.5 s: a round starts in the background
+    a = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_lag=0.06)
+    _feed(a, 55)  # crosses t = 0.5 s: a round starts in the background, due at 0.56 s
     state = a.get_state()  # waits for it
     assert state["trainer"]["pending"] is not None
-    b = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
+    b = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_lag=0.06)
     b.set_state(decode_state(encode_state(state)))
     x, W = np.array([0.1, 0.2]), np.zeros(7)
-    wa = a.observe(0.61, x, 1.0, W)
-    wb = b.observe(0.61, x, 1.0, W)
+    wa = a.observe(0.56, x, 1.0, W)
+    wb = b.observe(0.56, x, 1.0, W)
     assert wa is not None and np.array_equal(wa, wb)
     np.testing.assert_array_equal(a.features.features(0.1, 0.2), b.features.features(0.1, 0.2))
     a.close()
@@ -249,7 +271,7 @@ def test_non_finite_data_point_is_not_stored_and_reported_once():
 
 
 def test_async_trainer_completes_a_round_and_swaps_it_in_at_a_later_step():
-    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_lag=0.06)
     _feed(learner, 55)  # the round starts at t = 0.5 s in the background
     assert learner.stats()["train_count"] == 0
     assert learner.trainer.wait(30.0)
@@ -263,7 +285,8 @@ def test_async_trainer_completes_a_round_and_swaps_it_in_at_a_later_step():
 
 
 def test_close_stops_a_long_async_round_promptly():
-    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_steps=100_000)
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_lag=0.06,
+                       train_steps=100_000)
     _feed(learner, 55)
     assert learner.trainer.busy
     started = time.perf_counter()
@@ -281,7 +304,8 @@ def thread_trainer(monkeypatch):
 def test_async_round_shortens_the_switch_interval_only_while_it_runs(thread_trainer):
     """The training thread and the stepping thread share the GIL; see _FastThreadSwitching."""
     before = sys.getswitchinterval()
-    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_steps=100_000)
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_lag=0.06,
+                       train_steps=100_000)
     assert "background thread" in learner.drain_messages()[0][1]
     _feed(learner, 55)
     assert learner.trainer.busy
@@ -295,7 +319,7 @@ def test_exception_in_the_async_thread_is_a_rejected_round(monkeypatch, thread_t
         raise RuntimeError("simulated failure")
 
     monkeypatch.setattr(trainer_module, "train_round", boom)
-    learner = _learner(mode="dmrac", trainer="async", train_interval=0.5)
+    learner = _learner(mode="dmrac", trainer="async", train_interval=0.5, train_lag=0.06)
     _feed(learner, 55)
     assert learner.trainer.wait(10.0)
     assert learner.observe(0.6, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is None
@@ -303,6 +327,120 @@ def test_exception_in_the_async_thread_is_a_rejected_round(monkeypatch, thread_t
     assert stats["train_rejected"] == 1 and stats["train_count"] == 0
     warnings = [text for level, text in learner.drain_messages() if level == "warning"]
     assert len(warnings) == 1 and "RuntimeError: simulated failure" in warnings[0]
+    learner.close()
+
+
+# ------------------------------------------------------------------ async: deterministic swap-in
+ASYNC = {**SMALL, "mode": "sdmrac", "trainer": "async", "train_interval": 1.0, "train_lag": 0.5}
+
+
+class HeldRounds:
+    """Reference for the async trainer: each round computed at once by the sync trainer, at
+    the step that starts it, and held until the learner collects it (at t + train_lag)."""
+
+    asynchronous = True
+
+    def __init__(self, config: ControllerConfig) -> None:
+        self._sync = trainer_module.Trainer(ControllerConfig.from_values(
+            {**config.as_dict(), "trainer": "sync"}))
+        self._held = None
+
+    def start(self, *args):
+        assert self._held is None
+        self._held = self._sync.start(*args)
+
+    def collect(self):
+        held, self._held = self._held, None
+        return held
+
+    def wait(self, timeout: float) -> bool:
+        return True
+
+    def close(self, timeout: float) -> bool:
+        return True
+
+
+def _async_run(reference: bool = False, until: int = 450):
+    """ASYNC in a closed loop from t = 0 for ``until`` steps of 0.01 s: the recorded outputs and
+    the times at which train_count grew."""
+    core = build_controller(ControllerConfig.from_values(ASYNC))
+    if reference:
+        core.learner.trainer.close(1.0)
+        core.learner.trainer = HeldRounds(core.config)
+    rows, swaps, counts = [], [], 0
+    phi, p = PAPER.x0
+    for k in range(until):
+        chunk, phi, p = _closed_loop(core, k, k + 1, phi, p)
+        rows.append(chunk)
+        if core.learner_stats()["train_count"] > counts:
+            counts = core.learner_stats()["train_count"]
+            swaps.append(round(core.time, 9))
+    core.close()
+    return np.vstack(rows), swaps
+
+
+@pytest.fixture(scope="module")
+def async_reference():
+    return _async_run(reference=True)
+
+
+def test_async_reference_swaps_each_round_in_at_exactly_t_plus_lag(async_reference):
+    rows, swaps = async_reference
+    assert swaps == [1.5, 2.5, 3.5, 4.5]  # rounds started at 1, 2, 3, 4 s, train_lag = 0.5 s
+    sync = build_controller(ControllerConfig.from_values({**ASYNC, "trainer": "sync"}))
+    sync_rows, _, _ = _closed_loop(sync, 0, 450, *PAPER.x0)
+    assert np.array_equal(sync_rows[:100], rows[:100])  # identical before the first round
+    assert not np.array_equal(sync_rows[100:160], rows[100:160])  # sync swaps in at t = 1 s
+
+
+def test_async_equals_the_reference_bit_for_bit_however_slow_the_worker(
+        async_reference, monkeypatch):
+    rows, swaps = async_reference
+    fast, fast_swaps = _async_run()
+    original = train_worker.WorkerProcess.train
+
+    def slow_train(self, request):
+        time.sleep(0.4)  # 40 steps' worth of simulated time at this loop's speed, or more
+        return original(self, request)
+
+    monkeypatch.setattr(train_worker.WorkerProcess, "train", slow_train)
+    slow, slow_swaps = _async_run()
+    assert fast_swaps == slow_swaps == swaps
+    assert fast.tobytes() == rows.tobytes()
+    assert slow.tobytes() == rows.tobytes()
+
+
+def test_async_on_the_thread_fallback_equals_the_reference(async_reference, thread_trainer):
+    rows, swaps = async_reference
+    threaded, threaded_swaps = _async_run()
+    assert threaded_swaps == swaps and threaded.tobytes() == rows.tobytes()
+
+
+def test_the_adaptation_made_during_the_lag_is_carried_onto_the_trained_head():
+    learner = _learner(mode="dmrac", trainer="async", train_interval=0.5, train_lag=0.06)
+    w_start = _feed(learner, 50)  # the round starts at t = 0.5 s from this W
+    w_later = w_start + 0.01 * np.arange(7)  # what the MRAC law did while it ran
+    x = np.array([0.1, 0.2])
+    for t in (0.51, 0.52, 0.53, 0.54, 0.55):
+        assert learner.observe(t, x, 1.0, w_later) is None
+    new_w = learner.observe(0.56, x, 1.0, w_later)
+    head = learner.net.head_weights()
+    assert not np.array_equal(head, w_start)  # the head was trained
+    np.testing.assert_array_equal(new_w, head + (w_later - w_start))
+    learner.close()
+
+
+def test_a_lag_above_the_interval_skips_the_rounds_due_meanwhile_and_warns():
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.2, train_lag=0.45)
+    warnings = [text for level, text in learner.drain_messages() if level == "warning"]
+    assert len(warnings) == 1 and "train_lag = 0.45 s exceeds train_interval = 0.2 s" in warnings[0]
+    _feed(learner, 130)  # rounds due at 0.2, 0.4, ..., 1.2 s
+    info = [text for level, text in learner.drain_messages() if level == "info"]
+    # Started at 0.2 s (in at 0.65 s) and 0.8 s (in at 1.25 s); 0.4, 0.6, 1.0 and 1.2 s skipped.
+    assert sum("skipped" in text for text in info) == 4
+    applied = [text for text in info if "applied at" in text]
+    assert len(applied) == 2 and "at t = 0.2 s (applied at t = 0.65 s)" in applied[0]
+    assert "at t = 0.8 s (applied at t = 1.25 s)" in applied[1]
     learner.close()
 
 
@@ -334,7 +472,7 @@ def test_a_round_in_the_worker_process_equals_the_same_round_in_process(mode):
 
 
 def test_async_learner_trains_in_a_worker_process_and_says_so():
-    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_lag=0.06)
     assert learner.trainer.worker_executable is not None
     assert "worker process" in learner.drain_messages()[0][1]
     _feed(learner, 55)
@@ -360,7 +498,8 @@ def test_an_error_in_the_worker_is_a_rejected_round_naming_it():
 
 
 def test_a_killed_worker_rejects_its_round_and_the_next_round_gets_a_new_one():
-    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_steps=100_000)
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_lag=0.06,
+                       train_steps=100_000)
     _feed(learner, 55)  # a long round is running in the worker
     assert learner.trainer.busy
     learner.trainer._worker._process.kill()
@@ -374,7 +513,8 @@ def test_a_killed_worker_rejects_its_round_and_the_next_round_gets_a_new_one():
     assert len(warnings) == 1 and "training process was stopped" in warnings[0]
     new_w = learner.observe(1.0, np.array([0.0, 0.0]), 1.0, np.zeros(7))  # round due at t = 1 s
     assert new_w is None and learner.trainer.wait(30.0)
-    assert learner.observe(1.01, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is not None
+    assert learner.observe(1.05, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is None  # not yet due
+    assert learner.observe(1.06, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is not None
     assert learner.stats()["train_count"] == 1
     learner.close()
 
@@ -396,7 +536,7 @@ def test_a_worker_that_cannot_start_falls_back_to_the_thread_without_losing_the_
     fake.write_text("#!/bin/sh\necho 'ModuleNotFoundError: No module named numpy' >&2\nexit 1\n")
     fake.chmod(0o755)
     monkeypatch.setattr(train_worker, "python_executable", lambda: str(fake))
-    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5)
+    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_lag=0.06)
     assert "worker process" in learner.drain_messages()[0][1]
     _feed(learner, 55)  # the round due at t = 0.5 s
     assert learner.trainer.wait(30.0)
