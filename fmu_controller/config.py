@@ -85,11 +85,12 @@ PARAMETERS: tuple[Variable, ...] = (
        "worker process, or a thread where Python has no executable; the result is swapped in "
        "train_lag of simulated time after the round started, waiting for it if need be). Both "
        "are deterministic: a seed gives the same numbers on every host", choices=TRAINERS),
-    _p("train_lag", "Real", 1.0, "trainer=async: simulated time from the start of a round to "
+    _p("train_lag", "Real", 5.0, "trainer=async: simulated time from the start of a round to "
        "its swap-in, at the first communication point at or after it, where the step waits "
        "for the round if need be (the adaptation of W meanwhile is carried onto the trained "
-       "head; a lag above train_interval skips the rounds falling due meanwhile)", unit="s",
-       min=0.0, max=1e9),
+       "head). The default equals the default train_interval: each round is swapped in as "
+       "the next starts; a lag above train_interval skips the rounds falling due meanwhile",
+       unit="s", min=0.0, max=1e9),
     _p("weights_file", "String", "", "Trained network to load at initialisation (empty: none)"),
     _p("save_weights_file", "String", "", "Where to save the trained network at terminate "
        "(empty: do not save)"),
@@ -133,7 +134,7 @@ class ControllerConfig:
     noise_sigma: float = 0.3
     training_precision: str = "float32"
     trainer: str = "sync"
-    train_lag: float = 1.0
+    train_lag: float = 5.0
     weights_file: str = ""
     save_weights_file: str = ""
 

@@ -45,10 +45,12 @@ The head was trained from ``W(t)``, and the MRAC law moved ``W`` by
 ``W(t') - W(t)`` in the old features since; a round changes the features
 only a little (100 Adam steps from the network in use), so the same change
 applied to the new head keeps that adaptation, where dropping it would throw
-away ``train_lag`` seconds of learning at every swap.  Paper scenario, seed
-0, RMS ``e_phi``: 0.0328 sync; 0.0331 / 0.0333 / 0.0308 at ``train_lag`` =
-1 / 2 / 5 s with the carry-over, 0.0364 / 0.0359 / 0.0795 without.  For
-``sync`` the difference is zero (the round starts and ends in one step).
+away ``train_lag`` seconds of learning at every swap.  Paper scenario, RMS
+``e_phi`` seeds 0 / 1 / 2: sync 0.0328 / 0.0325 / 0.0329; with the
+carry-over 0.0331 / 0.0330 / 0.0331 at ``train_lag`` = 1 s and 0.0308 /
+0.0310 / 0.0315 at 5 s (the default, = ``train_interval``); without it
+(seed 0) 0.0364 at 1 s and 0.0795 at 5 s.  For ``sync`` the difference is
+zero (the round starts and ends in one step).
 
 Why no free-running variant (swap in whenever the worker is done): its
 results depend on the host's speed (a busy host applied 1 of 20 rounds where

@@ -175,17 +175,9 @@ def _kill(process: subprocess.Popen, stderr: Any) -> None:
             pass
 
 
-#: Scheduling niceness added to the worker: training is background work, so when the cores
-#: are oversubscribed the control loop gets them first (rounds are skipped, steps are not late).
-WORKER_NICENESS = 10
-
-
 def main() -> None:
-    if hasattr(os, "nice"):
-        try:
-            os.nice(WORKER_NICENESS)
-        except OSError:
-            pass
+    # The worker runs at the host's priority: the control step waits for a round at its
+    # swap-in time (t + train_lag), so a lower-priority worker would only delay the loop.
     requests = sys.stdin.buffer
     replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints cannot corrupt the replies

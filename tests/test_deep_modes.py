@@ -55,12 +55,12 @@ def test_buffer_respects_its_budget(runs):
 
 
 def test_async_trainer_swaps_every_round_in_train_lag_later_with_comparable_tracking(runs):
-    """Rounds start every 5 s and are swapped in train_lag = 1 s later in simulated time, on any
-    host: the 19 rounds started at 5 .. 95 s arrive at 6 .. 96 s (the one at 100 s is too late)."""
+    """Rounds start every 5 s and are swapped in train_lag = 5 s later in simulated time, on any
+    host: the 19 rounds started at 5 .. 95 s arrive at 10 .. 100 s (the one at 100 s is too late)."""
     a, s = runs["async"], runs["sdmrac"]
     count = a["controller.train_count"]
     arrived = a["time"][1:][np.diff(count) > 0]
-    np.testing.assert_allclose(arrived, np.arange(6.0, 96.5, 5.0), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(arrived, np.arange(10.0, 100.5, 5.0), rtol=0, atol=1e-9)
     assert count[-1] == 19 and a["controller.train_rejected"][-1] == 0
     assert rms(a["controller.e_phi"]) < 1.5 * rms(s["controller.e_phi"])
 
