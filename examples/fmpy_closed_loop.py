@@ -37,6 +37,7 @@ import argparse
 import csv
 import difflib
 import math
+import os
 import shutil
 import sys
 
