@@ -2,9 +2,12 @@
 
 The FMUs load in it like in any native host (their Linux binary starts
 Python itself, see :mod:`cosim.native_loader`), so it needs no special
-environment.  The CLI in the ecospy wheel needs three work-arounds, applied
-by :func:`ecos_executable` and :func:`ecos_simulate_args`: the wheel installs
-the binaries without the execute bit; ``ecos simulate`` dies with a floating
+environment for them.  The CLI in the ecospy wheel needs four work-arounds,
+applied by :func:`ecos_executable`, :func:`ecos_env` and
+:func:`ecos_simulate_args`: the wheel installs the binaries without the
+execute bit; they are linked against ``libtbb.so.12``, which PyPI's ``tbb``
+wheel provides outside the loader's search path (:mod:`cosim.ecos_runtime`);
+``ecos simulate`` dies with a floating
 point exception when the run has fewer than 10 steps; and it accumulates
 time as a floating-point sum, so ``--stopTime T`` can stop one step short:
 the stop time is passed as ``T + h/2``.
@@ -18,7 +21,9 @@ import os
 import stat
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
+
+from .ecos_runtime import EcosUnavailable, import_ecospy, library_dir
 
 #: Shortest run ``ecos simulate`` survives (fewer steps: floating point exception).
 ECOS_MIN_STEPS = 10
@@ -31,9 +36,9 @@ class EcosCliError(RuntimeError):
 def ecos_executable() -> Path:
     """The ``ecos`` CLI bundled with ecospy, made executable (with its ``proxyfmu`` helper)."""
     try:
-        import ecospy
-    except ImportError as exc:
-        raise EcosCliError(f"ecospy is not installed ({exc})") from None
+        ecospy = import_ecospy()
+    except EcosUnavailable as exc:
+        raise EcosCliError(str(exc)) from None
     binaries = Path(ecospy.__file__).parent / "binaries"
     for name in ("ecos", "proxyfmu"):
         exe = binaries / name
@@ -43,6 +48,18 @@ def ecos_executable() -> Path:
         if mode & stat.S_IXUSR == 0:
             exe.chmod(mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
     return binaries / "ecos"
+
+
+def ecos_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """``base`` (default ``os.environ``) with the ``tbb`` wheel's library folder first on
+    ``LD_LIBRARY_PATH``, where the ``ecos`` binary finds ``libtbb.so.12`` if the system has
+    none; nothing else is added."""
+    env = dict(os.environ if base is None else base)
+    tbb = library_dir()
+    if tbb is not None:
+        env["LD_LIBRARY_PATH"] = os.pathsep.join(
+            p for p in (str(tbb), env.get("LD_LIBRARY_PATH", "")) if p)
+    return env
 
 
 def ecos_simulate_args(ssp: str | Path, step_size: float, stop_time: float,
@@ -69,7 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the bundled ``ecos`` with ``argv``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        os.execv(ecos_executable(), ["ecos", *argv])  # does not return
+        os.execve(ecos_executable(), ["ecos", *argv], ecos_env())  # does not return
     except (EcosCliError, OSError) as exc:
         print(f"ecos_cli: error: {exc}", file=sys.stderr)
         return 2

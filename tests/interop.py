@@ -33,7 +33,9 @@ from pathlib import Path
 from typing import Iterable, Mapping
 
 import numpy as np
+import pytest
 
+from cosim.ecos_runtime import EcosUnavailable, import_ecospy
 from cosim.results import atomic_write_text
 from fmu_common.scenarios import get_scenario
 from fmu_controller.config import ControllerConfig
@@ -113,13 +115,23 @@ def sequential_reference() -> np.ndarray:
     return out
 
 
+def require_ecospy():
+    """ecospy (through :mod:`cosim.ecos_runtime`, log level ``warn``), or a skip of the calling
+    test or module that says what to install."""
+    try:
+        ecospy = import_ecospy()
+    except EcosUnavailable as exc:
+        pytest.skip(str(exc), allow_module_level=True)
+    ecospy.EcosLib.set_log_level("warn")
+    return ecospy
+
+
 def ecos_run(sim, parameter_set: str, names: tuple[str, ...] = ECOS_LOOP) -> np.ndarray:
     """Initialise an ``ecospy.EcosSimulation`` with ``parameter_set`` and step it to :data:`STOP`.
 
     Rows ``0..n``: the values of ``names`` after initialisation, then after every step.
     """
-    from ecospy import EcosLib
-
+    EcosLib = require_ecospy().EcosLib
     assert sim.init(parameter_set=parameter_set), EcosLib.get_last_error()
     rows = np.empty((N_STEPS + 1, len(names)))
     rows[0] = [sim.get_real(n) for n in names]

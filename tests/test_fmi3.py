@@ -16,7 +16,6 @@ from xml.etree import ElementTree
 import numpy as np
 import pytest
 from attrs import astuple  # fmpy's records are attrs classes that compare by identity
-from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
@@ -26,13 +25,13 @@ from cosim.master import SimulationError
 from cosim.system import closed_loop
 from tests.fmi_driver import Driven
 from tests.interop import (CONTROLLER, H, LINKS, N_STEPS, SCENARIO, START_VALUES, STOP, TOLERANCE,
-                           ecos_run, jacobi_reference, master_trajectory, max_differences, record)
+                           ecos_run, jacobi_reference, master_trajectory, max_differences, record,
+                           require_ecospy)
 
 ROOT = Path(__file__).resolve().parent.parent
 ROLES = ("plant", "controller", "command")
 FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
 PLANT_START = {"phi0": SCENARIO.x0[0], "p0": SCENARIO.x0[1]}
-EcosLib.set_log_level("warn")
 
 
 @pytest.fixture(scope="module")
@@ -255,8 +254,14 @@ def test_fmi3_command_starts_at_the_start_time(fmus3):
 
 
 # ---------------------------------------------------------------------- ecos
-def _ecos_structure(fmus3) -> EcosSimulationStructure:
-    structure = EcosSimulationStructure()
+@pytest.fixture(scope="module")
+def ecospy():
+    """ecospy, or a skip that says what to install."""
+    return require_ecospy()
+
+
+def _ecos_structure(ecospy, fmus3):
+    structure = ecospy.EcosSimulationStructure()
     for role in ROLES:
         structure.add_model(role, str(fmus3[role]))
     for src, out, dst, inp in LINKS:
@@ -266,9 +271,10 @@ def _ecos_structure(fmus3) -> EcosSimulationStructure:
     return structure
 
 
-def test_ecos_runs_the_fmi3_loop_like_the_inprocess_jacobi_reference(fmus3, tmp_path, monkeypatch):
+def test_ecos_runs_the_fmi3_loop_like_the_inprocess_jacobi_reference(ecospy, fmus3, tmp_path,
+                                                                   monkeypatch):
     monkeypatch.setenv("TMPDIR", str(tmp_path))
-    with EcosSimulation(structure=_ecos_structure(fmus3), step_size=H) as sim:
+    with ecospy.EcosSimulation(structure=_ecos_structure(ecospy, fmus3), step_size=H) as sim:
         got = ecos_run(sim, "start")  # the String parameters mode and scenario are applied
         sim.terminate()
     diff = max_differences(got, jacobi_reference())
@@ -281,10 +287,10 @@ def test_ecos_runs_the_fmi3_loop_like_the_inprocess_jacobi_reference(fmus3, tmp_
                    "(get_string and the CSV column are empty) although the value set through the "
                    "parameter set is applied (the loop runs mode mrac, not the default sdmrac) and "
                    "fmpy reads it back")
-def test_ecos_reads_back_the_fmi3_string_parameters(fmus3, tmp_path, monkeypatch):
+def test_ecos_reads_back_the_fmi3_string_parameters(ecospy, fmus3, tmp_path, monkeypatch):
     monkeypatch.setenv("TMPDIR", str(tmp_path))
-    with EcosSimulation(structure=_ecos_structure(fmus3), step_size=H) as sim:
-        assert sim.init(parameter_set="start"), EcosLib.get_last_error()
+    with ecospy.EcosSimulation(structure=_ecos_structure(ecospy, fmus3), step_size=H) as sim:
+        assert sim.init(parameter_set="start"), ecospy.EcosLib.get_last_error()
         mode = sim.get_string("controller::mode")
         sim.terminate()
     assert mode == "mrac"

@@ -3,8 +3,8 @@
 Ecos's fixed-step algorithm is Jacobi with a value exchange during
 initialisation and hands every FMU the same step size, so it reproduces
 :func:`tests.interop.jacobi_reference` bit for bit.  The CLI is a native
-process, started here with an empty environment (but ``TMPDIR``): the FMUs
-start their Python themselves.  Its CSV has 6 decimals, which bounds the comparison to half a unit of the 6th.
+process, started here with an empty environment (but ``TMPDIR`` and, for
+ecos's own ``libtbb.so.12``, ``LD_LIBRARY_PATH``): the FMUs start their Python themselves.  Its CSV has 6 decimals, which bounds the comparison to half a unit of the 6th.
 Ecos unpacks SSP archives into the temporary folder and leaves them there,
 so every test points ``TMPDIR`` at its own folder.
 """
@@ -15,15 +15,16 @@ import subprocess
 
 import numpy as np
 import pytest
-from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure
 
-from cosim.ecos_cli import ecos_simulate_args
+from cosim.ecos_cli import ecos_env, ecos_simulate_args
 from cosim.ssp import PARAMETER_SET
 from tests.interop import (CSV_TOLERANCE, ECOS_LOOP, H, LINKS, N_STEPS, START_VALUES, STOP,
                            TOLERANCE, ecos_run, jacobi_reference, master_trajectory,
-                           max_differences, record)
+                           max_differences, record, require_ecospy)
 
-EcosLib.set_log_level("warn")
+ecospy = require_ecospy()
+EcosLib, EcosSimulation = ecospy.EcosLib, ecospy.EcosSimulation
+EcosSimulationStructure = ecospy.EcosSimulationStructure
 
 
 @pytest.fixture(autouse=True)
@@ -61,8 +62,8 @@ def test_ecos_runs_the_exported_ssp_with_its_named_parameter_set(interop_ssp, in
 
 def test_native_ecos_cli_runs_the_exported_ssp(interop_ssp, tmp_path):
     args = ecos_simulate_args(interop_ssp, H, STOP, parameter_set=PARAMETER_SET)
-    proc = subprocess.run(args, cwd=tmp_path, env={"TMPDIR": str(tmp_path)}, capture_output=True, text=True,
-                          timeout=600)
+    proc = subprocess.run(args, cwd=tmp_path, env=ecos_env({"TMPDIR": str(tmp_path)}),
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, f"rc {proc.returncode}: {proc.stdout[-2000:]} {proc.stderr[-2000:]}"
     with open(tmp_path / f"{interop_ssp.stem}.csv", newline="") as f:
         rows = list(csv.reader(f, skipinitialspace=True))
@@ -108,6 +109,6 @@ def test_ecos_reads_back_an_fmi3_string_parameter(fmi3_container):
 def test_native_ecos_cli_runs_fewer_than_10_steps(interop_ssp, tmp_path):
     args = ecos_simulate_args(interop_ssp, H, 10 * H, parameter_set=PARAMETER_SET)
     args[args.index("--stopTime") + 1] = repr(5 * H + H / 2)  # 5 steps, past the helper's guard
-    proc = subprocess.run(args, cwd=tmp_path, env={"TMPDIR": str(tmp_path)}, capture_output=True, text=True,
-                          timeout=600)
+    proc = subprocess.run(args, cwd=tmp_path, env=ecos_env({"TMPDIR": str(tmp_path)}),
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, f"rc {proc.returncode}: {proc.stderr[-500:]}"
