@@ -59,7 +59,7 @@ the same never-waiting behaviour from a ``train_lag`` above a round's wall
 time, with reproducible results.
 
 Randomness comes only from ``config.seed``: the numpy ``Generator`` of
-:func:`~fmu_controller.trainer.training_rng` ``(seed, 0)`` initialises the
+:func:`~fmu_controller.training.training_rng` ``(seed, 0)`` initialises the
 network, round ``n`` uses ``(seed, n)``, and one seeded from
 ``(seed, NOISE_STREAM)`` draws the per-step feature noise.  Nothing touches
 the global RNGs.
@@ -74,9 +74,10 @@ from typing import Any
 import numpy as np
 from .buffer import KernelBuffer
 from .config import ControllerConfig
-from .network import (Architecture, FeatureNetwork, NumpyFeatures, WeightsFileError, load_network,
-                      require_torch, save_network)
-from .trainer import Adam, RoundResult, Trainer, training_rng
+from .network import Architecture, FeatureNetwork, NumpyFeatures
+from .trainer import RoundResult, Trainer
+from .training import Adam, training_rng
+from .weights_file import WeightsFileError, load_network, require_torch, save_network
 
 #: Key of the numpy stream of per-step feature noise (the trainer uses other keys).
 NOISE_STREAM = 0x6E6F697365

@@ -1,4 +1,4 @@
-"""The deep feature network of DMRAC / S-DMRAC: parameters, training gradient, inference, files.
+"""The deep feature network of DMRAC / S-DMRAC: parameters, training gradient, inference.
 
 Architecture (``config.hidden_layers() = (n_1, ..., n_L)``, ``k = config.features``)::
 
@@ -21,8 +21,8 @@ whole network in a few vector operations; the layers are views into it.
 hand-written gradient (checked against torch autograd in the tests).
 
 Training runs in the network's ``dtype``: float32 by default
-(``training_precision``), float64 on request.  float32 halves the time of a
-round here (0.15 s against 0.24 s for the default network, batch 100) and
+(``training_precision``), float64 on request.  float32 shortens a round
+(figures in the README and ``sdmrac bench``) and
 is what the authors' PyTorch code trains in; its rounding (1e-7 relative) is
 far below the minibatch and Monte-Carlo noise of the gradient (1e-2).  The
 control step evaluates the features in float64 with :class:`NumpyFeatures`,
@@ -30,19 +30,12 @@ a frozen copy of the layers (with ``sigma^2`` precomputed) taken after every
 training round; it calls the same
 :func:`~fmu_controller.bayes_layers.local_reparameterisation` as training.
 
-A trained network is saved with ``torch.save`` as a plain dict of tensors
-(named and shaped like a torch module's ``state_dict``: ``layers.0.weight_mu``
-of shape ``(out, in)``, ...) and metadata (format tag, version, mode,
-architecture), and loaded with ``torch.load(path, weights_only=True)``, which
-cannot run code.  torch is imported only for these files.  A missing,
-unreadable or mismatched file, or torch missing, raises
-:class:`WeightsFileError`, whose message names the parameter, the file and the
-problem.
+Trained networks are written to and read from files by
+:mod:`fmu_controller.weights_file`, the only module that needs torch.
 """
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -51,19 +44,13 @@ import numpy as np
 from .bayes_layers import (INIT_SIGMA_RATIO, LayerCache, gaussian_kl, inverse_softplus,
                            local_reparameterisation, local_reparameterisation_backward,
                            softplus, softplus_and_slope)
-from .config import ConfigError, ControllerConfig
+from .config import ControllerConfig
 
 #: Number of network inputs: ``(phi, p)``.
 INPUTS = 2
-FILE_FORMAT = "s-dmrac-feature-network"
-FILE_VERSION = 1
 
 _ACTIVATIONS: dict[str, Callable[..., np.ndarray]] = {
     "tanh": np.tanh, "relu": lambda a, out=None: np.maximum(a, 0.0, out=out)}
-
-
-class WeightsFileError(ConfigError):
-    """A network file is missing, unreadable or does not match the configured architecture."""
 
 
 @dataclass(frozen=True)
@@ -102,7 +89,7 @@ class Architecture:
 @dataclass(frozen=True)
 class Objective:
     """Weights of the training loss ``nll_scale mean_b (y_b - f(x_b))^2 + kl_scale KL(q || p)
-    + l2_weight ||theta||^2`` (see :mod:`fmu_controller.trainer` for the values per mode)."""
+    + l2_weight ||theta||^2`` (see :mod:`fmu_controller.training` for the values per mode)."""
 
     nll_scale: float
     kl_scale: float = 0.0
@@ -377,75 +364,3 @@ class NumpyFeatures:
                 a, _ = local_reparameterisation(h, w_t, var_t, b, var_b, noises[i])
             h = self.activation(a)
         return h
-
-
-# ------------------------------------------------------------------ file format
-def require_torch(parameter: str, path: str) -> Any:
-    """The torch module, or :class:`WeightsFileError` naming ``parameter`` and saying to install it.
-
-    Called when the configuration is checked (the FMU's initialisation), so a
-    run that could not save its network at the end is refused before it starts.
-    """
-    try:
-        import torch
-    except ImportError:
-        raise WeightsFileError(f"{parameter} = {path!r}: reading and writing network files needs "
-                               f"torch, which cannot be imported in this Python; install torch "
-                               f"or leave {parameter} empty") from None
-    return torch
-
-
-def save_network(path: str, net: FeatureNetwork) -> None:
-    """Write ``net`` to ``path`` atomically (a temporary file renamed over the target)."""
-    torch = require_torch("save_weights_file", path)
-    payload = {"format": FILE_FORMAT, "version": FILE_VERSION,
-               "architecture": net.arch.as_dict(),
-               "state": {k: torch.from_numpy(v) for k, v in net.state_arrays().items()}}
-    tmp = f"{path}.tmp{os.getpid()}"
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
-def load_network(path: str, arch: Architecture, prior_sigma: float,
-                 dtype: Any = np.float64) -> FeatureNetwork:
-    """Read a network saved by :func:`save_network` that must have architecture ``arch``."""
-    if not os.path.isfile(path):
-        raise WeightsFileError(f"weights_file {path!r}: no such file")
-    torch = require_torch("weights_file", path)
-    try:
-        payload = torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as exc:  # torch raises pickle, zip and runtime errors alike
-        raise WeightsFileError(f"weights_file {path!r}: not a readable network file "
-                               f"({type(exc).__name__}: {exc})") from exc
-    if not isinstance(payload, dict) or payload.get("format") != FILE_FORMAT:
-        raise WeightsFileError(f"weights_file {path!r}: not a {FILE_FORMAT} file")
-    if payload.get("version") != FILE_VERSION:
-        raise WeightsFileError(f"weights_file {path!r}: format version {payload.get('version')!r}, "
-                               f"this controller reads version {FILE_VERSION}")
-    saved = payload.get("architecture", {})
-    try:
-        found = Architecture(str(saved["mode"]), tuple(int(n) for n in saved["hidden"]),
-                             int(saved["features"]), str(saved["activation"]))
-    except (KeyError, TypeError, ValueError):
-        raise WeightsFileError(f"weights_file {path!r}: architecture metadata missing or "
-                               f"malformed: {saved!r}") from None
-    if found != arch:
-        raise WeightsFileError(f"weights_file {path!r} holds a network of {found.describe()}, "
-                               f"the configuration needs {arch.describe()}")
-    net = FeatureNetwork(arch, prior_sigma, dtype=dtype)
-    state = payload.get("state")
-    try:
-        if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-            raise ValueError("the state is not a dict of tensors")
-        net.load_state_arrays({k: v.detach().to(torch.float64).numpy() for k, v in state.items()})
-    except (ValueError, TypeError, RuntimeError) as exc:
-        raise WeightsFileError(f"weights_file {path!r}: parameters do not fit {arch.describe()} "
-                               f"({exc})") from exc
-    if not net.all_finite():
-        raise WeightsFileError(f"weights_file {path!r}: the network has non-finite parameters")
-    return net

@@ -10,7 +10,7 @@ Protocol (:class:`WorkerProcess`): the parent writes one pickled
 :class:`Request` to the worker's stdin and reads one pickled reply (a
 :class:`Reply`) from its stdout, per round.  Pickle is safe here because
 both ends are this module, connected by private pipes.  The worker computes
-exactly :func:`~fmu_controller.trainer.train_round` on the inputs it is
+exactly :func:`~fmu_controller.training.train_round` on the inputs it is
 given, so a round's result does not depend on where it ran.
 
 The worker's interpreter is the host's own Python (``sys.executable``, or
@@ -32,10 +32,14 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from .config import ControllerConfig
+from .network import Architecture, FeatureNetwork
+from .training import Adam, train_round, training_rng
+
 
 @dataclass
 class Request:
-    """One training round: everything :func:`~fmu_controller.trainer.train_round` needs."""
+    """One training round: everything :func:`~fmu_controller.training.train_round` needs."""
 
     config: dict[str, Any]
     index: int  # round number, selects the random stream
@@ -55,10 +59,6 @@ class Reply:
 
 def run_request(request: Request) -> Reply:
     """Train as the parent would have (the worker's side of the protocol)."""
-    from .config import ControllerConfig
-    from .network import Architecture, FeatureNetwork
-    from .trainer import Adam, train_round, training_rng
-
     try:
         config = ControllerConfig.from_values(request.config)
         net = FeatureNetwork(Architecture.from_config(config), config.prior_sigma,

@@ -15,8 +15,8 @@ from fmu_common.state_codec import decode_state, encode_state
 from fmu_controller.config import ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_controller.learner import DeepLearner
-from fmu_controller.network import (Architecture, FeatureNetwork, WeightsFileError, load_network,
-                                    save_network)
+from fmu_controller.network import Architecture, FeatureNetwork
+from fmu_controller.weights_file import WeightsFileError, load_network, save_network
 from tests import torch_reference
 
 PAPER = get_scenario("paper")

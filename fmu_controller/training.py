@@ -1,0 +1,149 @@
+"""One training round of the feature network: loss, gradients, Adam, the round's random stream.
+
+One round fits the network to a snapshot of the buffer ``{(x_i, y_i)}_{i=1..M}``
+with ``train_steps`` Adam steps (:class:`Adam`, learning rate
+``learning_rate``), each on a minibatch of ``batch_size`` indices drawn
+uniformly with replacement.  Loss per step (``f`` is the network output for
+one draw of the features per row, ``s`` the likelihood standard deviation
+``noise_sigma`` [rad/s^2])::
+
+    sdmrac:  L = mean_b (y_b - f(x_b))^2 / (2 s^2) + kl_weight KL(q || p) / M
+    dmrac:   L = mean_b (y_b - f(x_b))^2 + l2_weight ||theta||^2
+
+The ``sdmrac`` loss is the negative ELBO per data point (Blundell et al. 2015)
+without the constant ``log(s sqrt(2 pi))`` of the Gaussian likelihood, so it is
+never negative; ``theta`` in ``dmrac`` is every network parameter, head included.
+The reported loss of a round is the mean of its step losses.
+
+The randomness of round ``n`` (minibatches and the noise of the local
+reparameterisation) comes from a numpy ``Generator`` seeded from
+``(seed, n)`` (:func:`training_rng`), so a round's result depends only on its
+inputs, whichever thread or process runs it and whenever.  Scheduling the
+rounds (synchronous, or in the background) is :mod:`fmu_controller.trainer`'s job.
+"""
+from __future__ import annotations
+
+import math
+import threading
+from typing import Any
+
+import numpy as np
+
+from .config import ControllerConfig
+from .network import FeatureNetwork, Objective
+
+#: Key of the training streams of :func:`training_rng` (other streams use other keys).
+TRAIN_STREAM = 0x7472
+
+
+class Adam:
+    """Adam (Kingma and Ba 2015) over a flat parameter vector, the update of ``torch.optim.Adam``
+    with its defaults (no weight decay, no AMSGrad)::
+
+        t += 1;  m = b1 m + (1 - b1) g;  v = b2 v + (1 - b2) g^2
+        theta -= lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)
+
+    with ``b1 = 0.9``, ``b2 = 0.999``, ``eps = 1e-8``.  The tests check it
+    against ``torch.optim.Adam``.
+    """
+
+    BETA1 = 0.9
+    BETA2 = 0.999
+    EPS = 1e-8
+
+    def __init__(self, size: int, learning_rate: float, dtype: Any = np.float64) -> None:
+        self.learning_rate = float(learning_rate)
+        self.step_count = 0
+        self.exp_avg = np.zeros(size, dtype=dtype)
+        self.exp_avg_sq = np.zeros(size, dtype=dtype)
+        self._tmp = np.empty(size, dtype=dtype)
+
+    def step(self, theta: np.ndarray, grad: np.ndarray) -> None:
+        """One update of ``theta`` in place from the gradient ``grad``."""
+        self.step_count += 1
+        t, b1, b2, tmp = self.step_count, self.BETA1, self.BETA2, self._tmp
+        m, v = self.exp_avg, self.exp_avg_sq
+        m *= b1
+        np.multiply(grad, 1.0 - b1, out=tmp)
+        m += tmp
+        v *= b2
+        np.multiply(grad, grad, out=tmp)
+        tmp *= 1.0 - b2
+        v += tmp
+        np.sqrt(v, out=tmp)
+        tmp /= math.sqrt(1.0 - b2 ** t)
+        tmp += self.EPS
+        np.divide(m, tmp, out=tmp)
+        tmp *= self.learning_rate / (1.0 - b1 ** t)
+        theta -= tmp
+
+    def copy(self) -> "Adam":
+        twin = Adam(self.exp_avg.size, self.learning_rate, self.exp_avg.dtype)
+        twin.step_count = self.step_count
+        twin.exp_avg[...] = self.exp_avg
+        twin.exp_avg_sq[...] = self.exp_avg_sq
+        return twin
+
+    def state_arrays(self) -> dict[str, Any]:
+        """Step count and moments (float64 copies) as plain data; the learning rate comes
+        from the configuration."""
+        return {"step": self.step_count, "exp_avg": self.exp_avg.astype(np.float64),
+                "exp_avg_sq": self.exp_avg_sq.astype(np.float64)}
+
+    def load_state_arrays(self, state: dict[str, Any]) -> None:
+        """Inverse of :meth:`state_arrays` for an optimizer of the same size."""
+        for name in ("exp_avg", "exp_avg_sq"):
+            if np.shape(state[name]) != self.exp_avg.shape:
+                raise ValueError(f"optimizer state {name} has shape {np.shape(state[name])}, "
+                                 f"the network has {self.exp_avg.size} parameters")
+        self.step_count = int(state["step"])
+        self.exp_avg[...] = state["exp_avg"]
+        self.exp_avg_sq[...] = state["exp_avg_sq"]
+
+
+def training_rng(seed: int, index: int) -> np.random.Generator:
+    """The random stream of round ``index`` (0: the network's initialisation)."""
+    return np.random.default_rng([seed, TRAIN_STREAM, index])
+
+
+def objective(config: ControllerConfig, points: int, bayesian: bool) -> Objective:
+    """The loss weights of the module docstring for a buffer of ``points`` points."""
+    if bayesian:
+        return Objective(nll_scale=0.5 / config.noise_sigma ** 2,
+                         kl_scale=config.kl_weight / points)
+    return Objective(nll_scale=1.0, l2_weight=config.l2_weight)
+
+
+def train_round(net: FeatureNetwork, optimizer: Adam, x: np.ndarray, y: np.ndarray,
+                config: ControllerConfig, rng: np.random.Generator,
+                stop: threading.Event | None = None) -> float:
+    """Train ``net`` in place on ``(x, y)`` (see the module docstring); return the mean step loss.
+
+    Returns early (with the mean so far) if ``stop`` is set, and ``nan`` as soon
+    as a step loss is not finite.
+    """
+    x = np.ascontiguousarray(x, dtype=net.dtype)
+    y = np.ascontiguousarray(y, dtype=net.dtype)
+    m, batch = y.shape[0], config.batch_size
+    loss_weights = objective(config, m, net.arch.bayesian)
+    widths = net.noise_widths()
+    noise = np.empty(batch * sum(widths), dtype=net.dtype)
+    noises, offset = [], 0
+    for width in widths:  # one (batch, n_l) view per layer into one buffer
+        noises.append(noise[offset:offset + batch * width].reshape(batch, width))
+        offset += batch * width
+    total = 0.0
+    steps = 0
+    for _ in range(config.train_steps):
+        if stop is not None and stop.is_set():
+            break
+        idx = rng.integers(m, size=batch)
+        if widths:
+            rng.standard_normal(out=noise, dtype=net.dtype)
+        value = net.loss_and_gradient(x[idx], y[idx], noises, loss_weights)
+        if not np.isfinite(value):
+            return float("nan")
+        optimizer.step(net.theta, net.grad)
+        total += value
+        steps += 1
+    return total / steps if steps else float("nan")
