@@ -22,8 +22,8 @@ from fmu_plant.plant_behaviour import parameter_problem as plant_parameter_probl
 from .archive import ArchiveError
 from . import native_loader
 from .build import DEFAULT_BUILD_DIR, FMI_VERSIONS, build_fmu, missing_build_dir, recipes
+from .cli_types import UsageError, positive_int
 from .experiments.commands import add_commands as add_experiment_commands
-from .experiments.commands import positive_int
 from .master import ALGORITHMS, CoSimulation, MasterError, SimulationError
 from .names import CONTROLLER_PARAMETERS, PLANT_PARAMETERS, unknown_names
 from .ssp import SspError
@@ -32,10 +32,6 @@ from .system import MAX_STEP, step_problem
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-
-
-class UsageError(Exception):
-    """A user mistake: reported in one line with exit code 2."""
 
 
 class _Parser(argparse.ArgumentParser):

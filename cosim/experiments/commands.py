@@ -1,7 +1,7 @@
 """The ``sdmrac paper`` and ``sdmrac sweep`` commands.
 
 :func:`add_commands` registers both on the ``sdmrac`` command line's
-subparsers.  User mistakes raise :class:`cosim.cli.UsageError` (one line,
+subparsers.  User mistakes raise :class:`cosim.cli_types.UsageError` (one line,
 exit code 2); if some runs failed the outputs are still written and the exit
 code is 1 (runs whose closed loop diverged are results: counted, listed, exit 0); an interrupt keeps the finished runs and propagates to the CLI
 (exit code 130), and the same command resumes.
@@ -12,15 +12,11 @@ import argparse
 from pathlib import Path
 
 from ..build import DEFAULT_BUILD_DIR, RECIPES, build_fmu, missing_build_dir
+from ..cli_types import UsageError, int_at_least, positive_float, positive_int
 
 #: The FMU roles an experiment runs.
 ROLES = ("plant", "controller")
-
-
-def _usage_error(message: str) -> Exception:
-    from ..cli import UsageError  # imported here: cli imports this module
-
-    return UsageError(message)
+_workers = int_at_least(0, "0 (run in this process) or more")
 
 
 def _build(build_dir: Path | None) -> dict[str, Path]:
@@ -28,40 +24,13 @@ def _build(build_dir: Path | None) -> dict[str, Path]:
     a folder the user names must exist (see :func:`cosim.build.missing_build_dir`)."""
     problem = missing_build_dir(build_dir)
     if problem:
-        raise _usage_error(problem)
+        raise UsageError(problem)
     paths = {}
     for role in ROLES:
         paths[role], rebuilt = build_fmu(RECIPES[role], DEFAULT_BUILD_DIR if build_dir is None else build_dir)
         if rebuilt:
             print(f"built  {paths[role]}")
     return paths
-
-
-def _int_at_least(minimum: int, meaning: str):
-    """An argparse type: an integer ``>= minimum``; ``meaning`` completes the error message."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"{value} must be {meaning}")
-        return value
-    return parse
-
-
-positive_int = _int_at_least(1, "at least 1")
-_workers = _int_at_least(0, "0 (run in this process) or more")
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{value:g} must be positive")
-    return value
 
 
 def _report(failures: list[str], diverged: list[str], total: int, written: list[Path], out: Path,
@@ -92,13 +61,13 @@ def cmd_paper(args: argparse.Namespace) -> int:
     try:
         design = PaperDesign(seeds=args.seeds, stop_time=args.stop_time)
     except SpecError as exc:
-        raise _usage_error(str(exc)) from None
+        raise UsageError(str(exc)) from None
     fmus = _build(args.build_dir)
     print(f"paper experiment: {len(design.specs())} runs ({design.seeds_note()})")
     try:
         outcome = run_paper(design, args.out, fmus, workers=args.workers, scheduler=args.scheduler)
     except ExecutionError as exc:
-        raise _usage_error(str(exc)) from None
+        raise UsageError(str(exc)) from None
     for v in outcome.verdicts:
         print(f"claim {v.claim}: {v.status_text} — {v.statement}")
     return _report(outcome.failures, outcome.diverged, len(design.specs()), outcome.written, args.out,
@@ -112,14 +81,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     try:
         plan = load_sweep(args.file)
     except SweepFileError as exc:
-        raise _usage_error(str(exc)) from None
+        raise UsageError(str(exc)) from None
     out = args.out if args.out is not None else Path("results") / f"sweep-{Path(args.file).stem}"
     fmus = _build(args.build_dir)
     print(f"sweep {args.file}: {len(plan.specs)} runs")
     try:
         outcome = run_sweep(plan, out, fmus, workers=args.workers, scheduler=args.scheduler)
     except ExecutionError as exc:
-        raise _usage_error(str(exc)) from None
+        raise UsageError(str(exc)) from None
     return _report(outcome.failures, outcome.diverged, len(plan.specs), outcome.written, out,
                    len(outcome.report.executed), len(outcome.report.skipped))
 
@@ -142,7 +111,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
                    help="seeds 0..N-1 of the deep modes (default 5)")
     p.add_argument("--out", type=Path, default=Path("results") / "paper",
                    help="output folder (default results/paper)")
-    p.add_argument("--stop-time", type=_positive_float, default=None,
+    p.add_argument("--stop-time", type=positive_float, default=None,
                    help="shorter horizon for a quick check [s] (default: the scenario's 100 s)")
     _executor_options(p)
     p.set_defaults(func=cmd_paper)
