@@ -31,11 +31,10 @@ and values are exchanged through one float64 array, so a Real output can
 feed a Float64 input.  An FMI 3.0 instance runs without event mode and
 early return; a step that asks to terminate the simulation ends the run.
 The per-step calls of both versions go straight to the C functions over
-preallocated ctypes arrays.
+preallocated ctypes arrays (:mod:`cosim.fmi_direct`).
 """
 from __future__ import annotations
 
-import ctypes
 import math
 import shutil
 import signal
@@ -47,13 +46,12 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
-from fmpy import fmi3
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2Boolean, fmi2CallbackFunctions,
-                        fmi2CallbackLoggerTYPE, fmi2Integer, fmi2Real, fmi2True,
-                        fmi2ValueReference, fmi2Warning)
+from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                       fmi2True, fmi2Warning)
 from fmpy.fmi3 import FMU3Slave
 
+from . import fmi_direct
 from .archive import read_model_description, safe_extract
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -110,15 +108,10 @@ class _Port:
 class _Instance:
     """One FMU instance: its fmpy handle, variables and the calls that differ between FMI versions."""
 
-    def __init__(self, name: str, path: Path, unzip_dir: Path, logger,
+    def __init__(self, name: str, path: Path, md: Any, unzip_dir: Path, logger,
                  on_log: Callable[..., None]) -> None:
         self.name = name
         self.path = path
-        md = read_model_description(str(path))
-        if md.coSimulation is None:
-            raise MasterError(f"{path}: not a co-simulation FMU")
-        if md.fmiVersion not in ("2.0", "3.0"):
-            raise MasterError(f"{path}: FMI {md.fmiVersion} is not supported by this master (2.0, 3.0)")
         self.md = md
         self.fmi3 = md.fmiVersion == "3.0"
         self.variables = {v.name: v for v in md.modelVariables}
@@ -174,15 +167,10 @@ class _Instance:
 
     def exchangeable(self, type_: str) -> bool:
         """Whether values of ``type_`` go through the master's float64 exchange."""
-        return type_ in (_C_TYPE3 if self.fmi3 else _C_TYPE)
+        return fmi_direct.exchangeable(self.fmi3, type_)
 
-    def batch(self, get: bool, type_: str, vrs: list[int], cols: list[int]) -> "_Batch":
-        return (_Batch3 if self.fmi3 else _Batch)(self.fmu, get, type_, vrs, cols)
-
-    def stepper(self) -> Callable[..., int]:
-        """``doStep(component, t, h, noSetFMUStatePriorToCurrentPoint) -> status``: for FMI 2.0
-        the C function itself, for FMI 3.0 a wrapper with its output arguments preallocated."""
-        return _Step3(self.fmu) if self.fmi3 else self.fmu._functions["fmi2DoStep"]
+    def batch(self, get: bool, type_: str, vrs: list[int], cols: list[int]) -> fmi_direct.Batch:
+        return fmi_direct.batch(self.fmu, get, type_, vrs, cols)
 
 
 #: fmpy setter and value cast by modelDescription type, per FMI version.
@@ -229,12 +217,15 @@ class CoSimulation:
         self.echo_log = echo_log
         self.log: list[LogRecord] = []
         self._logger = fmi2CallbackLoggerTYPE(self._on_log)
+        #: Each FMU's modelDescription, read once (every run reuses it).
+        self.model_descriptions = {name: _model_description(path)
+                                   for name, path in self.paths.items()}
         self._check_names()
 
     # ------------------------------------------------------------------ checks
     def _check_names(self) -> None:
-        mds = {name: read_model_description(str(path)) for name, path in self.paths.items()}
-        variables = {name: {v.name: v for v in md.modelVariables} for name, md in mds.items()}
+        variables = {name: {v.name: v for v in md.modelVariables}
+                     for name, md in self.model_descriptions.items()}
         for src in self.sources:
             inst = src.split(".", 1)[0]
             if "." not in src or inst in self.paths:
@@ -304,84 +295,105 @@ class CoSimulation:
         must be a whole multiple of ``h`` (to 1e-9 relative).  Every
         ``record_every``-th communication point is recorded (and always the
         last), so long runs need not keep every row in memory.
+
+        Stages: :meth:`_load` (unzip, instantiate, parameters),
+        :meth:`_initialize` (initialization mode and the first exchange),
+        :meth:`_step` (exchange, record, ``doStep``); a failed FMU call or an
+        interrupt becomes a :class:`SimulationError` with the rows recorded
+        so far (:meth:`_failure`).
         """
-        if not (isinstance(record_every, int) and record_every >= 1):
-            raise MasterError(f"record_every = {record_every!r} must be a positive integer")
-        if not (step_size > 0 and math.isfinite(step_size)):
-            raise MasterError(f"step size {step_size!r} must be a positive number")
-        span = stop_time - start_time
-        n_steps = round(span / step_size)
-        if n_steps < 1 or abs(n_steps * step_size - span) > 1e-9 * max(1.0, abs(span)):
-            raise MasterError(f"stop - start = {span:g} s is not a positive whole multiple of "
-                              f"the step size {step_size:g} s")
+        n_steps = _step_count(start_time, stop_time, step_size, record_every)
         self.log.clear()
         workdir = Path(tempfile.mkdtemp(prefix="sdmrac-cosim-"))
         instances: dict[str, _Instance] = {}
-        rows = 0
-        columns: list[str] = ["time"]
-        buffer = np.empty((0, 0))
-        t = start_time
-        phase = "instantiate"
-        current = ""
+        recorder = _Recorder(["time"], n_steps, record_every)
         interrupted = _InterruptFlag()
         try:
+            self._load(workdir, instances, start_time, stop_time)
+            plan = self._initialize(instances, start_time, stop_time)
+            recorder = _Recorder(["time", *plan.record_names], n_steps, record_every)
+            timings, elapsed = self._step(instances, plan, recorder, start_time, step_size,
+                                          n_steps, progress, interrupted)
+        except (_CallFailed, _Interrupted) as failure:
+            raise self._failure(failure, recorder, start_time, step_size, stop_time) from None
+        finally:
+            interrupted.restore()
+            for inst in instances.values():
+                self._release(inst)
+            shutil.rmtree(workdir, ignore_errors=True)
+        result = self._result(recorder.columns, recorder.rows(), start_time, step_size, stop_time)
+        result.metadata["wall_time_s"] = elapsed
+        result.timings = timings
+        return result
+
+    def _load(self, workdir: Path, instances: dict[str, _Instance], start_time: float,
+              stop_time: float) -> None:
+        """Unzip every FMU, instantiate it and set its parameters (into ``instances``, so that
+        what was loaded is released also when a later one fails)."""
+        name = ""
+        try:
             for name, path in self.paths.items():
-                current = name
                 unzip = workdir / name
                 safe_extract(path, unzip)
-                instances[name] = _Instance(name, path, unzip, self._logger, self._on_log)
+                instances[name] = _Instance(name, path, self.model_descriptions[name], unzip,
+                                            self._logger, self._on_log)
             for name in self.order:
-                current = name
                 inst = instances[name]
                 inst.instantiate(self.logging_on)
                 inst.setup_experiment(start_time, stop_time)
                 self._apply_parameters(inst)
-            phase = "initialize"
+        except FMICallException as exc:
+            raise _CallFailed(name, start_time, "instantiate", exc) from None
+
+    def _initialize(self, instances: dict[str, _Instance], start_time: float,
+                    stop_time: float) -> _ExchangePlan:
+        """Initialization mode with one exchange, as libcosim, Ecos and FMU containers do: every
+        input then holds its source's initial value, also with Jacobi at ``t_0``."""
+        name = ""
+        try:
             for name in self.order:
-                current = name
                 instances[name].enter_initialization_mode(start_time, stop_time)
             plan = _ExchangePlan(self, instances)
-            # One exchange in initialization mode, as libcosim, Ecos and FMU containers do:
-            # every input then holds its source's initial value, also with Jacobi at t_0.
-            current = "exchange"
+            name = "exchange"
             plan.exchange(start_time)
             for name in self.order:
-                current = name
                 instances[name].fmu.exitInitializationMode()
                 instances[name].initialized = True
                 self._check_init_errors(instances[name])
+        except FMICallException as exc:
+            raise _CallFailed(name, start_time, "initialize", exc) from None
+        return plan
 
-            steppers = [(name, instances[name].stepper(), instances[name].fmu.component)
-                        for name in self.order]
-            columns = ["time", *plan.record_names]
-            recorded = np.zeros(n_steps + 1, dtype=bool)
-            recorded[::record_every] = True
-            recorded[-1] = True
-            buffer = np.empty((int(recorded.sum()), len(columns)))
-            phase = "step"
-            # Wall time of every exchange and doStep call (a few clock reads per step).
-            timings = {"exchange": np.zeros(n_steps + 1),
-                       **{f"doStep.{name}": np.zeros(n_steps) for name in self.order}}
-            step_timers = [timings[f"doStep.{name}"] for name in self.order]
-            clock = _time.perf_counter
-            started = clock()
+    def _step(self, instances: dict[str, _Instance], plan: _ExchangePlan, recorder: "_Recorder",
+              start_time: float, step_size: float, n_steps: int,
+              progress: Callable[[int, int], None] | None,
+              interrupted: "_InterruptFlag") -> tuple[dict[str, np.ndarray], float]:
+        """Exchange and record at every communication point, then ``doStep`` every instance;
+        returns the wall time of every call and of the whole loop [s]."""
+        steppers = [(name, *fmi_direct.stepper(instances[name].fmu)) for name in self.order]
+        # Wall time of every exchange and doStep call (a few clock reads per step).
+        timings = {"exchange": np.zeros(n_steps + 1),
+                   **{f"doStep.{name}": np.zeros(n_steps) for name in self.order}}
+        exchange_timer = timings["exchange"]
+        step_timers = [timings[f"doStep.{name}"] for name in self.order]
+        clock = _time.perf_counter
+        t = start_time
+        name = "exchange"
+        started = clock()
+        try:
             for k in range(n_steps + 1):
                 if interrupted.is_set:
                     raise KeyboardInterrupt
                 t = start_time + k * step_size
-                current = "exchange"
+                name = "exchange"
                 t0 = clock()
                 values = plan.exchange(t)
-                if recorded[k]:
-                    buffer[rows, 0] = t
-                    buffer[rows, 1:] = values
-                    rows += 1
+                recorder.record(k, t, values)
                 t1 = clock()
-                timings["exchange"][k] = t1 - t0
+                exchange_timer[k] = t1 - t0
                 if k == n_steps:
                     break
                 for (name, do_step, component), timer in zip(steppers, step_timers):
-                    current = name
                     status = do_step(component, t, step_size, fmi2True)
                     t2 = clock()
                     timer[k] = t2 - t1
@@ -390,27 +402,24 @@ class CoSimulation:
                         raise FMICallException(f"{instances[name].prefix}DoStep", status)
                 if progress is not None:
                     progress(k + 1, n_steps)
-            elapsed = clock() - started
         except FMICallException as exc:
-            result = self._result(columns, buffer[:rows], start_time, step_size, stop_time)
-            message = (f"{current} failed at t = {t:g} s during {phase}: "
-                       f"{self._last_message(current)} ({exc})")
-            result.metadata["failure"] = message
-            raise SimulationError(message, result) from None
+            raise _CallFailed(name, t, "step", exc) from None
         except KeyboardInterrupt:
-            result = self._result(columns, buffer[:rows], start_time, step_size, stop_time)
-            result.metadata["failure"] = f"interrupted at t = {t:g} s"
-            raise SimulationError(f"interrupted by the user at t = {t:g} s", result,
-                                  interrupted=True) from None
-        finally:
-            interrupted.restore()
-            for inst in instances.values():
-                self._release(inst)
-            shutil.rmtree(workdir, ignore_errors=True)
-        result = self._result(columns, buffer[:rows], start_time, step_size, stop_time)
-        result.metadata["wall_time_s"] = elapsed
-        result.timings = timings
-        return result
+            raise _Interrupted(t) from None
+        return timings, clock() - started
+
+    def _failure(self, failure: "_CallFailed | _Interrupted", recorder: "_Recorder", start: float,
+                 step: float, stop: float) -> SimulationError:
+        """The :class:`SimulationError` of a failed call or an interrupt, with the rows so far."""
+        result = self._result(recorder.columns, recorder.rows(), start, step, stop)
+        if isinstance(failure, _Interrupted):
+            result.metadata["failure"] = f"interrupted at t = {failure.t:g} s"
+            return SimulationError(f"interrupted by the user at t = {failure.t:g} s", result,
+                                   interrupted=True)
+        message = (f"{failure.instance} failed at t = {failure.t:g} s during {failure.phase}: "
+                   f"{self._last_message(failure.instance)} ({failure.cause})")
+        result.metadata["failure"] = message
+        return SimulationError(message, result)
 
     def _check_init_errors(self, inst: _Instance) -> None:
         errors = [r.message for r in self.log if r.instance == inst.name and r.status in ("error", "fatal")]
@@ -455,6 +464,68 @@ class CoSimulation:
         return Result(data, meta, list(self.log))
 
 
+def _model_description(path: Path) -> Any:
+    """The modelDescription of a co-simulation FMU of FMI 2.0 or 3.0; ``MasterError`` otherwise."""
+    md = read_model_description(str(path))
+    if md.coSimulation is None:
+        raise MasterError(f"{path}: not a co-simulation FMU")
+    if md.fmiVersion not in ("2.0", "3.0"):
+        raise MasterError(f"{path}: FMI {md.fmiVersion} is not supported by this master (2.0, 3.0)")
+    return md
+
+
+def _step_count(start_time: float, stop_time: float, step_size: float, record_every: int) -> int:
+    """The number of communication steps of a run; ``MasterError`` for arguments that give none."""
+    if not (isinstance(record_every, int) and record_every >= 1):
+        raise MasterError(f"record_every = {record_every!r} must be a positive integer")
+    if not (step_size > 0 and math.isfinite(step_size)):
+        raise MasterError(f"step size {step_size!r} must be a positive number")
+    span = stop_time - start_time
+    n_steps = round(span / step_size)
+    if n_steps < 1 or abs(n_steps * step_size - span) > 1e-9 * max(1.0, abs(span)):
+        raise MasterError(f"stop - start = {span:g} s is not a positive whole multiple of "
+                          f"the step size {step_size:g} s")
+    return n_steps
+
+
+class _CallFailed(Exception):
+    """An FMU call failed: in which instance (or the exchange), at what time, in which stage."""
+
+    def __init__(self, instance: str, t: float, phase: str, cause: FMICallException) -> None:
+        super().__init__(instance, t, phase, cause)
+        self.instance, self.t, self.phase, self.cause = instance, t, phase, cause
+
+
+class _Interrupted(Exception):
+    """The run was interrupted (Ctrl-C) at communication point ``t``."""
+
+    def __init__(self, t: float) -> None:
+        super().__init__(t)
+        self.t = t
+
+
+class _Recorder:
+    """The rows of every ``record_every``-th communication point (and the last), preallocated."""
+
+    def __init__(self, columns: list[str], n_steps: int, record_every: int) -> None:
+        self.columns = columns
+        self.recorded = np.zeros(n_steps + 1, dtype=bool)
+        self.recorded[::record_every] = True
+        self.recorded[-1] = True
+        self.buffer = np.empty((int(self.recorded.sum()), len(columns)))
+        self.count = 0
+
+    def record(self, k: int, t: float, values: np.ndarray) -> None:
+        """Keep ``(t, values)`` if communication point ``k`` is recorded."""
+        if self.recorded[k]:
+            self.buffer[self.count, 0] = t
+            self.buffer[self.count, 1:] = values
+            self.count += 1
+
+    def rows(self) -> np.ndarray:
+        return self.buffer[:self.count]
+
+
 class _InterruptFlag:
     """Turns SIGINT into a flag checked between steps.
 
@@ -479,89 +550,6 @@ class _InterruptFlag:
             self._previous = None
 
 
-_FMI_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
-_C_TYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Enumeration": fmi2Integer, "Boolean": fmi2Boolean}
-#: FMI 3.0 types exchanged through the float64 array: C function suffix and ctypes type.
-_NUMERIC3 = ("Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")
-_FMI_TYPE3 = {**{t: t for t in _NUMERIC3}, "Enumeration": "Int64", "Boolean": "Boolean"}
-_C_TYPE3 = {t: getattr(fmi3, f"fmi3{f}") for t, f in _FMI_TYPE3.items()}
-
-
-class _Batch:
-    """One fmi2Get/Set call of one type over preallocated ctypes arrays (FMI 2.0 form).
-
-    Calls the FMU's C function directly (fmpy has set its argtypes), which
-    avoids building ctypes arrays and Python lists at every step.
-    """
-
-    PREFIX, FUNCTION_TYPE, C_TYPE = "fmi2", _FMI_TYPE, _C_TYPE
-
-    def __init__(self, fmu: FMU2Slave | FMU3Slave, get: bool, type_: str, vrs: list[int],
-                 cols: list[int]) -> None:
-        self.fname = f"{self.PREFIX}{'Get' if get else 'Set'}{self.FUNCTION_TYPE[type_]}"
-        self.func = fmu._functions[self.fname]
-        self.component = fmu.component
-        self.n = len(vrs)
-        self.vr = (fmi2ValueReference * self.n)(*vrs)  # fmi3ValueReference is the same type
-        self.buf = (self.C_TYPE[type_] * self.n)()
-        self.view = np.ctypeslib.as_array(self.buf)
-        self.cols: Any = np.asarray(cols, dtype=np.intp)
-        if cols and cols == list(range(cols[0], cols[0] + self.n)):  # outputs are read into
-            self.cols = slice(cols[0], cols[0] + self.n)  # consecutive columns: a slice is faster
-
-    def get(self, values: np.ndarray) -> None:
-        status = self.func(self.component, self.vr, self.n, self.buf)
-        if status > fmi2Warning:
-            raise FMICallException(self.fname, status)
-        values[self.cols] = self.view
-
-    def set(self, values: np.ndarray) -> None:
-        self.view[:] = values[self.cols]
-        status = self.func(self.component, self.vr, self.n, self.buf)
-        if status > fmi2Warning:
-            raise FMICallException(self.fname, status)
-
-
-class _Batch3(_Batch):
-    """The FMI 3.0 form: ``fmi3GetFloat64(instance, vr, nvr, values, nValues)`` and the like."""
-
-    PREFIX, FUNCTION_TYPE, C_TYPE = "fmi3", _FMI_TYPE3, _C_TYPE3
-
-    def get(self, values: np.ndarray) -> None:
-        status = self.func(self.component, self.vr, self.n, self.buf, self.n)
-        if status > fmi3.fmi3Warning:
-            raise FMICallException(self.fname, status)
-        values[self.cols] = self.view
-
-    def set(self, values: np.ndarray) -> None:
-        self.view[:] = values[self.cols]
-        status = self.func(self.component, self.vr, self.n, self.buf, self.n)
-        if status > fmi3.fmi3Warning:
-            raise FMICallException(self.fname, status)
-
-
-class _Step3:
-    """``fmi3DoStep`` called like ``fmi2DoStep(component, t, h, noSetPrior)``.
-
-    ``noSetFMUStatePriorToCurrentPoint`` is always true, as the master passes for
-    FMI 2.0; the output arguments are preallocated.  Event handling and early
-    return are off (instantiated so), so of the outputs only
-    ``terminateSimulation`` matters: the run ends with an error naming it.
-    """
-
-    def __init__(self, fmu: FMU3Slave) -> None:
-        self.func = fmu._functions["fmi3DoStep"]
-        self.terminate = fmi3.fmi3Boolean()
-        self.outputs = (ctypes.pointer(fmi3.fmi3Boolean()), ctypes.pointer(self.terminate),
-                        ctypes.pointer(fmi3.fmi3Boolean()), ctypes.pointer(fmi3.fmi3Float64()))
-
-    def __call__(self, component, t: float, h: float, no_set_prior) -> int:
-        status = self.func(component, t, h, True, *self.outputs)
-        if self.terminate.value and status <= fmi3.fmi3Warning:
-            raise FMICallException("fmi3DoStep (terminateSimulation requested)", status)
-        return status
-
-
 class _ExchangePlan:
     """Precomputed batches for the exchange at each communication point."""
 
@@ -571,7 +559,7 @@ class _ExchangePlan:
         self.order = sim.order
         self.record_names: list[str] = [*sim.sources]
         out_index: dict[str, int] = {name: i for i, name in enumerate(sim.sources)}
-        self.reads: dict[str, list[_Batch]] = {}
+        self.reads: dict[str, list[fmi_direct.Batch]] = {}
         for name in self.order:
             by_type: dict[str, tuple[list[int], list[int]]] = {}
             for v in instances[name].outputs:
