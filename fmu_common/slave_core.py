@@ -180,8 +180,7 @@ class SlaveCore:
             return
         self.values[name] = value
         self._outputs_stale = True
-        if self.initialized:
-            self.on_tunable_change(name)
+        self.on_tunable_change(name)
 
     def mark_outputs_stale(self) -> None:
         """Force :meth:`compute_outputs` before the next output read."""

@@ -26,12 +26,13 @@ so the tracking error starts at zero for any initial condition of the plant.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from .basis import RBFBasis, WingRockBasis
-from .config import ControllerConfig
+from .config import PARAMETERS, ConfigError, ControllerConfig
 from .lyapunov import lyapunov_matrix
 from .projection import integrate_projected
 from .reference_model import ReferenceModel
@@ -150,6 +151,21 @@ class AdaptiveController:
         self._last = None
         return None
 
+    def retune(self, **changes: Any) -> None:
+        """Change tunable parameters (``Gamma``) between steps.
+
+        The controller owns the configuration: the new one replaces it here and
+        in the learner and its trainer, so none of them keeps a stale copy.
+        ``ConfigError`` for a parameter that is not tunable or a value out of range.
+        """
+        fixed = sorted(set(changes) - _TUNABLE)
+        if fixed:
+            raise ConfigError(f"{', '.join(fixed)} cannot change during a run (tunable: "
+                              f"{', '.join(sorted(_TUNABLE))})")
+        self.config = replace(self.config, **changes)
+        if self.learner is not None:
+            self.learner.set_config(self.config)
+
     # ------------------------------------------------------------------ state
     def get_state(self) -> dict[str, Any]:
         """Everything that determines the future: weights, reference model, time, learner."""
@@ -191,4 +207,5 @@ class AdaptiveController:
             self.learner.close(save=save)
 
 
+_TUNABLE = frozenset(v.name for v in PARAMETERS if v.variability == "tunable")
 _NO_LEARNER = {"buffer_size": 0, "train_count": 0, "train_rejected": 0, "train_loss": 0.0}

@@ -18,8 +18,6 @@ its own thread counts back on return (:mod:`fmu_controller.blas_threads`).
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
 from fmu_common.slave_core import DefaultExperiment, SlaveCore
 from fmu_common.variables import Variable
 from fmu_controller.blas_threads import limiting_available, one_blas_thread
@@ -120,7 +118,7 @@ class SDMRACControllerBehaviour(SlaveCore):
 
     def on_tunable_change(self, name: str) -> None:
         if self.core is not None:
-            self.core.config = replace(self.core.config, **{name: self.values[name]})
+            self.core.retune(**{name: self.values[name]})
 
     @one_blas_thread
     def compute_outputs(self) -> None:

@@ -208,6 +208,12 @@ class DeepLearner:
             new_w = self._start_round(t, new_w) if self.buffer.size else new_w
         return new_w
 
+    def set_config(self, config: ControllerConfig) -> None:
+        """Take the controller's retuned configuration (:meth:`AdaptiveController.retune`), here
+        and in the trainer."""
+        self.config = config
+        self.trainer.config = config
+
     def stats(self) -> dict[str, Any]:
         return {"buffer_size": self.buffer.size, "train_count": self._train_count,
                 "train_rejected": self._train_rejected, "train_loss": self._train_loss}

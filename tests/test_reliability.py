@@ -15,7 +15,7 @@ from cosim.archive import ArchiveError, read_model_description, safe_extract
 from cosim.master import CoSimulation
 from cosim.results import read_csv
 from fmu_common.scenarios import get_scenario
-from fmu_controller.config import ControllerConfig
+from fmu_controller.config import ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_plant import wing_rock
 from tests.fmi_driver import Driven
@@ -151,8 +151,6 @@ def test_invalid_plant_parameters_are_rejected_at_initialization(fmus, params, f
 
 
 def test_tunable_gamma_changes_mid_run_and_bad_values_keep_the_previous(fmus):
-    from dataclasses import replace
-
     ctrl = Driven(fmus["controller"], "c", {"mode": "mrac"})
     core = build_controller(ControllerConfig(mode="mrac"))
     gammas = [None, None, -5.0, None, 1000.0, None]  # None: keep; -5 must be refused
@@ -160,7 +158,7 @@ def test_tunable_gamma_changes_mid_run_and_bad_values_keep_the_previous(fmus):
         if gamma is not None:
             ctrl.set(Gamma=gamma)
             if gamma > 0:
-                core.config = replace(core.config, Gamma=gamma)
+                core.retune(Gamma=gamma)
         ctrl.set(phi=0.1, p=0.0, r=0.0)
         ctrl.step(k * 0.01, 0.01)
         core.advance(0.1, 0.0, 0.0, 0.01)
@@ -169,6 +167,19 @@ def test_tunable_gamma_changes_mid_run_and_bad_values_keep_the_previous(fmus):
                for m in ctrl.messages)
     assert core.W_norm > 1e-3  # Gamma = 1000 acted
     ctrl.close()
+
+
+def test_a_retuned_configuration_has_one_owner():
+    core = build_controller(ControllerConfig(mode="dmrac", hidden_sizes="8", features=4))
+    core.retune(Gamma=3.0)
+    assert core.config.Gamma == 3.0
+    assert core.learner.config is core.config and core.learner.trainer.config is core.config
+    with pytest.raises(ConfigError, match="W_max cannot change during a run"):
+        core.retune(W_max=5.0)
+    with pytest.raises(ConfigError, match="Gamma = -1.0 is out of range"):
+        core.retune(Gamma=-1.0)
+    assert core.config.Gamma == 3.0 and core.learner.config is core.config
+    core.close()
 
 
 def test_fixed_parameter_cannot_change_after_initialization(fmus):
