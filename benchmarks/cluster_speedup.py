@@ -4,7 +4,7 @@
                                          [--workers 1 2] [--build-dir build/fmus]
 
 For each worker count: the cluster is started (``start``, not part of the
-timing), every worker imports torch once (warm-up), then the runs (seeds
+timing), every worker imports the project's run code once (warm-up), then the runs (seeds
 0..runs-1, each into a fresh store, so nothing is skipped) are timed from
 submission to the last stored result (``wall``).  ``sum of runs`` is the
 sum of the runs' own wall times: if it grows with the worker count, the
@@ -14,6 +14,7 @@ workers slow each other down (shared cores, memory bandwidth, other load).
 from __future__ import annotations
 
 import argparse
+import importlib
 import io
 import os
 import tempfile
@@ -25,7 +26,6 @@ from cosim.experiments.execute import execute, local_cluster
 from cosim.experiments.progress import ProgressLine
 from cosim.experiments.spec import make_spec
 from cosim.experiments.store import RunStore
-from cosim.experiments.worker import SingleThreadTorch
 
 
 def main() -> None:
@@ -49,7 +49,7 @@ def main() -> None:
             from distributed import Client
 
             with Client(cluster) as client:
-                client.register_plugin(SingleThreadTorch())  # warm-up: torch imported in every worker
+                client.run(importlib.import_module, "cosim.experiments.run")  # warm-up
             start = time.perf_counter() - started
             store = RunStore(tmp)
             report = execute(specs, store, fmus, scheduler=cluster.scheduler_address,

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from fmu_common.regressor import wing_rock_regressor
+
 
 class WingRockBasis:
     """Oracle regressor ``[1, phi, p, |phi| p, |p| p, phi^3]`` that knows the structure of ``Delta``."""
@@ -17,7 +19,7 @@ class WingRockBasis:
     draws = 1
 
     def features(self, phi: float, p: float) -> np.ndarray:
-        return np.array([[1.0, phi, p, abs(phi) * p, abs(p) * p, phi ** 3]])
+        return np.array([wing_rock_regressor(phi, p)])
 
 
 class RBFBasis:

@@ -18,7 +18,6 @@ keeps fourth order on every smooth piece.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 #: True uncertainty weights of the paper (Sec. "S-DMRAC evaluation: Wing-Rock System").
 PAPER_WEIGHTS: tuple[float, float, float, float, float, float] = (
@@ -38,27 +37,15 @@ PHI_LIMIT = 10.0
 P_LIMIT = 100.0
 
 
-@dataclass(frozen=True)
-class WingRockParams:
-    """Uncertainty weights ``W0..W5`` (units such that ``Delta`` is in rad/s^2)."""
-
-    W: tuple[float, float, float, float, float, float] = PAPER_WEIGHTS
-
-    def __post_init__(self) -> None:
-        if len(self.W) != 6:
-            raise ValueError(f"W must have 6 entries, got {len(self.W)}")
-        for i, w in enumerate(self.W):
-            if not math.isfinite(w):
-                raise ValueError(f"W{i} = {w!r} is not finite")
-
-
-def regressor(phi: float, p: float) -> tuple[float, float, float, float, float, float]:
-    """Wing-rock regressor ``[1, phi, p, |phi| p, |p| p, phi^3]`` so that ``Delta = W . regressor``."""
-    return (1.0, phi, p, abs(phi) * p, abs(p) * p, phi * phi * phi)
-
-
 def uncertainty(W: tuple[float, ...], phi: float, p: float) -> float:
-    """``Delta(x)`` [rad/s^2] for weights ``W`` at ``(phi, p)``."""
+    """``Delta(x) = W . Phi(x)`` [rad/s^2] for weights ``W`` at ``(phi, p)``, with ``Phi`` the
+    regressor of :mod:`fmu_common.regressor`.
+
+    Written out term by term rather than as a dot product with the regressor: this order
+    of operations is the one every recorded run used, and a dot product differs in the
+    last bit for about 4 states in 10, which would change every run (the tests tie the two
+    to 1e-14).  It is also the plant's inner loop (four evaluations per RK4 substep).
+    """
     return (W[0] + W[1] * phi + W[2] * p + W[3] * abs(phi) * p
             + W[4] * abs(p) * p + W[5] * phi * phi * phi)
 

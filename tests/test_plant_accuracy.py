@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from fmu_common.regressor import wing_rock_regressor
+from fmu_controller.basis import WingRockBasis
 from fmu_plant import wing_rock
 from tests.fmi_driver import Driven
 
@@ -82,10 +84,13 @@ def test_kink_splitting_beats_plain_rk4_at_the_same_step():
     assert split < run(plain) / 10
 
 
-def test_uncertainty_is_the_regressor_dot_weights():
+def test_uncertainty_and_the_oracle_basis_are_the_one_regressor():
     rng = np.random.default_rng(1)
     for _ in range(20):
-        phi, p = rng.standard_normal(2)
+        phi, p = (float(v) for v in rng.standard_normal(2))
         W = rng.standard_normal(6)
+        phi_x = wing_rock_regressor(phi, p)
+        assert phi_x == pytest.approx((1.0, phi, p, abs(phi) * p, abs(p) * p, phi ** 3), rel=1e-15)
         assert wing_rock.uncertainty(W, phi, p) == pytest.approx(
-            float(np.dot(W, wing_rock.regressor(phi, p))), rel=1e-14, abs=1e-14)
+            float(np.dot(W, phi_x)), rel=1e-14, abs=1e-14)
+        assert np.array_equal(WingRockBasis().features(phi, p), [phi_x])

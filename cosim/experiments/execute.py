@@ -141,13 +141,8 @@ def local_cluster(workers: int) -> Iterator[Any]:
 
 @contextlib.contextmanager
 def dask_client(workers: int, scheduler: str | None) -> Iterator[Any]:
-    """A Dask client of the cluster at ``scheduler``, or of a new :func:`local_cluster`.
-
-    Every worker gets :class:`SingleThreadTorch`.
-    """
+    """A Dask client of the cluster at ``scheduler``, or of a new :func:`local_cluster`."""
     from distributed import Client
-
-    from .worker import SingleThreadTorch
 
     with contextlib.ExitStack() as stack:
         if scheduler is None:
@@ -158,7 +153,6 @@ def dask_client(workers: int, scheduler: str | None) -> Iterator[Any]:
             except OSError as exc:
                 raise ExecutionError(f"cannot connect to the Dask scheduler at {scheduler}: "
                                      f"{one_line(exc)}") from None
-        client.register_plugin(SingleThreadTorch())
         yield client
 
 
