@@ -5,6 +5,10 @@ Gauss-Seidel data flow as the master: at ``t_k`` the controller sees
 ``x(t_k)`` and ``r(t_k)``, the plant integrates ``[t_k, t_k + h]`` with
 ``u_k`` held.  Columns are named like the master's (``plant.phi``,
 ``controller.delta_a``, ...), so results of both paths compare directly.
+
+A step the controller refuses (:meth:`~fmu_controller.controller.AdaptiveController.advance`
+returns a message; the FMU returns ``Discard`` with it) stops the run with
+:class:`StepRefused`, which carries the message and the rows computed so far.
 """
 from __future__ import annotations
 
@@ -24,11 +28,22 @@ COLUMNS = ("time", "command.r", "controller.delta_a", "controller.u_ad", "contro
            "controller.W_norm", "plant.phi", "plant.p", "plant.Delta")
 
 
+class StepRefused(RuntimeError):
+    """The controller refused a step; ``data`` holds the rows up to the refused step's start."""
+
+    def __init__(self, message: str, data: np.ndarray) -> None:
+        super().__init__(message)
+        self.data = data
+
+
 def run_inprocess(scenario: Scenario, step_size: float, controller: Mapping[str, Any] | None = None,
                   plant_weights: tuple[float, ...] = wing_rock.PAPER_WEIGHTS,
                   max_step: float = wing_rock.DEFAULT_MAX_STEP,
                   stop_time: float | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-    """Simulate ``scenario`` and return ``(data, info)``; ``data`` is a structured array."""
+    """Simulate ``scenario`` and return ``(data, info)``; ``data`` is a structured array.
+
+    Raises :class:`StepRefused` if the controller refuses a step.
+    """
     config = ControllerConfig.from_values(dict(controller or {}))
     core = build_controller(config)
     stop = scenario.stop_time if stop_time is None else stop_time
@@ -53,8 +68,11 @@ def run_inprocess(scenario: Scenario, step_size: float, controller: Mapping[str,
                 break
             count = core.learner_stats()["train_count"]
             t2 = clock()
-            core.advance(phi, p, r, step_size)
+            problem = core.advance(phi, p, r, step_size)
             t3 = clock()
+            if problem is not None:
+                raise StepRefused(f"the controller refused the step at t = {t:g} s: {problem}",
+                                  _table(out[:k + 1]))
             phi, p = wing_rock.integrate(W, phi, p, ev.delta_a, step_size, max_step)
             plant_s[k] = clock() - t3
             controller_s[k] = (t1 - t0) + (t3 - t2)
@@ -63,7 +81,12 @@ def run_inprocess(scenario: Scenario, step_size: float, controller: Mapping[str,
         core.close()
     info = {"wall_time_s": clock() - started, "W": core.W.copy(), **core.learner_stats(),
             "timings": {"controller": controller_s, "plant": plant_s, "trained": trained}}
-    data = np.zeros(n + 1, dtype=[(c, "f8") for c in COLUMNS])
+    return _table(out), info
+
+
+def _table(rows: np.ndarray) -> np.ndarray:
+    """``rows`` as a structured array with :data:`COLUMNS`."""
+    data = np.zeros(len(rows), dtype=[(c, "f8") for c in COLUMNS])
     for i, c in enumerate(COLUMNS):
-        data[c] = out[:, i]
-    return data, info
+        data[c] = rows[:, i]
+    return data

@@ -51,13 +51,16 @@ def integrate_projected(theta: np.ndarray, y: np.ndarray, h: float, theta_max: f
     the inner ball.  Otherwise RK4 substeps of length at most
     ``0.1 eps theta_max / |y|`` follow the curved flow; a final radial clamp
     removes the remaining integration error so that ``|theta| <= theta_max``
-    holds exactly after every step.
+    holds exactly after every step.  A non-finite ``y`` gives a non-finite
+    result, which :meth:`~fmu_controller.controller.AdaptiveController.advance` refuses.
     """
     end = theta + h * y
     inner = theta_max ** 2 / (1.0 + eps)
     if float(theta @ theta) <= inner and float(end @ end) <= inner:
         return end
     speed = float(np.linalg.norm(y))
+    if not math.isfinite(speed):  # a non-finite y: ``end`` is not finite and the step is refused
+        return end
     n = min(200, max(1, math.ceil(h * speed / (0.1 * eps * theta_max))))
     dt = h / n
     th = theta.copy()

@@ -4,10 +4,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.inprocess import run_inprocess
+from cosim.inprocess import StepRefused, run_inprocess
 from cosim.system import closed_loop
 from tests.interop import jacobi_loop
-from fmu_common.scenarios import get_scenario
+from fmu_common.scenarios import Scenario, get_scenario
+from fmu_controller.config import ControllerConfig
+from fmu_controller.controller import build_controller
 
 PAPER = get_scenario("paper")
 H = 0.01
@@ -72,3 +74,25 @@ def test_jacobi_differs_from_gauss_seidel_exactly_by_one_step_of_delay(fmus, run
     diff = np.abs(jac["plant.phi"] - gs["plant.phi"]).max()
     assert 0 < diff < 0.05
     assert jac.metadata["algorithm"] == "jacobi" and gs.metadata["algorithm"] == "gauss-seidel"
+
+
+def test_a_step_the_controller_refuses_stops_the_inprocess_loop_with_its_message():
+    """A command of 1e308 rad from t = 0.5 s drives the loop to non-finite values: the
+    controller refuses the step (as its FMU returns Discard) and the run stops there."""
+    wild = Scenario("wild", "", 1.0, (0.0, 0.0), ((0.5, 1.0, 1e308),))
+    with pytest.raises(StepRefused, match=r"refused the step at t = 0\.51 s: .* non-finite") as err:
+        run_inprocess(wild, H, {"mode": "mrac"})
+    data = err.value.data
+    assert len(data) == 52 and data["time"][-1] == pytest.approx(0.51)
+    assert np.isfinite(data["plant.phi"][:-1]).all() and np.isnan(data["plant.phi"][-1])
+
+
+def test_advance_refuses_a_non_finite_measurement_and_keeps_its_state():
+    core = build_controller(ControllerConfig(mode="mrac"))
+    core.advance(0.1, 0.2, 0.0, H)
+    before = core.get_state()
+    problem = core.advance(float("nan"), 0.2, 0.0, H)
+    assert problem is not None and "non-finite" in problem and "phi = nan" in problem
+    after = core.get_state()
+    assert np.array_equal(after["W"], before["W"]) and np.array_equal(after["x_m"], before["x_m"])
+    assert after["time"] == before["time"]
