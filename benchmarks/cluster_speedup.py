@@ -23,9 +23,9 @@ from pathlib import Path
 
 from cosim.build import DEFAULT_BUILD_DIR, RECIPES, build_fmu
 from cosim.experiments.execute import execute, local_cluster
-from cosim.experiments.progress import ProgressLine
 from cosim.experiments.spec import make_spec
 from cosim.experiments.store import RunStore
+from cosim.progress import RunsProgress
 
 
 def main() -> None:
@@ -53,7 +53,7 @@ def main() -> None:
             start = time.perf_counter() - started
             store = RunStore(tmp)
             report = execute(specs, store, fmus, scheduler=cluster.scheduler_address,
-                             progress=lambda total: ProgressLine(total, stream=io.StringIO()))
+                             progress=lambda total: RunsProgress(total, stream=io.StringIO()))
             wall = report.elapsed_s
             per_run = sum(store.entry(s)["wall_time_s"] for s in specs)
             failed = len(report.failed)

@@ -13,10 +13,10 @@ import psutil
 import pytest
 
 from cosim.experiments.execute import ExecutionError, execute, local_cluster
-from cosim.experiments.progress import ProgressLine, format_duration
 from cosim.experiments.run import run_spec
 from cosim.experiments.spec import make_spec
 from cosim.experiments.store import RunStore
+from cosim.progress import RunsProgress
 
 ROLES = ("plant", "controller")
 
@@ -30,7 +30,7 @@ def gamma_specs(*gammas, stop_time=5.0):
     return [make_spec("mrac", controller={"Gamma": g}, stop_time=stop_time) for g in gammas]
 
 
-class InterruptAfterFirst(ProgressLine):
+class InterruptAfterFirst(RunsProgress):
     """A progress reporter that presses Ctrl-C as soon as the first run is stored."""
 
     def update(self, status: str) -> None:
@@ -92,11 +92,11 @@ def test_ctrl_c_during_a_run_stops_it_without_recording_it_as_failed(loop_fmus, 
         import os, signal, sys, threading
         from pathlib import Path
         from cosim.experiments.execute import execute
-        from cosim.experiments.progress import ProgressLine, format_duration
+        from cosim.progress import RunsProgress
         from cosim.experiments.spec import make_spec
         from cosim.experiments.store import RunStore
 
-        class SigintSoon(ProgressLine):
+        class SigintSoon(RunsProgress):
             def update(self, status):
                 super().update(status)
                 threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()
@@ -182,21 +182,23 @@ class FakeTerminal(io.StringIO):
         return True
 
 
-def test_progress_rewrites_one_line_on_a_terminal_and_prints_plain_lines_otherwise(monkeypatch):
-    monkeypatch.setattr("cosim.experiments.progress.TTY_INTERVAL_S", 0.0)
+def test_progress_redraws_on_a_terminal_and_writes_rarely_to_a_log(monkeypatch):
+    monkeypatch.setattr("cosim.progress.TTY_INTERVAL_S", 0.0)
     tty = FakeTerminal()
-    line = ProgressLine(4, stream=tty)
+    line = RunsProgress(4, stream=tty)
     for status in ("ok", "failed", "diverged", "ok"):
+        time.sleep(0.002)  # tqdm redraws only when time has passed
         line.update(status)
     line.close()
-    frames = tty.getvalue().split("\r\033[K")[1:]
-    assert [f.split(",")[0] for f in frames] == [f"runs: {k}/4 done" for k in (1, 2, 3, 4)]
-    assert "1 failed" in frames[1] and "remaining ~" in frames[1] and "remaining" not in frames[3]
-    assert "1 diverged, 1 failed" in frames[3]
+    frames = [f for f in tty.getvalue().split("\r") if f]
+    assert [f.split(" [")[0] for f in frames[:5]] == [
+        "runs: 0/4 done", "runs: 1/4 done", "runs: 2/4 done, 1 failed",
+        "runs: 3/4 done, 1 diverged, 1 failed", "runs: 4/4 done, 1 diverged, 1 failed"]
     assert tty.getvalue().endswith("\n")
-    log = io.StringIO()
-    line = ProgressLine(4, stream=log)
+    log = io.StringIO()  # not a terminal: a line at the start and at the end only
+    line = RunsProgress(4, stream=log)
     for _ in range(4):
         line.update("ok")
-    assert [s.split(",")[0] for s in log.getvalue().splitlines()] == ["runs: 1/4 done", "runs: 4/4 done"]
-    assert format_duration(75.4) == "1:15" and format_duration(3725) == "1:02:05"
+    line.close()
+    assert [f.split(" [")[0] for f in log.getvalue().split("\r") if f] == ["runs: 0/4 done",
+                                                                        "runs: 4/4 done"]

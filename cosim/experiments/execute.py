@@ -29,7 +29,7 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from .progress import ProgressLine
+from ..progress import RunsProgress
 from .run import FmuBlob, digests, one_line, read_fmus, run_spec
 from .spec import RunSpec
 from .store import FAILED, RunRecord, RunStore
@@ -58,7 +58,7 @@ def _unique(specs: Sequence[RunSpec]) -> list[RunSpec]:
 
 def execute(specs: Sequence[RunSpec], store: RunStore, fmus: Mapping[str, Path],
             workers: int = 2, scheduler: str | None = None,
-            progress: Callable[[int], ProgressLine] = ProgressLine) -> ExecutionReport:
+            progress: Callable[[int], RunsProgress] = RunsProgress) -> ExecutionReport:
     """Run the pending ``specs`` and store their records; the index is rewritten after each.
 
     ``fmus``: ``{"plant": path, "controller": path}``; ``progress(total)``
@@ -157,7 +157,7 @@ def dask_client(workers: int, scheduler: str | None) -> Iterator[Any]:
 
 
 def _run_on_dask(todo: list[RunSpec], blobs: tuple[FmuBlob, ...],
-                 keep: Callable[[RunRecord], None], line: ProgressLine, workers: int,
+                 keep: Callable[[RunRecord], None], line: RunsProgress, workers: int,
                  scheduler: str | None) -> None:
     """One task per spec; records are kept in the order they complete."""
     from distributed import as_completed
