@@ -33,6 +33,7 @@ from .config import ControllerConfig
 from .network import Architecture, FeatureNetwork
 from .training import Adam, train_round, training_rng
 
+
 @dataclass
 class RoundResult:
     """Outcome of one training round."""
