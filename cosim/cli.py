@@ -375,7 +375,5 @@ def entry_point() -> NoReturn:
     sys.exit(main())
 
 
-if __name__ == "__main__":  # ``python -m cosim.cli``: run the imported module, whose UsageError
-    from cosim.cli import entry_point as _entry_point  # is the one the subcommands raise
-
-    _entry_point()
+if __name__ == "__main__":  # the subcommands' UsageError is cosim.cli_types', also under -m
+    entry_point()

@@ -3,7 +3,6 @@ function-local import), torch only for network files, fmpy's private API in one 
 from __future__ import annotations
 
 import ast
-import json
 import re
 import subprocess
 import sys
