@@ -9,7 +9,12 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi3 import FMU3Slave
 
+from cosim.native_loader import loader_unavailable
+
 STATUS = ("ok", "warning", "discard", "error", "fatal")
+#: What leaving initialization mode returns after the FMU refused a parameter: Error through the
+#: native loader (cosim/native/fmu_loader.c), OK from pythonfmu's own binary where there is none.
+INIT_ERROR = "error" if loader_unavailable() is None else "ok"
 _EXTRACTED: dict[str, str] = {}
 #: fmpy's get/set method suffix by modelDescription type.
 _SUFFIX = {"Real": "Real", "Integer": "Integer", "Float64": "Float64", "Int32": "Int32",
@@ -65,11 +70,17 @@ class Driven:
         self._log(env, None, status, category, message)
 
     def initialize(self) -> None:
+        """Enter and leave initialization mode; ``init_status`` is the status of the leaving
+        ("error" when the FMU refused a parameter: it then refuses every step too)."""
         if self.fmi3:
             self.fmu.enterInitializationMode(startTime=self.start_time)
         else:
             self.fmu.enterInitializationMode()
-        self.fmu.exitInitializationMode()
+        try:
+            self.fmu.exitInitializationMode()
+            self.init_status = "ok"
+        except FMICallException as exc:
+            self.init_status = STATUS[exc.status]
 
     def set(self, **values: Any) -> None:
         for name, value in values.items():

@@ -18,7 +18,7 @@ from fmu_common.scenarios import get_scenario
 from fmu_controller.config import ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_plant import wing_rock
-from tests.fmi_driver import Driven
+from tests.fmi_driver import INIT_ERROR, Driven
 
 PAPER = get_scenario("paper")
 
@@ -134,8 +134,20 @@ def test_invalid_controller_parameters_are_rejected_at_initialization(fmus, para
     ctrl = Driven(fmus["controller"], "c", {"mode": "mrac", **params})
     errors = [m for m in ctrl.messages if m[0] == "error"]
     assert errors and errors[0][1] == "logStatusError" and fragment in errors[0][2]
+    assert ctrl.init_status == INIT_ERROR
     assert ctrl.try_step(0.0, 0.01) == "discard"  # refuses to run; the host stays alive
     ctrl.close()
+
+
+def test_a_refused_parameter_is_an_error_status_at_initialization_in_both_fmi_versions(fmus, fmus3):
+    for built in (fmus, fmus3):
+        bad = Driven(built["controller"], "c", {"mode": "mrac", "Gamma": 0.0})
+        good = Driven(built["controller"], "d", {"mode": "mrac"})
+        assert (bad.init_status, good.init_status) == (INIT_ERROR, "ok")
+        assert [m[0] for m in bad.messages].count("error") == 1  # logged once, and passed on
+        assert bad.try_step(0.0, 0.01) == "discard" and good.try_step(0.0, 0.01) == "ok"
+        bad.close()
+        good.close()
 
 
 @pytest.mark.parametrize("params,fragment", [
@@ -146,6 +158,7 @@ def test_invalid_controller_parameters_are_rejected_at_initialization(fmus, para
 def test_invalid_plant_parameters_are_rejected_at_initialization(fmus, params, fragment):
     plant = Driven(fmus["plant"], "p", params)
     assert any(m[0] == "error" and fragment in m[2] for m in plant.messages)
+    assert plant.init_status == INIT_ERROR
     assert plant.try_step(0.0, 0.01) == "discard"
     plant.close()
 

@@ -6,9 +6,13 @@ import os
 import subprocess
 import sys
 import textwrap
+from contextlib import nullcontext
 from pathlib import Path
 
 import pytest
+from fmpy.fmi1 import FMICallException
+
+from tests.fmi_driver import INIT_ERROR
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -64,8 +68,8 @@ def _drive_without_torch(fmus, parameter: str, path: str) -> dict:
 @pytest.mark.parametrize("parameter", ["weights_file", "save_weights_file"])
 def test_without_torch_initialisation_logs_an_error_naming_the_parameter_and_nothing_is_fatal(
         fmus, tmp_path, parameter):
-    """pythonfmu 0.7.0 returns only OK or Fatal from exitInitializationMode; the error is logged
-    there with status Error, every step is refused (Discard), terminate and free work."""
+    """exitInitializationMode returns Error with the reason logged, every step is refused
+    (Discard), terminate and free work, nothing is Fatal."""
     path = tmp_path / "net.pt"
     if parameter == "weights_file":
         path.write_bytes(b"present, but unreadable without torch")
@@ -73,7 +77,7 @@ def test_without_torch_initialisation_logs_an_error_naming_the_parameter_and_not
     assert len(out["errors_at_init"]) == 1
     message = out["errors_at_init"][0]
     assert f"{parameter} = {str(path)!r}" in message and "install torch" in message
-    assert out["exit_init"] == "ok" and out["delta_a"] == 0.0
+    assert out["exit_init"] == INIT_ERROR and out["delta_a"] == 0.0
     assert out["do_step"] == "discard"
     assert (out["terminate"], out["free"], out["other_step"]) == ("ok", "ok", "ok")
     assert out["fatal"] == []
@@ -92,7 +96,8 @@ def test_a_save_that_fails_at_terminate_is_logged_as_an_error_and_the_instance_i
     c.set(phi=0.1, p=0.0, r=0.0)
     assert c.try_step(0.0, 0.01) == "ok"
     folder.rmdir()  # the target folder disappears during the run
-    c.fmu.terminate()  # returns OK: pythonfmu 0.7.0 has no other non-fatal status here
+    with pytest.raises(FMICallException, match="status 3") if INIT_ERROR == "error" else nullcontext():
+        c.fmu.terminate()  # Error, through the native loader (pythonfmu alone returns OK)
     errors = [text for level, _, text in c.messages if level == "error"]
     assert len(errors) == 1 and errors[0].startswith("save_weights_file: could not save")
     c.fmu.freeInstance()

@@ -14,9 +14,13 @@
  *      pythonfmu never calls Py_Finalize.  Any failure makes fmi*Instantiate* return NULL with a
  *      message through the host's logger that names what is missing and how to point the FMU
  *      at a Python; nothing is started that could abort the host;
- *   2. opens the wrapped binary RTLD_LOCAL and forwards every FMI function to it through a
+ *   2. opens the wrapped binary RTLD_LOCAL and forwards the other FMI functions to it through a
  *      jump (arguments and results pass untouched, so no signature is restated here);
- *   3. calls the wrapped binary's finalizePythonInterpreter() after the last instance is freed,
+ *   3. gives the wrapped binary its own logger, which passes every message on to the host's and
+ *      counts those of status Error: exitInitializationMode and terminate return Error when
+ *      the FMU logged one during the call (pythonfmu itself can only return OK or Fatal there,
+ *      so a refused parameter would otherwise go unnoticed by a host that reads statuses);
+ *   4. calls the wrapped binary's finalizePythonInterpreter() after the last instance is freed,
  *      and from an atexit handler registered after the binary was opened (so it runs before the
  *      binary's static destructors): its shared_ptr is then empty when they run.
  *
@@ -73,9 +77,10 @@ static int not_loaded(void) { return 3; }
             "    jmp *slot_" #name "(%rip)\n.size " #name ", .-" #name "\n.popsection\n");
 
 #if FMI_MAJOR == 2
+#include "fmi2Functions.h"
 #define FORWARDED(X)                                                                         \
     X(fmi2SetDebugLogging) X(fmi2SetupExperiment) X(fmi2EnterInitializationMode)             \
-    X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2Reset) X(fmi2GetReal)               \
+    X(fmi2Reset) X(fmi2GetReal)               \
     X(fmi2GetInteger) X(fmi2GetBoolean) X(fmi2GetString) X(fmi2SetReal) X(fmi2SetInteger)    \
     X(fmi2SetBoolean) X(fmi2SetString) X(fmi2GetFMUstate) X(fmi2SetFMUstate)                 \
     X(fmi2FreeFMUstate) X(fmi2SerializedFMUstateSize) X(fmi2SerializeFMUstate)               \
@@ -84,9 +89,10 @@ static int not_loaded(void) { return 3; }
     X(fmi2CancelStep) X(fmi2GetStatus) X(fmi2GetRealStatus) X(fmi2GetIntegerStatus)          \
     X(fmi2GetBooleanStatus) X(fmi2GetStringStatus)
 #elif FMI_MAJOR == 3
+#include "fmi3Functions.h"
 #define FORWARDED(X)                                                                         \
-    X(fmi3SetDebugLogging) X(fmi3EnterInitializationMode) X(fmi3ExitInitializationMode)      \
-    X(fmi3EnterEventMode) X(fmi3Terminate) X(fmi3Reset) X(fmi3GetFloat32) X(fmi3GetFloat64)  \
+    X(fmi3SetDebugLogging) X(fmi3EnterInitializationMode)      \
+    X(fmi3EnterEventMode) X(fmi3Reset) X(fmi3GetFloat32) X(fmi3GetFloat64)  \
     X(fmi3GetInt8) X(fmi3GetUInt8) X(fmi3GetInt16) X(fmi3GetUInt16) X(fmi3GetInt32)          \
     X(fmi3GetUInt32) X(fmi3GetInt64) X(fmi3GetUInt64) X(fmi3GetBoolean) X(fmi3GetString)     \
     X(fmi3GetBinary) X(fmi3GetClock) X(fmi3SetFloat32) X(fmi3SetFloat64) X(fmi3SetInt8)      \
@@ -408,9 +414,33 @@ static void report(Emit *emit, void *context, int created, int loggingOn, const 
     }
 }
 
-/* Load Python and the wrapped binary, then run `instantiate` (a call of the wrapped function)
- * and count the instance it makes. */
-#define INSTANTIATE(Instance, emit, context, loggingOn, call)                                \
+/* An instance of the wrapped binary, with the host's callbacks it was made with. */
+typedef struct Tracked {
+    struct Tracked *next;
+    void *instance;
+    int errors;  /* messages of status Error or Fatal logged during the current call */
+#if FMI_MAJOR == 2
+    fmi2CallbackFunctions host, ours;  /* ours: the host's, with our logger and environment */
+#else
+    fmi3InstanceEnvironment environment;
+    fmi3LogMessageCallback logMessage;
+    fmi3IntermediateUpdateCallback intermediateUpdate;
+#endif
+} Tracked;
+
+static Tracked *tracked;  /* every live instance made through fmi*Instantiate*, under `lock` */
+
+static Tracked *find(void *instance) {
+    pthread_mutex_lock(&lock);
+    Tracked *t = tracked;
+    while (t && t->instance != instance) t = t->next;
+    pthread_mutex_unlock(&lock);
+    return t;
+}
+
+/* Load Python and the wrapped binary, then run `call` (the wrapped instantiate function, with
+ * `t`'s callbacks) and count the instance it makes.  `t` is kept while the instance lives. */
+#define INSTANTIATE(Instance, emit, context, loggingOn, t, call)                             \
     char error_text[MESSAGE_SIZE] = "", skipped_text[MESSAGE_SIZE] = "";                     \
     Message error = {error_text, sizeof error_text, 0};                                      \
     Message skipped = {skipped_text, sizeof skipped_text, 0};                                \
@@ -419,26 +449,36 @@ static void report(Emit *emit, void *context, int created, int loggingOn, const 
     if (load(&error, &skipped) == 0) {                                                       \
         instance = call;                                                                     \
         if (instance) live_instances++;                                                      \
+        if (instance && t) { t->instance = instance; t->next = tracked; tracked = t; }       \
     }                                                                                        \
+    if (!instance) free(t);                                                                  \
     pthread_mutex_unlock(&lock);                                                             \
     report(emit, context, instance != NULL, loggingOn, &error, &skipped);                    \
     return instance;
 
 /* Free an instance; after the last one, release the wrapped binary's Python state. */
-#define FREE_INSTANCE(free_type, name, instance)                                             \
-    if (!instance) return;                                                                   \
+#define FREE_INSTANCE(free_type, name, handle)                                               \
+    if (!handle) return;                                                                     \
     pthread_mutex_lock(&lock);                                                               \
     if (wrapped) {                                                                           \
-        ((free_type *)dlsym(wrapped, name))(instance);                                       \
+        ((free_type *)dlsym(wrapped, name))(handle);                                         \
+        for (Tracked **t = &tracked; *t; t = &(*t)->next)                                    \
+            if ((*t)->instance == handle) { Tracked *gone = *t; *t = gone->next; free(gone); break; } \
         if (--live_instances == 0) release_python_state();                                   \
     }                                                                                        \
     pthread_mutex_unlock(&lock);
 
+/* Run `call` on `instance`; an OK or Warning becomes Error if the FMU logged an error meanwhile. */
+#define ERRORS_AS_STATUS(Status, handle, call)                                               \
+    Tracked *t = find(handle);                                                               \
+    if (t) t->errors = 0;                                                                    \
+    Status status = wrapped ? call : (Status)3;                                              \
+    if (t && t->errors && status < (Status)3) status = (Status)3;                            \
+    return status;
+
 #define WRAPPED_FUNCTION(name) ((name##TYPE *)dlsym(wrapped, #name))
 
 #if FMI_MAJOR == 2
-#include "fmi2Functions.h"
-
 EXPORT const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 EXPORT const char *fmi2GetVersion(void) { return fmi2Version; }
 
@@ -459,21 +499,43 @@ static void emit2(void *context, int status, const char *category, const char *t
                               (fmi2Status)status, category, escaped);
 }
 
+/* The wrapped binary's logger: counts errors, passes the message on as pythonfmu would. */
+static void log_message2(fmi2ComponentEnvironment environment, fmi2String instanceName, fmi2Status status,
+                 fmi2String category, fmi2String message, ...) {
+    Tracked *t = environment;
+    if (status >= fmi2Error) t->errors++;
+    if (t->host.logger)
+        t->host.logger(t->host.componentEnvironment, instanceName, status, category, message);
+}
+
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                                      fmi2String fmuResourceLocation,
                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                                      fmi2Boolean loggingOn) {
     Logger2 logger = {functions, instanceName};
-    INSTANTIATE(fmi2Component, emit2, &logger, loggingOn,
+    Tracked *t = functions ? calloc(1, sizeof *t) : NULL;
+    if (t) {
+        t->host = t->ours = *functions;
+        t->ours.logger = log_message2;
+        t->ours.componentEnvironment = t;
+    }
+    INSTANTIATE(fmi2Component, emit2, &logger, loggingOn, t,
                 WRAPPED_FUNCTION(fmi2Instantiate)(instanceName, fmuType, fmuGUID,
-                                                  fmuResourceLocation, functions, visible, loggingOn))
+                                                  fmuResourceLocation, t ? &t->ours : functions,
+                                                  visible, loggingOn))
 }
 
 EXPORT void fmi2FreeInstance(fmi2Component c) { FREE_INSTANCE(fmi2FreeInstanceTYPE, "fmi2FreeInstance", c) }
 
-#else
-#include "fmi3Functions.h"
+EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    ERRORS_AS_STATUS(fmi2Status, c, WRAPPED_FUNCTION(fmi2ExitInitializationMode)(c))
+}
 
+EXPORT fmi2Status fmi2Terminate(fmi2Component c) {
+    ERRORS_AS_STATUS(fmi2Status, c, WRAPPED_FUNCTION(fmi2Terminate)(c))
+}
+
+#else
 EXPORT const char *fmi3GetVersion(void) { return fmi3Version; }
 
 typedef struct { fmi3InstanceEnvironment environment; fmi3LogMessageCallback logMessage; } Logger3;
@@ -483,6 +545,25 @@ static void emit3(void *context, int status, const char *category, const char *t
     if (logger->logMessage) logger->logMessage(logger->environment, (fmi3Status)status, category, text);
 }
 
+/* The wrapped binary's callbacks: count errors, pass everything on with the host's environment. */
+static void log_message3(fmi3InstanceEnvironment environment, fmi3Status status, fmi3String category,
+                 fmi3String message) {
+    Tracked *t = environment;
+    if (status >= fmi3Error) t->errors++;
+    if (t->logMessage) t->logMessage(t->environment, status, category, message);
+}
+
+static void update3(fmi3InstanceEnvironment environment, fmi3Float64 intermediateUpdateTime,
+                    fmi3Boolean intermediateVariableSetRequested,
+                    fmi3Boolean intermediateVariableGetAllowed, fmi3Boolean intermediateStepFinished,
+                    fmi3Boolean canReturnEarly, fmi3Boolean *earlyReturnRequested,
+                    fmi3Float64 *earlyReturnTime) {
+    Tracked *t = environment;
+    t->intermediateUpdate(t->environment, intermediateUpdateTime, intermediateVariableSetRequested,
+                          intermediateVariableGetAllowed, intermediateStepFinished, canReturnEarly,
+                          earlyReturnRequested, earlyReturnTime);
+}
+
 EXPORT fmi3Instance fmi3InstantiateCoSimulation(
     fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
     fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
@@ -490,12 +571,26 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(
     size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
     fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
     Logger3 logger = {instanceEnvironment, logMessage};
-    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn,
+    Tracked *t = calloc(1, sizeof *t);
+    if (t) {
+        t->environment = instanceEnvironment;
+        t->logMessage = logMessage;
+        t->intermediateUpdate = intermediateUpdate;
+    }
+    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn, t,
                 WRAPPED_FUNCTION(fmi3InstantiateCoSimulation)(
                     instanceName, instantiationToken, resourcePath, visible, loggingOn,
                     eventModeUsed, earlyReturnAllowed, requiredIntermediateVariables,
-                    nRequiredIntermediateVariables, instanceEnvironment, logMessage,
-                    intermediateUpdate))
+                    nRequiredIntermediateVariables, t ? (void *)t : instanceEnvironment,
+                    t ? log_message3 : logMessage, t && intermediateUpdate ? update3 : intermediateUpdate))
+}
+
+EXPORT fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
+    ERRORS_AS_STATUS(fmi3Status, c, WRAPPED_FUNCTION(fmi3ExitInitializationMode)(c))
+}
+
+EXPORT fmi3Status fmi3Terminate(fmi3Instance c) {
+    ERRORS_AS_STATUS(fmi3Status, c, WRAPPED_FUNCTION(fmi3Terminate)(c))
 }
 
 EXPORT fmi3Instance fmi3InstantiateModelExchange(
@@ -503,7 +598,8 @@ EXPORT fmi3Instance fmi3InstantiateModelExchange(
     fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
     fmi3LogMessageCallback logMessage) {
     Logger3 logger = {instanceEnvironment, logMessage};
-    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn,
+    Tracked *t = NULL;  /* pythonfmu3 makes co-simulation instances only */
+    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn, t,
                 WRAPPED_FUNCTION(fmi3InstantiateModelExchange)(
                     instanceName, instantiationToken, resourcePath, visible, loggingOn,
                     instanceEnvironment, logMessage))
@@ -515,7 +611,8 @@ EXPORT fmi3Instance fmi3InstantiateScheduledExecution(
     fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
     fmi3LockPreemptionCallback lockPreemption, fmi3UnlockPreemptionCallback unlockPreemption) {
     Logger3 logger = {instanceEnvironment, logMessage};
-    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn,
+    Tracked *t = NULL;
+    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn, t,
                 WRAPPED_FUNCTION(fmi3InstantiateScheduledExecution)(
                     instanceName, instantiationToken, resourcePath, visible, loggingOn,
                     instanceEnvironment, logMessage, clockUpdate, lockPreemption,
