@@ -17,16 +17,23 @@ step; this module supplies the features and learns them between steps:
   own estimate of ``Delta``, Joshi et al. 2019), and every ``train_interval``
   seconds of simulated time runs a training round (:mod:`fmu_controller.trainer`).
 
-Swapping in a trained network: the round starts with the head set to the
-current ``W`` and fits head and inner layers to the targets, which were
-generated as ``W^T Phi_old``.  The new inner layers become the features and
-the trained head becomes the new ``W``, so ``u_ad = W_new^T Phi_new(x)`` stays
-close to ``W_old^T Phi_old(x)`` on the visited data: the estimate does not jump
-at the switch, whereas keeping the old ``W`` with new features would make
-``u_ad`` jump arbitrarily (the new features are a different basis).  ``W_new``
-is then scaled into the projection ball ``|W| <= W_max`` if needed, because the
-MRAC law's projection (and its Lyapunov argument) assumes ``W`` starts inside
-it.
+Swapping in a trained network (:mod:`fmu_controller.head_refit`): the round
+starts with the head set to the current ``W`` and fits head and inner layers
+to the stored targets.  The new inner layers become the features; the new
+``W`` is not the trained head (fitted to targets stored at admission, while
+``W`` was still far off, it made ``u_ad_mean`` jump by up to 1.1 rad/s^2 at
+a swap) but a ridge least-squares refit over the buffer, constrained at the
+current state, so that the draws of ``W_new^T Phi_new`` reproduce the current
+estimate ``W^T Phibar_old`` there: measured on the paper scenario (seeds
+0..4) the largest step change of ``u_ad_mean`` at a swap falls from 0.65 /
+1.10 (S-DMRAC / DMRAC) to 0.033 / 0.006 rad/s^2, and RMS ``e_phi`` from 0.0327 /
+0.0297 to 0.0242 / 0.0231 rad.  ``W_new`` is then scaled into the projection
+ball ``|W| <= W_max`` if needed, because the MRAC law's projection (and its
+Lyapunov argument) assumes ``W`` starts inside it; the training interval is
+the dwell time between two switches of the basis.  The refit is a function
+of the learner's state (buffer, noise of the step, ``W``), so a restored
+state swaps identically.  A refit that is not finite (a non-finite state)
+rejects the round.
 
 When a round is swapped in: ``sync`` at the step that starts it (at
 ``t = n train_interval``).  ``async`` at the first communication point
@@ -37,20 +44,12 @@ host), and a fast host loses no round.  A round that falls due while
 another is in flight (``train_lag > train_interval``) is skipped, which also
 depends on simulated time only.
 
-The adaptation made while a round was in flight is carried over::
-
-    W_new = head_trained + (W(t') - W(t))
-
-The head was trained from ``W(t)``, and the MRAC law moved ``W`` by
-``W(t') - W(t)`` in the old features since; a round changes the features
-only a little (100 Adam steps from the network in use), so the same change
-applied to the new head keeps that adaptation, where dropping it would throw
-away ``train_lag`` seconds of learning at every swap.  Paper scenario, RMS
-``e_phi`` seeds 0 / 1 / 2: sync 0.0328 / 0.0325 / 0.0329; with the
-carry-over 0.0331 / 0.0330 / 0.0331 at ``train_lag`` = 1 s and 0.0308 /
-0.0310 / 0.0315 at 5 s (the default, = ``train_interval``); without it
-(seed 0) 0.0364 at 1 s and 0.0795 at 5 s.  For ``sync`` the difference is
-zero (the round starts and ends in one step).
+The adaptation made while an ``async`` round was in flight is kept: the
+refit at ``t'`` maps the current ``W(t')`` onto the new features, so nothing
+of the ``train_lag`` seconds of learning is thrown away.  (With the trained
+head as the new ``W`` it took the carry-over ``head + W(t') - W(t)``;
+without any carry-over RMS ``e_phi`` rose to 0.0364 at ``train_lag`` = 1 s
+and 0.0795 at 5 s, seed 0.)
 
 Why no free-running variant (swap in whenever the worker is done): its
 results depend on the host's speed (a busy host applied 1 of 20 rounds where
@@ -74,6 +73,7 @@ from typing import Any
 import numpy as np
 from .buffer import KernelBuffer
 from .config import ControllerConfig
+from .head_refit import refit_head
 from .network import Architecture, FeatureNetwork, NumpyFeatures
 from .trainer import RoundResult, Trainer
 from .training import Adam, training_rng
@@ -87,7 +87,7 @@ CLOSE_TIMEOUT = 5.0
 STATE_TIMEOUT = 120.0
 #: Relative tolerance on the simulated time when a training round falls due.
 _TIME_TOL = 1e-9
-STATE_VERSION = 3
+STATE_VERSION = 4
 
 
 def check_save_target(path: str) -> None:
@@ -115,6 +115,10 @@ class DeepFeatures:
             self.noises.append(self._noise[offset:offset + draws * width].reshape(draws, width))
             offset += draws * width
         self.resample()
+
+    @property
+    def network(self) -> NumpyFeatures:
+        return self._net
 
     def set_network(self, net: NumpyFeatures) -> None:
         self._net = net
@@ -148,9 +152,11 @@ class DeepLearner:
         if config.save_weights_file:
             check_save_target(config.save_weights_file)
         self._loaded = bool(config.weights_file)
-        if self._loaded:
-            self.net = load_network(config.weights_file, self.arch, config.prior_sigma,
-                                    config.training_precision)
+        if self._loaded:  # read in float64 so that the saved W is resumed exactly
+            exact = load_network(config.weights_file, self.arch, config.prior_sigma, np.float64)
+            self._loaded_head = exact.head_weights()
+            self.net = FeatureNetwork(self.arch, config.prior_sigma, theta=exact.theta,
+                                      dtype=config.training_precision)
         else:
             self.net = FeatureNetwork(self.arch, config.prior_sigma, training_rng(config.seed, 0),
                                       dtype=config.training_precision)
@@ -174,7 +180,6 @@ class DeepLearner:
         self._W = np.zeros(self.features.size)
         self._next_round = 1  # a round is due once t >= _next_round * train_interval
         self._apply_at: float | None = None  # when the async round in flight is swapped in [s]
-        self._W_start = self._W.copy()  # W when the last round started
         self._train_count = 0
         self._train_rejected = 0
         self._train_loss = 0.0
@@ -184,7 +189,7 @@ class DeepLearner:
     # ------------------------------------------------------------------ controller interface
     def initial_weights(self, W0: np.ndarray) -> np.ndarray:
         """``W0`` for a fresh network; the head of a loaded one (scaled into ``|W| <= W_max``)."""
-        W = self._into_ball(self.net.head_weights()) if self._loaded else np.array(W0, dtype=float)
+        W = self._into_ball(self._loaded_head) if self._loaded else np.array(W0, dtype=float)
         self._W = W.copy()
         return W
 
@@ -201,11 +206,11 @@ class DeepLearner:
         t_tol = t + _TIME_TOL * max(1.0, abs(t))
         if self._apply_at is not None and t_tol >= self._apply_at:
             self._apply_at = None
-            new_w = self._finish(self.trainer.collect(), t)  # waits for the worker if need be
+            new_w = self._finish(self.trainer.collect(), t, x)  # waits for the worker if need be
         interval = self.config.train_interval
         if t_tol >= self._next_round * interval:
             self._next_round = math.floor(t_tol / interval) + 1
-            new_w = self._start_round(t, new_w) if self.buffer.size else new_w
+            new_w = self._start_round(t, x, new_w) if self.buffer.size else new_w
         return new_w
 
     def set_config(self, config: ControllerConfig) -> None:
@@ -226,10 +231,11 @@ class DeepLearner:
         """Stop a background round (waiting at most ``CLOSE_TIMEOUT``); save the network if
         ``save`` and ``save_weights_file`` is set.
 
-        The saved head is the current ``W``, so loading the file resumes with
-        the features and weights in use at the end.  A failed save is reported
-        as an error message, never raised (this runs at FMI terminate); the
-        background work is stopped first in any case.
+        The saved head is the current ``W`` in float64 (whatever the training
+        precision: the refitted ``W`` is not a float32 number), so loading the
+        file resumes with the features and weights in use at the end exactly.
+        A failed save is reported as an error message, never raised (this runs
+        at FMI terminate); the background work is stopped first in any case.
         """
         if self._closed:
             return
@@ -239,9 +245,11 @@ class DeepLearner:
                                    f"{CLOSE_TIMEOUT:g} s and was abandoned"))
         path = self.config.save_weights_file
         if save and path:
-            self.net.set_head(self._W)
+            saved = FeatureNetwork(self.arch, self.net.prior_sigma,
+                                   theta=self.net.theta.astype(np.float64))
+            saved.set_head(self._W)
             try:
-                save_network(path, self.net)
+                save_network(path, saved)
             except (OSError, RuntimeError, WeightsFileError) as exc:
                 self._messages.append(("error", f"save_weights_file: could not save the network "
                                        f"to {path!r}: {exc}"))
@@ -274,7 +282,6 @@ class DeepLearner:
             "W": self._W.copy(),
             "next_round": self._next_round,
             "apply_at": self._apply_at,
-            "W_start": self._W_start.copy(),
             "train_count": self._train_count,
             "train_rejected": self._train_rejected,
             "train_loss": self._train_loss,
@@ -297,42 +304,48 @@ class DeepLearner:
         self._W = state["W"].copy()
         self._next_round = int(state["next_round"])
         self._apply_at = None if state["apply_at"] is None else float(state["apply_at"])
-        self._W_start = state["W_start"].copy()
         self._train_count = int(state["train_count"])
         self._train_rejected = int(state["train_rejected"])
         self._train_loss = float(state["train_loss"])
         self._bad_data_reported = bool(state["bad_data_reported"])
 
     # ------------------------------------------------------------------ rounds
-    def _start_round(self, t: float, new_w: np.ndarray | None) -> np.ndarray | None:
+    def _start_round(self, t: float, x: np.ndarray, new_w: np.ndarray | None) -> np.ndarray | None:
         if self._apply_at is not None:
             self._messages.append(("info", f"training round due at t = {t:g} s skipped: the "
                                    f"previous round is swapped in at t = {self._apply_at:g} s "
                                    f"(train_lag > train_interval)"))
             return new_w
-        self._W_start = self._W.copy()
         result = self.trainer.start(self.net, self.optimizer, self._W, self.buffer.x,
                                     self.buffer.y, t)
         if result is None:  # async: swapped in train_lag later
             self._apply_at = t + self.config.train_lag
             return new_w
-        return self._finish(result, t)
+        return self._finish(result, t, x)
 
-    def _finish(self, result: RoundResult, t: float) -> np.ndarray | None:
-        """Swap in an accepted round (returning the new ``W``) or count a rejected one."""
+    def _finish(self, result: RoundResult, t: float, x: np.ndarray) -> np.ndarray | None:
+        """Swap in an accepted round (returning the new ``W``, refitted at the current state
+        ``x``) or count a rejected one."""
         when = f"at t = {result.started_at:g} s"
         if result.started_at != t:
             when += f" (applied at t = {t:g} s)"
         if result.warning is not None:
             self._messages.append(("warning", result.warning))
-        if result.error is not None or result.net is None or result.optimizer is None:
+        error, W = result.error, None
+        if error is None and result.net is not None and result.optimizer is not None:
+            new = result.net.inference()
+            W = refit_head(self.features.network, new, self.features.noises, self.buffer.x, x,
+                           self._W)
+            if not np.isfinite(W).all():
+                error = f"the refitted output weights are not finite (state x = {x})"
+        if W is None or error is not None:
             self._train_rejected += 1
             self._messages.append(("warning", f"training round {result.index} {when} rejected: "
-                                   f"{result.error}; the previous features stay in use"))
+                                   f"{error}; the previous features stay in use"))
             return None
         self.net, self.optimizer = result.net, result.optimizer
-        self.features.set_network(self.net.inference())
-        self._W = self._into_ball(self.net.head_weights() + (self._W - self._W_start))
+        self.features.set_network(new)
+        self._W = self._into_ball(W)
         self._train_count += 1
         self._train_loss = result.loss
         self._messages.append(("info", f"training round {result.index} {when}: loss "

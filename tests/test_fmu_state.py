@@ -67,6 +67,20 @@ def test_restore_at_30s_replays_30_to_60s_identically(fmus, params):
     assert np.ptp(first[:, 2]) > 0.5  # the window has real activity (the -1 rad step at 60 s is excluded)
 
 
+@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+def test_state_saved_one_step_before_a_swap_continues_identically_across_it(fmus, mode):
+    """The swap at t = 4 s (features and the refitted W) is a function of the saved state."""
+    loop = Loop(fmus, {**SMALL_SDMRAC, "mode": mode})
+    loop.run(3.99)
+    saved = loop.get_state()
+    first = loop.run(4.5)
+    loop.set_state(saved)
+    second = loop.run(4.5)
+    loop.close()
+    assert len(first) == 51 and np.array_equal(first, second)
+    assert np.ptp(first[:, 7]) > 0  # |W| changes within the window
+
+
 @pytest.mark.parametrize("params", [{"mode": "mrac"}, SMALL_SDMRAC])
 def test_serialized_state_continues_identically_in_a_fresh_instance(fmus, params):
     loop = Loop(fmus, params)

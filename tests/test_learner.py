@@ -30,7 +30,7 @@ def _learner(**params) -> DeepLearner:
 def _feed(learner: DeepLearner, n: int, h: float = 0.01) -> np.ndarray:
     """Observe n steps of a smooth trajectory with targets 1 + phi p (a stand-in for MRGeN
     targets), keeping W as the controller would; return the last W."""
-    W = np.zeros(learner.features.size)
+    W = np.full(learner.features.size, 0.1)
     s = np.linspace(0.0, 6.0, n)
     for i, (phi, p) in enumerate(zip(np.sin(s), 2.0 * np.cos(1.3 * s))):
         new = learner.observe((i + 1) * h, np.array([phi, p]), 1.0 + phi * p, W)
@@ -91,6 +91,7 @@ def test_saved_network_loads_back_bit_identically(tmp_path, mode):
     assert a.stats()["train_count"] >= 1
     a.close()
     b = _learner(mode=mode, weights_file=path)
+    assert not np.array_equal(last_w, last_w.astype(np.float32))  # W is not a float32 number
     np.testing.assert_array_equal(b.initial_weights(np.zeros(7)), last_w)
     rng = np.random.default_rng(3)
     for phi, p in rng.uniform(-2, 2, (10, 2)):
@@ -98,7 +99,8 @@ def test_saved_network_loads_back_bit_identically(tmp_path, mode):
         x = np.array([[phi, p]])
         np.testing.assert_array_equal(b.net.inference()(x, noises), a.net.inference()(x, noises))
     sa, sb = a.net.state_arrays(), b.net.state_arrays()
-    assert sa.keys() == sb.keys() and all(np.array_equal(sa[k], sb[k]) for k in sa)
+    layers = [k for k in sa if not k.startswith("head.")]  # the head's place online is W
+    assert sa.keys() == sb.keys() and all(np.array_equal(sa[k], sb[k]) for k in layers)
 
 
 def test_mismatched_architecture_names_the_file_and_the_difference(tmp_path):
@@ -215,9 +217,9 @@ def test_async_state_holds_a_finished_round_that_both_copies_swap_in_identically
 
 
 # ------------------------------------------------------------------ rounds
-def test_round_carries_w_over_as_the_trained_head_and_keeps_u_ad_close():
-    """Targets W^T Phi_old(x_i) with the current W: after the round, W_new^T Phi_new(x_i)
-    reproduces them to a small fraction of their spread (the estimate does not jump)."""
+def test_round_keeps_u_ad_close_to_the_previous_estimate_on_the_buffer():
+    """Targets W^T Phi_old(x_i) with the current W: after the round (trained features, refitted
+    W), W_new^T Phi_new(x_i) reproduces them to a small fraction of their spread."""
     learner = _learner(mode="dmrac", train_interval=1.0, learning_rate=1e-3, train_steps=50)
     W = np.linspace(-1.0, 1.0, 7)
     rng = np.random.default_rng(5)
