@@ -14,6 +14,7 @@ from fmu_common.scenarios import get_scenario
 from fmu_common.state_codec import decode_state, encode_state
 from fmu_controller.config import ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
+from fmu_controller.head_refit import refit_head
 from fmu_controller.learner import DeepLearner
 from fmu_controller.network import Architecture, FeatureNetwork
 from fmu_controller.weights_file import WeightsFileError, load_network, save_network
@@ -418,17 +419,20 @@ def test_async_on_the_thread_fallback_equals_the_reference(async_reference, thre
     assert threaded_swaps == swaps and threaded.tobytes() == rows.tobytes()
 
 
-def test_the_adaptation_made_during_the_lag_is_carried_onto_the_trained_head():
+def test_the_adaptation_made_during_the_lag_is_kept_by_the_refit_at_the_swap():
     learner = _learner(mode="dmrac", trainer="async", train_interval=0.5, train_lag=0.06)
     w_start = _feed(learner, 50)  # the round starts at t = 0.5 s from this W
     w_later = w_start + 0.01 * np.arange(7)  # what the MRAC law did while it ran
     x = np.array([0.1, 0.2])
     for t in (0.51, 0.52, 0.53, 0.54, 0.55):
         assert learner.observe(t, x, 1.0, w_later) is None
+    old = learner.features.network
+    before = float(learner.features.features(*x)[0] @ w_later)
     new_w = learner.observe(0.56, x, 1.0, w_later)
-    head = learner.net.head_weights()
-    assert not np.array_equal(head, w_start)  # the head was trained
-    np.testing.assert_array_equal(new_w, head + (w_later - w_start))
+    assert new_w is not None and learner.features.network is not old
+    assert abs(float(learner.features.features(*x)[0] @ new_w) - before) < 1e-12
+    np.testing.assert_array_equal(new_w, refit_head(old, learner.features.network, [],
+                                                    learner.buffer.x, x, w_later))
     learner.close()
 
 
