@@ -16,18 +16,10 @@ import argparse
 
 import numpy as np
 
+from cosim.cli_types import parse_value
 from cosim.inprocess import run_inprocess
 from fmu_common.scenarios import get_scenario
 from fmu_controller.config import ConfigError, ControllerConfig
-
-
-def _value(text: str) -> object:
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
 
 
 def main() -> None:
@@ -42,7 +34,7 @@ def main() -> None:
         name, sep, value = item.partition("=")
         if not sep:
             ap.error(f"--set {item!r}: expected NAME=VALUE")
-        extra[name] = _value(value)
+        extra[name] = parse_value(value)
     try:
         ControllerConfig.from_values(extra)
     except ConfigError as exc:

@@ -22,7 +22,7 @@ from fmu_plant.plant_behaviour import parameter_problem as plant_parameter_probl
 from .archive import ArchiveError
 from . import native_loader
 from .build import DEFAULT_BUILD_DIR, FMI_VERSIONS, build_fmu, missing_build_dir, recipes
-from .cli_types import UsageError, positive_int
+from .cli_types import UsageError, parse_value, positive_int
 from .experiments.commands import add_commands as add_experiment_commands
 from .master import ALGORITHMS, CoSimulation, MasterError, SimulationError
 from .names import CONTROLLER_PARAMETERS, PLANT_PARAMETERS, unknown_names
@@ -37,15 +37,6 @@ EXIT_INTERRUPTED = 130
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line instead of usage + message
         raise UsageError(f"{self.prog}: {message}")
-
-
-def _parse_value(text: str) -> Any:
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
 
 
 def parse_assignments(items: Sequence[str]) -> dict[str, dict[str, Any]]:
@@ -65,7 +56,7 @@ def parse_assignments(items: Sequence[str]) -> dict[str, dict[str, Any]]:
         problem = unknown_names(inst, [var], known[inst])
         if problem:
             raise UsageError(f"--set {item!r}: {problem}")
-        out[inst][var] = _parse_value(value)
+        out[inst][var] = parse_value(value)
     return out
 
 

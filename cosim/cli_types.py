@@ -15,6 +15,16 @@ class UsageError(Exception):
     """A user mistake: reported in one line with exit code 2."""
 
 
+def parse_value(text: str) -> int | float | str:
+    """The value of a ``NAME=VALUE`` setting: an int if it reads as one, else a float, else text."""
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
 def int_at_least(minimum: int, meaning: str) -> Callable[[str], int]:
     """An argparse type: an integer ``>= minimum``; ``meaning`` completes the error message."""
     def parse(text: str) -> int:
