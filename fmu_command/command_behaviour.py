@@ -5,7 +5,7 @@ String parameter ``scenario`` -- the same definition the master feeds from its
 ``command.r`` source, so a system with this FMU in place of the source
 computes the same numbers.  After initialisation ``r`` is ``r(t_0)`` with
 ``t_0`` the start time given to ``fmi2SetupExperiment`` (FMI 2.0; the FMI 3.0
-FMU starts at 0, see :mod:`fmu_common.slave_base3`); after
+FMU starts at 0, see :mod:`fmu_common.fmi3_adapter`); after
 ``doStep(t_k, h)`` it is ``r(t_k + h)``.
 
 The FMU's clock ``self.time`` is taken from the master at every step

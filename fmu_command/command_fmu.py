@@ -7,7 +7,7 @@ only puts it on the FMI 2.0 adapter.
 from __future__ import annotations
 
 from fmu_command.command_behaviour import ScenarioCommandBehaviour
-from fmu_common.slave_base import DescribedSlave, keep_namespace
+from fmu_common.fmi2_adapter import DescribedSlave, keep_namespace
 
 
 class ScenarioCommand(DescribedSlave, ScenarioCommandBehaviour):

@@ -4,8 +4,8 @@ Every FMU is written once, as a *behaviour* class on :class:`SlaveCore`
 (``fmu_plant/plant_behaviour.py``, ...), and combined with one thin adapter
 per FMI version into the class a builder packages:
 
-* FMI 2.0: :class:`fmu_common.slave_base.DescribedSlave` on ``pythonfmu.Fmi2Slave``;
-* FMI 3.0: :class:`fmu_common.slave_base3.DescribedSlave3` on ``pythonfmu3.Fmi3Slave``.
+* FMI 2.0: :class:`fmu_common.fmi2_adapter.DescribedSlave` on ``pythonfmu.Fmi2Slave``;
+* FMI 3.0: :class:`fmu_common.fmi3_adapter.DescribedSlave3` on ``pythonfmu3.Fmi3Slave``.
 
 The adapter comes first in the bases (``class WingRockPlant(DescribedSlave3,
 WingRockPlantBehaviour, ...)``), so it can wrap the behaviour's hooks; the

@@ -14,7 +14,7 @@ step; this module supplies the features and learns them between steps:
   deterministic (one draw).
 - :meth:`DeepLearner.observe` offers a data point ``(x, y)`` to the kernel
   buffer every step, and every ``train_interval`` seconds of simulated time
-  runs a training round (:mod:`fmu_controller.trainer`).
+  runs a training round (:mod:`fmu_controller.training_schedule`).
 
 Training targets (``targets``; the paper fixes the MRAC law, not when and from
 what the targets are made):
@@ -93,7 +93,7 @@ the same never-waiting behaviour from a ``train_lag`` above a round's wall
 time, with reproducible results.
 
 Randomness comes only from ``config.seed``: the numpy ``Generator`` of
-:func:`~fmu_controller.training.training_rng` ``(seed, 0)`` initialises the
+:func:`~fmu_controller.training_round.training_rng` ``(seed, 0)`` initialises the
 network, round ``n`` uses ``(seed, n)``, and one seeded from
 ``(seed, NOISE_STREAM)`` draws the per-step feature noise.  Nothing touches
 the global RNGs.
@@ -110,8 +110,8 @@ from .buffer import KernelBuffer
 from .config import ControllerConfig
 from .head_refit import refit_head
 from .network import Architecture, FeatureNetwork, NumpyFeatures
-from .trainer import RoundResult, Trainer
-from .training import Adam, training_rng
+from .training_schedule import RoundResult, Trainer
+from .training_round import Adam, training_rng
 from .weights_file import WeightsFileError, load_network, require_torch, save_network
 
 #: Key of the numpy stream of per-step feature noise (the trainer uses other keys).

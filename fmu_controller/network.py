@@ -89,7 +89,7 @@ class Architecture:
 @dataclass(frozen=True)
 class Objective:
     """Weights of the training loss ``nll_scale mean_b (y_b - f(x_b))^2 + kl_scale KL(q || p)
-    + l2_weight ||theta||^2`` (see :mod:`fmu_controller.training` for the values per mode)."""
+    + l2_weight ||theta||^2`` (see :mod:`fmu_controller.training_round` for the values per mode)."""
 
     nll_scale: float
     kl_scale: float = 0.0

@@ -6,7 +6,7 @@ puts it on the FMI 2.0 adapter.
 """
 from __future__ import annotations
 
-from fmu_common.slave_base import DescribedSlave, keep_namespace
+from fmu_common.fmi2_adapter import DescribedSlave, keep_namespace
 from fmu_plant.plant_behaviour import WingRockPlantBehaviour
 
 

@@ -30,7 +30,7 @@ def _imported_anywhere(path: Path) -> set[str]:
 
 @pytest.mark.parametrize("path, forbidden", [
     ("cosim/experiments/commands.py", "cosim.cli"),
-    ("fmu_controller/train_worker.py", "fmu_controller.trainer"),
+    ("fmu_controller/training_worker.py", "fmu_controller.training_schedule"),
     ("fmu_controller/network.py", "torch"),
 ])
 def test_a_module_never_imports(path, forbidden):

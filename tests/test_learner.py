@@ -7,8 +7,8 @@ import time
 import numpy as np
 import pytest
 
-import fmu_controller.train_worker as train_worker
-import fmu_controller.trainer as trainer_module
+import fmu_controller.training_worker as training_worker
+import fmu_controller.training_schedule as training_schedule
 from cosim.inprocess import run_inprocess
 from fmu_common.scenarios import get_scenario
 from fmu_common.state_codec import decode_state, encode_state
@@ -331,7 +331,7 @@ def test_close_stops_a_long_async_round_promptly():
 @pytest.fixture
 def thread_trainer(monkeypatch):
     """Async rounds on the background thread, as in a host without a Python executable."""
-    monkeypatch.setattr(train_worker, "python_executable", lambda: None)
+    monkeypatch.setattr(training_worker, "python_executable", lambda: None)
 
 
 def test_async_round_shortens_the_switch_interval_only_while_it_runs(thread_trainer):
@@ -342,7 +342,7 @@ def test_async_round_shortens_the_switch_interval_only_while_it_runs(thread_trai
     assert "background thread" in learner.drain_messages()[0][1]
     _feed(learner, 55)
     assert learner.trainer.busy
-    assert sys.getswitchinterval() == pytest.approx(trainer_module.ASYNC_SWITCH_INTERVAL)
+    assert sys.getswitchinterval() == pytest.approx(training_schedule.ASYNC_SWITCH_INTERVAL)
     learner.close()
     assert sys.getswitchinterval() == pytest.approx(before)
 
@@ -351,7 +351,7 @@ def test_exception_in_the_async_thread_is_a_rejected_round(monkeypatch, thread_t
     def boom(*args, **kwargs):
         raise RuntimeError("simulated failure")
 
-    monkeypatch.setattr(trainer_module, "train_round", boom)
+    monkeypatch.setattr(training_schedule, "train_round", boom)
     learner = _learner(mode="dmrac", trainer="async", train_interval=0.5, train_lag=0.06)
     _feed(learner, 55)
     assert learner.trainer.wait(10.0)
@@ -374,7 +374,7 @@ class HeldRounds:
     asynchronous = True
 
     def __init__(self, config: ControllerConfig) -> None:
-        self._sync = trainer_module.Trainer(ControllerConfig.from_values(
+        self._sync = training_schedule.Trainer(ControllerConfig.from_values(
             {**config.as_dict(), "trainer": "sync"}))
         self._held = None
 
@@ -430,13 +430,13 @@ def test_async_equals_the_reference_bit_for_bit_however_slow_the_worker(
         async_reference, monkeypatch):
     rows, swaps = async_reference
     fast, fast_swaps = _async_run()
-    original = train_worker.WorkerProcess.train
+    original = training_worker.WorkerProcess.train
 
     def slow_train(self, request):
         time.sleep(0.4)  # 40 steps' worth of simulated time at this loop's speed, or more
         return original(self, request)
 
-    monkeypatch.setattr(train_worker.WorkerProcess, "train", slow_train)
+    monkeypatch.setattr(training_worker.WorkerProcess, "train", slow_train)
     slow, slow_swaps = _async_run()
     assert fast_swaps == slow_swaps == swaps
     assert fast.tobytes() == rows.tobytes()
@@ -494,11 +494,11 @@ def test_a_round_in_the_worker_process_equals_the_same_round_in_process(mode):
     learner, x, y = _round_inputs(mode)
     config = learner.config
     local_net, local_opt = learner.net.copy(), learner.optimizer.copy()
-    loss = trainer_module.train_round(local_net, local_opt, x, y, config,
-                                      trainer_module.training_rng(config.seed, 4))
-    worker = train_worker.WorkerProcess(train_worker.python_executable())
+    loss = training_schedule.train_round(local_net, local_opt, x, y, config,
+                                      training_schedule.training_rng(config.seed, 4))
+    worker = training_worker.WorkerProcess(training_worker.python_executable())
     try:
-        reply = worker.train(train_worker.Request(config.as_dict(), 4, learner.net.theta,
+        reply = worker.train(training_worker.Request(config.as_dict(), 4, learner.net.theta,
                                                   learner.optimizer.state_arrays(), x, y))
     finally:
         worker.stop()
@@ -521,13 +521,13 @@ def test_async_learner_trains_in_a_worker_process_and_says_so():
 
 def test_an_error_in_the_worker_is_a_rejected_round_naming_it():
     learner, x, y = _round_inputs("dmrac")
-    worker = train_worker.WorkerProcess(train_worker.python_executable())
+    worker = training_worker.WorkerProcess(training_worker.python_executable())
     try:
-        reply = worker.train(train_worker.Request({"mode": "fancy"}, 1, learner.net.theta,
+        reply = worker.train(training_worker.Request({"mode": "fancy"}, 1, learner.net.theta,
                                                   learner.optimizer.state_arrays(), x, y))
         assert reply.theta is None and "ConfigError" in reply.error and "fancy" in reply.error
         # the worker goes on serving
-        good = worker.train(train_worker.Request(learner.config.as_dict(), 1, learner.net.theta,
+        good = worker.train(training_worker.Request(learner.config.as_dict(), 1, learner.net.theta,
                                                  learner.optimizer.state_arrays(), x, y))
         assert good.error is None and np.isfinite(good.loss)
     finally:
@@ -572,7 +572,7 @@ def test_a_worker_that_cannot_start_falls_back_to_the_thread_without_losing_the_
     fake = tmp_path / "python3-broken"
     fake.write_text("#!/bin/sh\necho 'ModuleNotFoundError: No module named numpy' >&2\nexit 1\n")
     fake.chmod(0o755)
-    monkeypatch.setattr(train_worker, "python_executable", lambda: str(fake))
+    monkeypatch.setattr(training_worker, "python_executable", lambda: str(fake))
     learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_lag=0.06)
     assert "worker process" in learner.drain_messages()[0][1]
     _feed(learner, 55)  # the round due at t = 0.5 s

@@ -7,7 +7,7 @@ import torch
 
 from fmu_controller.config import ControllerConfig
 from fmu_controller.network import Architecture, FeatureNetwork, Objective
-from fmu_controller.training import Adam, objective, train_round
+from fmu_controller.training_round import Adam, objective, train_round
 from tests import torch_reference
 
 SMALL = {"hidden_sizes": "16,24", "features": 6}

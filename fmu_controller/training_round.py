@@ -19,7 +19,7 @@ The randomness of round ``n`` (minibatches and the noise of the local
 reparameterisation) comes from a numpy ``Generator`` seeded from
 ``(seed, n)`` (:func:`training_rng`), so a round's result depends only on its
 inputs, whichever thread or process runs it and whenever.  Scheduling the
-rounds (synchronous, or in the background) is :mod:`fmu_controller.trainer`'s job.
+rounds (synchronous, or in the background) is :mod:`fmu_controller.training_schedule`'s job.
 """
 from __future__ import annotations
 

@@ -1,18 +1,18 @@
 """Training rounds of the feature network, synchronous or in the background.
 
-A round (:func:`~fmu_controller.training.train_round`) trains a copy of the
+A round (:func:`~fmu_controller.training_round.train_round`) trains a copy of the
 network and of its Adam state, so the features in use never change under
 the controller's feet: the caller swaps the result in
 (:class:`~fmu_controller.learner.DeepLearner`) or discards it.  A round whose
 loss or parameters are not finite, or whose code raised, comes back with
 ``error`` set.  A round's result depends only on its inputs
-(:mod:`fmu_controller.training`), whichever thread or process runs it.
+(:mod:`fmu_controller.training_round`), whichever thread or process runs it.
 
 ``async`` runs the round in the background while stepping continues; at most
 one round is in flight; :meth:`Trainer.collect` hands over its result,
 waiting for it if needed (the learner collects it at a fixed simulated time,
 ``train_lag`` after the start, so results do not depend on the host's speed).
-The round runs in a worker process (:mod:`fmu_controller.train_worker`), so
+The round runs in a worker process (:mod:`fmu_controller.training_worker`), so
 it takes the second core without contending for the stepping thread's
 interpreter lock; a daemon thread waits for the reply.  Where no Python
 executable can be found for the worker (Python embedded in a host program),
@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from . import train_worker
+from . import training_worker
 from .config import ControllerConfig
 from .network import Architecture, FeatureNetwork
-from .training import Adam, train_round, training_rng
+from .training_round import Adam, train_round, training_rng
 
 
 @dataclass
@@ -96,14 +96,14 @@ class Trainer:
         self._result: RoundResult | None = None
         self._stop = threading.Event()
         #: Interpreter of the worker process (async only; None: rounds run on the thread).
-        self.worker_executable = train_worker.python_executable() if self.asynchronous else None
-        self._worker: train_worker.WorkerProcess | None = None
+        self.worker_executable = training_worker.python_executable() if self.asynchronous else None
+        self._worker: training_worker.WorkerProcess | None = None
         self._worker_problem = "no Python executable found for a worker process"
         self._switched = False  # the running round lowered the switch interval
         if self.worker_executable is not None:
             try:  # started now, so it is ready (numpy imported) when the first round falls due
-                self._worker = train_worker.WorkerProcess(self.worker_executable)
-            except train_worker.WorkerError as exc:
+                self._worker = training_worker.WorkerProcess(self.worker_executable)
+            except training_worker.WorkerError as exc:
                 self.worker_executable, self._worker_problem = None, str(exc)
 
     def describe(self) -> str:
@@ -236,12 +236,12 @@ class Trainer:
             return self._train_here(index, net, optimizer, x, y), None
         try:
             if self._worker is None:  # the previous one ended during a round
-                self._worker = train_worker.WorkerProcess(self.worker_executable)
+                self._worker = training_worker.WorkerProcess(self.worker_executable)
                 if self._stop.is_set():
-                    raise train_worker.WorkerError("training stopped")
-            reply = self._worker.train(train_worker.Request(
+                    raise training_worker.WorkerError("training stopped")
+            reply = self._worker.train(training_worker.Request(
                 self.config.as_dict(), index, net.theta, optimizer.state_arrays(), x, y))
-        except train_worker.WorkerError as exc:
+        except training_worker.WorkerError as exc:
             never_worked = (self._worker is not None and self._worker.served == 0
                             and not exc.killed)
             self._worker = None  # a new one is started for the next round

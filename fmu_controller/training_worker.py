@@ -10,7 +10,7 @@ Protocol (:class:`WorkerProcess`): the parent writes one pickled
 :class:`Request` to the worker's stdin and reads one pickled reply (a
 :class:`Reply`) from its stdout, per round.  Pickle is safe here because
 both ends are this module, connected by private pipes.  The worker computes
-exactly :func:`~fmu_controller.training.train_round` on the inputs it is
+exactly :func:`~fmu_controller.training_round.train_round` on the inputs it is
 given, so a round's result does not depend on where it ran.
 
 The worker's interpreter is the host's own Python (``sys.executable``, or
@@ -34,12 +34,12 @@ import numpy as np
 
 from .config import ControllerConfig
 from .network import Architecture, FeatureNetwork
-from .training import Adam, train_round, training_rng
+from .training_round import Adam, train_round, training_rng
 
 
 @dataclass
 class Request:
-    """One training round: everything :func:`~fmu_controller.training.train_round` needs."""
+    """One training round: everything :func:`~fmu_controller.training_round.train_round` needs."""
 
     config: dict[str, Any]
     index: int  # round number, selects the random stream
@@ -123,7 +123,7 @@ class WorkerProcess:
         self._stderr = tempfile.TemporaryFile()
         try:
             self._process = subprocess.Popen(
-                [executable, "-m", "fmu_controller.train_worker"], stdin=subprocess.PIPE,
+                [executable, "-m", "fmu_controller.training_worker"], stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE, stderr=self._stderr, env=env)
         except OSError as exc:
             self._stderr.close()
@@ -185,7 +185,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    # Through the package, so that pickled replies name fmu_controller.train_worker, not __main__.
-    from fmu_controller import train_worker
+    # Through the package, so that pickled replies name fmu_controller.training_worker, not __main__.
+    from fmu_controller import training_worker
 
-    train_worker.main()
+    training_worker.main()
