@@ -27,7 +27,11 @@ from pathlib import Path
 
 import fmpy
 
+from fmu_common.host_protocol import START_TIME_VR
+
 SOURCE = Path(__file__).resolve().parent / "native" / "fmu_loader.c"
+#: Everything the loader is compiled from: fmu_loader.c includes the FMI version's functions.
+SOURCES = (SOURCE, SOURCE.with_name("fmi2_functions.c"), SOURCE.with_name("fmi3_functions.c"))
 #: pythonfmu's own binary, kept beside the loader under this name.
 WRAPPED_NAME = "libpythonfmu-export.so"
 #: The interpreter that built the FMU, one line, read by the loader.
@@ -61,8 +65,10 @@ def loader_unavailable() -> str | None:
 
 def loader_digest(interpreter: str = sys.executable) -> str:
     """What a build of the loader depends on: its source, the compiler and the recorded Python."""
-    h = hashlib.sha256(SOURCE.read_bytes())
-    h.update(f"{compiler()}\n{_FLAGS}\n{interpreter}\n".encode())
+    h = hashlib.sha256()
+    for source in SOURCES:
+        h.update(source.read_bytes())
+    h.update(f"{compiler()}\n{_FLAGS}\n{START_TIME_VR}\n{interpreter}\n".encode())
     return h.hexdigest()
 
 
@@ -71,8 +77,8 @@ def compile_loader(fmi_version: int, out: Path) -> Path:
     why = loader_unavailable()
     if why:
         raise LoaderError(why)
-    cmd = [compiler(), *_FLAGS, f"-DFMI_MAJOR={fmi_version}", f"-I{_HEADERS}", "-o", str(out),
-           str(SOURCE), "-ldl", "-lpthread"]
+    cmd = [compiler(), *_FLAGS, f"-DFMI_MAJOR={fmi_version}", f"-DSTART_TIME_VR={START_TIME_VR}u",
+           f"-I{_HEADERS}", "-o", str(out), str(SOURCE), "-ldl", "-lpthread"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise LoaderError(f"compiling {SOURCE.name} failed:\n{done.stderr.strip()}")

@@ -1,20 +1,22 @@
 """The command FMU's behaviour, for FMI 2.0 and FMI 3.0 alike (no pythonfmu import).
 
-The output ``r`` [rad] is ``Scenario.command(t)`` of the scenario named by the
-String parameter ``scenario`` -- the same definition the master feeds from its
-``command.r`` source, so a system with this FMU in place of the source
-computes the same numbers.  After initialisation ``r`` is ``r(t_0)`` with
-``t_0`` the start time given to ``fmi2SetupExperiment`` (FMI 2.0; the FMI 3.0
-FMU starts at 0, see :mod:`fmu_common.fmi3_adapter`); after
-``doStep(t_k, h)`` it is ``r(t_k + h)``.
+The output ``r`` [rad] is ``Scenario.command(t - scenario_start)`` of the
+scenario named by the String parameter ``scenario`` -- the same definition the
+master feeds from its ``command.r`` source, so a system with this FMU in place
+of the source computes the same numbers.  ``scenario_start`` [s] (default 0)
+moves the scenario on the host's time axis: a run that starts at
+``t_0 = 100 s`` with ``scenario_start = 100`` plays the scenario as a run from
+0 does.  After initialisation ``r`` is ``r(t_0)`` with ``t_0`` the host's
+start time; after ``doStep(t_k, h)`` it is ``r(t_k + h)``.
 
-The FMU's clock ``self.time`` is taken from the master at every step
-(``t_k + h`` from the communication point the master passes), never
-accumulated inside the FMU, so it cannot drift from the master's clock; a
-master whose own clock is a floating-point sum (ecos) or a product
-``t_0 + k h`` (this project's master) lands within rounding of the switching
-times, which :meth:`Scenario.command` matches with a relative tolerance.  In
-FMI 3.0 the same attribute is the independent variable ``time``.
+The FMU's clock :attr:`~fmu_common.slave_core.SlaveCore.time` is the host's
+(:mod:`fmu_common.host_protocol`): the start time, then the end of each
+accepted step, taken from the communication point the host passes and never
+accumulated inside the FMU, so it cannot drift from the host's clock; a host
+whose own clock is a floating-point sum (ecos) or a product ``t_0 + k h``
+(this project's master) lands within rounding of the switching times, which
+:meth:`Scenario.command` matches with a relative tolerance.  In FMI 3.0 the
+same clock is the independent variable ``time``.
 
 ``r`` depends on time only (no inputs, no direct feedthrough), so its value
 at a communication point does not depend on where the FMU is in a master's
@@ -41,6 +43,8 @@ VARIABLES: tuple[Variable, ...] = (
     Variable("scenario", "String", "parameter", "Scenario whose command r(t) is produced: "
              + "; ".join(f"{s.name}: {s.description}" for s in SCENARIOS.values()),
              start="paper", choices=tuple(SCENARIOS)),
+    Variable("scenario_start", "Real", "parameter", "Time at which the scenario begins: "
+             "r(t) = r_scenario(t - scenario_start)", start=0.0, unit="s", min=-1e12, max=1e12),
 )
 
 
@@ -52,15 +56,6 @@ class ScenarioCommandBehaviour(SlaveCore):
     VARIABLES = VARIABLES
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.01)
 
-    def __init__(self, **kwargs) -> None:
-        super().__init__(**kwargs)
-        self.time = 0.0
-
-    def setup_experiment(self, start_time: float, stop_time: float | None = None,
-                         tolerance: float | None = None) -> None:
-        self.time = float(start_time)
-        self.mark_outputs_stale()
-
     def exit_initialization_mode(self) -> None:
         self.config_error = self.check_parameters()
         if self.config_error:
@@ -68,16 +63,10 @@ class ScenarioCommandBehaviour(SlaveCore):
         self.initialized = True
         self.mark_outputs_stale()
 
-    def core_state(self) -> float:
-        return self.time
-
-    def restore_core_state(self, state: float, values: dict) -> None:
-        self.time = float(state)
-
     def compute_outputs(self) -> None:
         scenario = SCENARIOS.get(self.values["scenario"])
         if scenario is not None:  # an unknown name is reported at initialization; r holds
-            self.values["r"] = scenario.command(self.time)
+            self.values["r"] = scenario.command(self.time - self.values["scenario_start"])
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.config_error:
@@ -85,6 +74,5 @@ class ScenarioCommandBehaviour(SlaveCore):
         problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP)
         if problem:
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
-        self.time = current_time + step_size
-        self.mark_outputs_stale()
+        self.mark_outputs_stale()  # the clock moves to current_time + step_size
         return True

@@ -11,8 +11,9 @@ What pythonfmu 0.7.0 leaves out and this class adds to the modelDescription:
 * a complete ``ModelStructure``: outputs with their direct input
   dependencies, and ``InitialUnknowns``.
 
-The per-step ``fmi2GetReal``/``fmi2GetInteger``/``fmi2SetReal`` calls take
-the core's fast paths.  Every FMI 2.0 script ends with
+Every ``fmi2Get*``/``fmi2Set*`` call takes the core's checked fast path
+(:meth:`SlaveCore._get`, :meth:`SlaveCore._set`); the FMI state machine and
+the host's clock are :class:`fmu_common.host_protocol.HostProtocol`'s.  Every FMI 2.0 script ends with
 ``keep_namespace(globals())`` (see :func:`keep_namespace`).
 """
 from __future__ import annotations
@@ -23,6 +24,7 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu import Boolean, Fmi2Slave, Integer, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 
+from .host_protocol import HostProtocol
 from .slave_core import Getter, Setter, SlaveCore, range_attributes
 from .variables import UNITS, Variable
 
@@ -49,10 +51,12 @@ def keep_namespace(namespace: dict[str, Any]) -> None:
     _NAMESPACES.append(namespace)
 
 
-class DescribedSlave(SlaveCore, Fmi2Slave):
+class DescribedSlave(HostProtocol, SlaveCore, Fmi2Slave):
     """FMI 2.0 slave of a behaviour class (see :mod:`fmu_common.slave_core`)."""
 
     STATUS = Fmi2Status
+    FMI = "fmi2"
+    TYPE_NAMES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"}
 
     def _declare(self, var: Variable, initial: str | None, getter: Getter, setter: Setter | None) -> None:
         kwargs: dict[str, Any] = dict(
@@ -66,13 +70,28 @@ class DescribedSlave(SlaveCore, Fmi2Slave):
 
     def get_real(self, vrs: list[int]) -> list[float]:
         # Real values are stored as floats; pythonfmu converts with PyFloat_AsDouble.
-        return self._get(vrs, "Real")
+        return self._get(vrs, "Real", "fmi2GetReal")
 
     def get_integer(self, vrs: list[int]) -> list[int]:
-        return [int(v) for v in self._get(vrs, "Integer")]
+        return [int(v) for v in self._get(vrs, "Integer", "fmi2GetInteger")]
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        return self._get(vrs, "Boolean", "fmi2GetBoolean")
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        return self._get(vrs, "String", "fmi2GetString")
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        self._set(vrs, values, "Real")
+        self._set(vrs, values, "Real", "fmi2SetReal")
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        self._set(vrs, values, "Integer", "fmi2SetInteger")
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        self._set(vrs, values, "Boolean", "fmi2SetBoolean")
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        self._set(vrs, values, "String", "fmi2SetString")
 
     def to_xml(self, model_options: dict[str, str] = dict()) -> Element:  # noqa: B006 (pythonfmu signature)
         root = super().to_xml(model_options)

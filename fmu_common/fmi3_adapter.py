@@ -25,11 +25,16 @@ asks for one).  What pythonfmu3 0.3.4 leaves out and this class adds:
 * the model's ``author``, ``description`` and ``DefaultExperiment``, which
   ``Fmi3SlaveBase.__init__`` resets on the instance.
 
-``time`` is the FMU's communication point: ``t_k + h`` after an accepted
-``doStep(t_k, h)``, saved and restored with the FMU state.  pythonfmu3 0.3.4
-drops the start time of ``fmi3EnterInitializationMode`` (it never calls
-``setup_experiment``), so before the first step ``time`` is 0, whatever the
-start time.
+``time`` is the FMU's communication point (:attr:`SlaveCore.time`): the start
+time, then ``t_k + h`` after an accepted ``doStep(t_k, h)``, saved and
+restored with the FMU state.  pythonfmu3 0.3.4 drops the start time of
+``fmi3EnterInitializationMode`` (it never calls ``setup_experiment``); the
+native loader passes it on as a set of the reserved value reference
+:data:`fmu_common.host_protocol.START_TIME_VR` right after that call.
+
+Every ``fmi3Get*``/``fmi3Set*`` call of a type the FMU has takes the core's
+checked fast path; the loader refuses the other types itself.  The FMI state
+machine and the host's clock are :class:`fmu_common.host_protocol.HostProtocol`'s.
 """
 from __future__ import annotations
 
@@ -39,16 +44,20 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu3 import Boolean, Fmi3Slave, Float64, Int32, String, Unit
 from pythonfmu3.enums import Fmi3Causality, Fmi3Initial, Fmi3Status, Fmi3Variability
 
+from .host_protocol import HostProtocol
 from .slave_core import Getter, Setter, SlaveCore, range_attributes
 from .variables import UNITS, Variable
 
 _PY_TYPES = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
 
 
-class DescribedSlave3(SlaveCore, Fmi3Slave):
+class DescribedSlave3(HostProtocol, SlaveCore, Fmi3Slave):
     """FMI 3.0 slave of a behaviour class (see :mod:`fmu_common.slave_core`)."""
 
     STATUS = Fmi3Status
+    FMI = "fmi3"
+    TYPE_NAMES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+    START_TIME_BY_REFERENCE = True
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -57,7 +66,6 @@ class DescribedSlave3(SlaveCore, Fmi3Slave):
         self.default_experiment = cls.default_experiment
         units = sorted({*self.used_units(), "s"})  # "s" for time
         self.register_units([Unit(name, **UNITS[name]) for name in units])
-        self.time = 0.0
         time = Float64("time", causality=Fmi3Causality.independent,
                        variability=Fmi3Variability.continuous, unit="s",
                        description="Simulation time: the communication point the FMU has reached",
@@ -77,34 +85,37 @@ class DescribedSlave3(SlaveCore, Fmi3Slave):
             kwargs["unit"] = var.unit
         self.register_variable(_PY_TYPES[var.type](var.name, getter=getter, setter=setter, **kwargs))
 
+    def other_reference(self, vr: int) -> str | None:
+        return "time, the independent variable" if vr == self._time_vr else None
+
     # ------------------------------------------------------------------ values
     def get_float64(self, vrs: list[int]) -> list[float]:
-        if self._time_vr in vrs:  # not in self.values: pythonfmu3's path through the getters
-            return super().get_float64(vrs)
-        return self._get(vrs, "Real")  # stored as floats; converted by PyFloat_AsDouble
+        if self._time_vr in vrs:  # ``time`` is not in self.values
+            others = [vr for vr in vrs if vr != self._time_vr]
+            values = iter(self._get(others, "Real", "fmi3GetFloat64"))
+            return [self.time if vr == self._time_vr else next(values) for vr in vrs]
+        return self._get(vrs, "Real", "fmi3GetFloat64")  # floats: converted by PyFloat_AsDouble
 
     def get_int32(self, vrs: list[int]) -> list[int]:
-        return [int(v) for v in self._get(vrs, "Integer")]
+        return [int(v) for v in self._get(vrs, "Integer", "fmi3GetInt32")]
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        return self._get(vrs, "Boolean", "fmi3GetBoolean")
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        return self._get(vrs, "String", "fmi3GetString")
 
     def set_float64(self, vrs: list[int], values: list[float]) -> None:
-        self._set(vrs, values, "Real")
+        self._set(vrs, values, "Real", "fmi3SetFloat64")
 
-    # ------------------------------------------------------------------ stepping and state
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        accepted = super().do_step(current_time, step_size)
-        if accepted:
-            self.time = current_time + step_size
-        return accepted
+    def set_int32(self, vrs: list[int], values: list[int]) -> None:
+        self._set(vrs, values, "Integer", "fmi3SetInt32")
 
-    def core_state(self) -> dict[str, Any]:
-        return {"time": self.time, "behaviour": super().core_state()}
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        self._set(vrs, values, "Boolean", "fmi3SetBoolean")
 
-    def restore_core_state(self, state: dict[str, Any], values: dict[str, Any]) -> None:
-        if not isinstance(state, dict) or "time" not in state:
-            raise ValueError("it holds no FMI 3.0 time: not a state of this FMI 3.0 FMU")
-        time = float(state["time"])
-        super().restore_core_state(state["behaviour"], values)
-        self.time = time
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        self._set(vrs, values, "String", "fmi3SetString")
 
     # ------------------------------------------------------------------ XML
     def to_xml(self, model_options: dict[str, str] = dict()) -> Element:  # noqa: B006 (pythonfmu3 signature)

@@ -28,10 +28,17 @@ What lives here, for both versions:
   (:func:`range_attributes`); each adapter writes its version's
   ``ModelStructure`` from ``Variable.depends_on``.
 
-Error reporting follows what pythonfmu can express: a Python exception in any
-callback becomes ``Fatal`` and destroys the instance, so expected problems are
-logged (``logStatusError``/``logStatusWarning``) and ``do_step`` returns
-``False`` (``Discard``), which leaves the instance usable.
+Error reporting: a Python exception in any callback would become ``Fatal``
+in pythonfmu and destroy the instance (and crash the host at its next call),
+so no callback raises.  A refused call logs an error (``logStatusError``) and
+returns normally: the native loader (``cosim/native/fmu_loader.c``) makes the
+call's status Error; a refused step logs a discard and ``do_step`` returns
+``False`` (Discard).  Either way the instance is unchanged and usable.  A
+value reference that is unknown or of another type is refused in every
+get and set with a message naming the reference, the function and the type;
+so is setting an output, a fixed parameter after initialisation, a tunable
+one out of its range, or anything after terminate.  The FMI state machine and
+the host's clock are :mod:`fmu_common.host_protocol`'s.
 """
 from __future__ import annotations
 
@@ -40,6 +47,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Callable, ClassVar
 
+from .host_protocol import INSTANTIATED, INITIALIZATION, START_TIME_VR, TERMINATED
 from .provenance import foreign_packages
 from .state_codec import StateFormatError, decode_state, encode_state, snapshot
 from .variables import Variable
@@ -48,6 +56,12 @@ from .variables import Variable
 _UNCHECKED = object()
 
 _CAST: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+#: What a refused get returns for each value asked for (the status says it is not a value).
+_PLACEHOLDER: dict[str, Any] = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
+#: pythonfmu passes value references as C ints: 2^31 and above arrive negative.
+_U32 = 0xFFFFFFFF
+#: Distinct value-reference lists remembered as checked (a master asks for the same ones).
+_CHECKED_LISTS = 4096
 
 Getter = Callable[[], Any]
 Setter = Callable[[Any], None]
@@ -76,6 +90,11 @@ class SlaveCore:
     VARIABLES: ClassVar[tuple[Variable, ...]] = ()
     #: The adapter's FMI status enumeration (``Fmi2Status`` or ``Fmi3Status``).
     STATUS: ClassVar[type[IntEnum]]
+    #: The adapter's prefix of FMI function names ("fmi2", "fmi3") and its names of the types.
+    FMI: ClassVar[str]
+    TYPE_NAMES: ClassVar[dict[str, str]]
+    #: Whether the start time arrives as a set of ``START_TIME_VR`` (FMI 3.0, from the loader).
+    START_TIME_BY_REFERENCE: ClassVar[bool] = False
     #: modelDescription attributes, set by the behaviour as class attributes.
     author: str | None = None
     description: str | None = None
@@ -100,6 +119,11 @@ class SlaveCore:
         self.initialized = False
         #: Set when initialization failed; every later step is refused with it.
         self.config_error: str | None = None
+        #: Where the FMU is in FMI's state machine (see :mod:`fmu_common.host_protocol`).
+        self.phase = INSTANTIATED
+        #: The host's start time and the FMU's current communication point [s].
+        self.start_time = 0.0
+        self.time = 0.0
         for var in self.VARIABLES:
             self._register(var)
         # Value references are the positions in VARIABLES (pythonfmu numbers them in order).
@@ -119,7 +143,7 @@ class SlaveCore:
             self._declare(var, "calculated", lambda: self._read_output(name), None)
         else:
             self._declare(var, var.initial, lambda: self.values[name],
-                          lambda value: self._write(name, value))
+                          lambda value: self._write(name, value, f"setting {name}"))
 
     def _declare(self, var: Variable, initial: str | None, getter: Getter, setter: Setter | None) -> None:
         """Register ``var`` with pythonfmu (adapter); ``initial`` is its FMI ``initial`` or ``None``."""
@@ -140,27 +164,79 @@ class SlaveCore:
 
     # Fast paths for the per-step get/set calls of the adapters: one staleness check per
     # call instead of one getter per variable (pythonfmu's generic loop dominates a step otherwise).
-    def _get(self, vrs: list[int], type_: str) -> list[Any]:
-        self._refresh_outputs()
-        key = (type_, *vrs)  # a master asks for the same references at every step
-        names = self._names_for.get(key)
+    # ``function`` (e.g. "fmi2GetReal") is only used in a refusal's message.
+    def _get(self, vrs: list[int], type_: str, function: str) -> list[Any]:
+        names = self._names_for.get((type_, *vrs))  # a master asks for the same references
         if names is None:
-            for vr in vrs:
-                if self._type_of[vr] != type_:
-                    raise TypeError(f"variable with valueReference={vr} is not of type {type_}")
-            names = self._names_for[key] = [self._name_of[vr] for vr in vrs]
+            names = self._checked_names(vrs, type_, function)
+            if names is None:
+                return [_PLACEHOLDER[type_]] * len(vrs)
+        try:
+            self._refresh_outputs()
+        except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
+            self.log_error(f"{function} failed: {type(exc).__name__}: {exc}")
+            return [_PLACEHOLDER[type_]] * len(vrs)
         values = self.values
         return [values[n] for n in names]
 
-    def _set(self, vrs: list[int], values: list[Any], type_: str) -> None:
-        names, types = self._name_of, self._type_of
-        for vr, value in zip(vrs, values):
-            if types[vr] != type_:
-                raise TypeError(f"variable with valueReference={vr} is not of type {type_}")
-            self._write(names[vr], value)
+    def _set(self, vrs: list[int], values: list[Any], type_: str, function: str) -> None:
+        names = self._names_for.get((type_, *vrs))
+        if names is None:
+            if self.START_TIME_BY_REFERENCE and len(vrs) == 1 and vrs[0] & _U32 == START_TIME_VR:
+                self._start_time_from_loader(values[0], function)
+                return
+            names = self._checked_names(vrs, type_, function)
+            if names is None:
+                return
+        if self.phase == TERMINATED:
+            self.log_error(f"{function} refused: the FMU is terminated (values are set before "
+                           f"{self.FMI}Terminate)")
+            return
+        try:
+            for name, value in zip(names, values):
+                self._write(name, value, function)
+        except Exception as exc:  # noqa: BLE001
+            self.log_error(f"{function} failed: {type(exc).__name__}: {exc}")
 
-    def _write(self, name: str, value: Any) -> None:
+    def _checked_names(self, vrs: list[int], type_: str, function: str) -> list[str] | None:
+        """The variable names of ``vrs`` if each is a variable of ``type_`` (remembered), else
+        ``None`` with an error logged that names the first wrong reference."""
+        problem = self._reference_problem(vrs, type_)
+        if problem is not None:
+            self.log_error(f"{function}: {problem}; nothing was {'read' if 'Get' in function else 'set'}")
+            return None
+        if len(self._names_for) >= _CHECKED_LISTS:
+            self._names_for.clear()
+        names = self._names_for[(type_, *vrs)] = [self._name_of[vr] for vr in vrs]
+        return names
+
+    def _reference_problem(self, vrs: list[int], type_: str) -> str | None:
+        kind = self.TYPE_NAMES[type_]
+        for vr in vrs:
+            vr &= _U32
+            if vr >= len(self._name_of):
+                other = self.other_reference(vr)
+                if other is not None:
+                    return f"value reference {vr} is {other}, not a {kind} variable that can be set"
+                return (f"value reference {vr} is not a {kind} variable: this FMU has no variable "
+                        f"with that reference")
+            if self._type_of[vr] != type_:
+                return (f"value reference {vr} is {self._name_of[vr]}, a "
+                        f"{self.TYPE_NAMES[self._type_of[vr]]} variable, not a {kind} one")
+        return None
+
+    def other_reference(self, vr: int) -> str | None:
+        """What the adapter's own variable ``vr`` (beyond ``VARIABLES``) is, for messages."""
+        return None
+
+    def _write(self, name: str, value: Any, function: str) -> None:
         var = self.spec[name]
+        if var.causality == "output":
+            self.log_error(f"{function}: {name} is an output; it cannot be set")
+            return
+        if var.type == "String" and not isinstance(value, str):
+            self.log_error(f"{function}: {name} = {value!r} is not a string")
+            return
         value = _CAST[var.type](value)
         if var.causality == "input":
             self.values[name] = value
@@ -172,15 +248,31 @@ class SlaveCore:
             self.values[name] = value
             return
         if var.effective_variability != "tunable":
-            self.log_error(f"{name} is a fixed parameter and cannot be changed after initialization")
+            self.log_error(f"{function}: {name} is a fixed parameter; it cannot be changed after "
+                           f"initialization (the value {self.values[name]!r} is kept)")
             return
         problem = var.check(value)
         if problem is not None:
-            self.log_error(problem + "; the previous value is kept")
+            self.log_error(f"{function}: {problem}; the previous value {self.values[name]!r} is kept")
             return
         self.values[name] = value
         self._outputs_stale = True
         self.on_tunable_change(name)
+
+    def start_at(self, start_time: float, function: str) -> None:
+        """Take the host's start time [s] (before the first step)."""
+        if not math.isfinite(start_time):
+            self.log_error(f"{function}: start time {start_time!r} is not finite")
+            return
+        self.start_time = self.time = float(start_time)
+        self.mark_outputs_stale()
+
+    def _start_time_from_loader(self, start_time: float, function: str) -> None:
+        if self.phase != INITIALIZATION or self.initialized:
+            self.log_error(f"{function}: value reference {START_TIME_VR} (the start time passed on "
+                           f"by the FMU's loader) is set in initialization mode only")
+            return
+        self.start_at(start_time, f"{self.FMI}EnterInitializationMode")
 
     def mark_outputs_stale(self) -> None:
         """Force :meth:`compute_outputs` before the next output read."""
@@ -202,41 +294,74 @@ class SlaveCore:
 
     # ------------------------------------------------------------------ FMU state
     # pythonfmu and pythonfmu3 call these for Get/Set/Serialize/DeSerializeFMUstate.  They
-    # must not raise (that would be Fatal): a foreign state is logged and ignored.
+    # must not raise (that would be Fatal): a refused state is logged (the status is Error).
+    @classmethod
+    def state_identity(cls) -> str:
+        """What an FMU state of this FMU says it is: the model and the FMI version."""
+        return f"{cls.__name__} ({cls.FMI})"
+
     def _get_fmu_state(self) -> dict[str, Any]:
-        return {"values": dict(self.values), "initialized": self.initialized,
-                "config_error": self.config_error, "core": snapshot(self.core_state())}
+        try:
+            return {"model": self.state_identity(), "values": dict(self.values),
+                    "initialized": self.initialized, "config_error": self.config_error,
+                    "start_time": self.start_time, "time": self.time,
+                    "core": snapshot(self.core_state())}
+        except Exception as exc:  # noqa: BLE001
+            self.log_error(f"{self.FMI}GetFMUstate failed: {type(exc).__name__}: {exc}")
+            return {"invalid": f"the state could not be taken ({exc})"}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        if not isinstance(state, dict) or "values" not in state:
-            problem = state.get("invalid") if isinstance(state, dict) else None
-            self.log_error(f"FMU state not restored: {problem or 'not a state of this FMU'}")
-            return
-        if set(state["values"]) != set(self.values):
-            self.log_error("FMU state not restored: it was saved by a different FMU")
+        problem = self.foreign_state(state)
+        if problem is not None:
+            self.log_error(f"{self.FMI}SetFMUstate: FMU state not restored: {problem}")
             return
         values = dict(state["values"])
         try:
             self.restore_core_state(snapshot(state["core"]), values)
-        except (ValueError, KeyError, TypeError, OSError) as exc:
-            self.log_error(f"FMU state not restored: {exc}")
+        except (ValueError, KeyError, TypeError, OSError, RuntimeError) as exc:
+            self.log_error(f"{self.FMI}SetFMUstate: FMU state not restored: {exc}")
             return
         self.values = values
         self.initialized = state["initialized"]
         self.config_error = state["config_error"]
+        self.start_time, self.time = float(state["start_time"]), float(state["time"])
         self._input_check = _UNCHECKED
         self.mark_outputs_stale()
+
+    @classmethod
+    def foreign_state(cls, state: Any) -> str | None:
+        """Why ``state`` is not an FMU state of this FMU, or ``None``."""
+        if not isinstance(state, dict):
+            return "not an FMU state of this FMU"
+        if "invalid" in state:
+            return str(state["invalid"])
+        if state.get("model") != cls.state_identity():
+            return (f"it is a state of {state.get('model') or 'another FMU'}, not of "
+                    f"{cls.state_identity()}")
+        names = {v.name for v in cls.VARIABLES}
+        if not isinstance(state.get("values"), dict) or set(state["values"]) != names:
+            return "its variables are not this FMU's (saved by another build of it)"
+        missing = {"initialized", "config_error", "start_time", "time", "core"} - set(state)
+        if missing:
+            return f"it lacks {', '.join(sorted(missing))}"
+        return None
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
         return encode_state(state)
 
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
+    @classmethod
+    def _fmu_state_from_bytes(cls, data: bytes) -> dict[str, Any]:
+        """The state in ``data``, or ``{"invalid": why}``: the loader refuses such a state at
+        deserialization (pythonfmu calls this on the class, so it cannot log)."""
         try:
-            return decode_state(data)
+            state = decode_state(data)
         except StateFormatError as exc:
             return {"invalid": str(exc)}
+        except Exception as exc:  # noqa: BLE001
+            return {"invalid": f"not an FMU state of this FMU ({type(exc).__name__}: {exc})"}
+        problem = cls.foreign_state(state)
+        return state if problem is None else {"invalid": problem}
 
     # ------------------------------------------------------------------ checks
     def check_parameters(self) -> str | None:

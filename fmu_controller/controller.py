@@ -22,6 +22,11 @@ Sampled-data semantics, one communication step ``[t_k, t_k + h]``:
 
 The reference model starts at the first measured state (``x_m(t_0) = x(t_0)``),
 so the tracking error starts at zero for any initial condition of the plant.
+
+The clock ``time`` [s] starts at the host's start time ``t_0`` (``start_time``)
+and advances by ``h`` per step (an FMU sets it to the host's communication
+point before each step); the learner's training schedule counts from ``t_0``,
+so a run shifted in time trains at the same times after its start.
 """
 from __future__ import annotations
 
@@ -66,20 +71,21 @@ def make_basis(config: ControllerConfig):
     raise ValueError(f"mode {config.mode!r} has no fixed basis")
 
 
-def build_controller(config: ControllerConfig) -> "AdaptiveController":
-    """The controller for ``config``, with the deep learner for ``dmrac``/``sdmrac``."""
+def build_controller(config: ControllerConfig, start_time: float = 0.0) -> "AdaptiveController":
+    """The controller for ``config`` starting at ``start_time`` [s], with the deep learner for
+    ``dmrac``/``sdmrac``."""
     learner = None
     if config.deep:
         from .learner import DeepLearner  # only the deep modes need it
 
         learner = DeepLearner(config)
-    return AdaptiveController(config, learner)
+    return AdaptiveController(config, learner, start_time)
 
 
 class AdaptiveController:
     """Baseline, MRAC, DMRAC and S-DMRAC on one code path (see the module docstring)."""
 
-    def __init__(self, config: ControllerConfig, learner: Any = None) -> None:
+    def __init__(self, config: ControllerConfig, learner: Any = None, start_time: float = 0.0) -> None:
         self.config = config
         self.ref = ReferenceModel(config.omega_n, config.zeta)
         self.P = lyapunov_matrix(self.ref.a_m)
@@ -90,7 +96,9 @@ class AdaptiveController:
         self.W = np.zeros(self.basis.size) if self.basis is not None else np.zeros(0)
         if learner is not None:
             self.W = learner.initial_weights(self.W)
-        self.time = 0.0
+        self.start_time = self.time = float(start_time)
+        if learner is not None:
+            learner.origin = self.start_time
         self.started = False
         self._last: Evaluation | None = None
 
@@ -170,7 +178,7 @@ class AdaptiveController:
     def get_state(self) -> dict[str, Any]:
         """Everything that determines the future: weights, reference model, time, learner."""
         return {"W": self.W.copy(), "x_m": self.ref.x_m.copy(), "time": self.time,
-                "started": self.started,
+                "start_time": self.start_time, "started": self.started,
                 "learner": self.learner.get_state() if self.learner is not None else None}
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -181,7 +189,10 @@ class AdaptiveController:
         self.W = W.copy()
         self.ref.x_m = np.asarray(state["x_m"], dtype=float).copy()
         self.time = float(state["time"])
+        self.start_time = float(state["start_time"])
         self.started = bool(state["started"])
+        if self.learner is not None:
+            self.learner.origin = self.start_time
         if self.learner is not None:
             self.learner.set_state(state["learner"])
         self._last = None

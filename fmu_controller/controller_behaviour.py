@@ -86,7 +86,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         try:
             config = ControllerConfig.from_values(
                 {v.name: self.values[v.name] for v in PARAMETERS})
-            self.core = build_controller(config)
+            self.core = build_controller(config, self.start_time)
         except (ConfigError, OSError, RuntimeError) as exc:
             self.config_error = str(exc)
             self.log_error(f"initialization failed: {exc}")
@@ -110,7 +110,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         core = None
         if state is not None:  # a new core, so a failure leaves the current one untouched
             core = build_controller(ControllerConfig.from_values(
-                {v.name: values[v.name] for v in PARAMETERS}))
+                {v.name: values[v.name] for v in PARAMETERS}), state["start_time"])
             core.set_state(state)
         if self.core is not None:
             self.core.close(save=False)
@@ -150,6 +150,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         if problem:
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
         v = self.values
+        self.core.time = current_time  # the host's clock (fmu_common.host_protocol)
         problem = self.core.advance(v["phi"], v["p"], v["r"], step_size)
         self._log_core_messages()
         if problem:

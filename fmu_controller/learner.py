@@ -71,7 +71,7 @@ state swaps identically.  A refit that is not finite (a non-finite state)
 rejects the round.
 
 When a round is swapped in: ``sync`` at the step that starts it (at
-``t = n train_interval``).  ``async`` at the first communication point
+``t = t_0 + n train_interval``, ``t_0`` the run's start time :attr:`DeepLearner.origin`).  ``async`` at the first communication point
 ``t' >= t + train_lag`` (and ``t' > t``) in *simulated* time, waiting there
 for the worker if it is not done yet: so the controller's behaviour does not
 depend on the host's speed or load (a seed gives the same numbers on every
@@ -226,7 +226,9 @@ class DeepLearner:
                                      self.net.noise_widths(), draws,
                                      np.random.default_rng([config.seed, NOISE_STREAM]))
         self._W = np.zeros(self.features.size)
-        self._next_round = 1  # a round is due once t >= _next_round * train_interval
+        #: The run's start time [s]: rounds fall due at origin + n train_interval.
+        self.origin = 0.0
+        self._next_round = 1  # a round is due once t - origin >= _next_round * train_interval
         self._apply_at: float | None = None  # when the async round in flight is swapped in [s]
         self._train_count = 0
         self._train_rejected = 0
@@ -268,8 +270,9 @@ class DeepLearner:
             self._apply_at = None
             new_w = self._finish(self.trainer.collect(), t, x)  # waits for the worker if need be
         interval = self.config.train_interval
-        if t_tol >= self._next_round * interval:
-            self._next_round = math.floor(t_tol / interval) + 1
+        elapsed = t_tol - self.origin
+        if elapsed >= self._next_round * interval:
+            self._next_round = math.floor(elapsed / interval) + 1
             new_w = self._start_round(t, x, new_w) if self.buffer.size else new_w
         return new_w
 

@@ -12,9 +12,9 @@ from fmpy.fmi3 import FMU3Slave
 from cosim.native_loader import loader_unavailable
 
 STATUS = ("ok", "warning", "discard", "error", "fatal")
-#: What leaving initialization mode returns after the FMU refused a parameter: Error through the
-#: native loader (cosim/native/fmu_loader.c), OK from pythonfmu's own binary where there is none.
-INIT_ERROR = "error" if loader_unavailable() is None else "ok"
+#: What a call returns during which the FMU refused something (logged an error): Error through
+#: the native loader (cosim/native/fmu_loader.c), OK from pythonfmu's own binary where there is none.
+INIT_ERROR = REFUSED = "error" if loader_unavailable() is None else "ok"
 _EXTRACTED: dict[str, str] = {}
 #: fmpy's get/set method suffix by modelDescription type.
 _SUFFIX = {"Real": "Real", "Integer": "Integer", "Float64": "Float64", "Int32": "Int32",
@@ -86,6 +86,19 @@ class Driven:
         for name, value in values.items():
             v = self.vars[name]
             getattr(self.fmu, f"set{_SUFFIX[v.type]}")([v.valueReference], [_CAST[v.type](value)])
+
+    def try_set(self, **values: Any) -> str:
+        """``set`` returning the FMI status name instead of raising."""
+        return self.status_of(self.set, **values)
+
+    @staticmethod
+    def status_of(call, *args, **kwargs) -> str:
+        """The FMI status name of an fmpy call (``"ok"`` unless it raised)."""
+        try:
+            call(*args, **kwargs)
+        except FMICallException as exc:
+            return STATUS[exc.status]
+        return "ok"
 
     def get(self, *names: str) -> list[Any]:
         return [getattr(self.fmu, f"get{_SUFFIX[self.vars[n].type]}")([self.vars[n].valueReference])[0]

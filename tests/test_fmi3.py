@@ -221,9 +221,10 @@ def test_an_fmi2_state_is_refused_by_the_fmi3_fmu_which_stays_usable(fmus, fmus3
     blob = plant2.serialize(plant2.get_state())
     plant2.close()
     plant3 = Driven(fmus3["plant"], "p3", PLANT_START)
-    plant3.set_state(plant3.deserialize(blob))
-    assert ("error", "logStatusError", "FMU state not restored: it holds no FMI 3.0 time: not a state "
-            "of this FMI 3.0 FMU") in plant3.messages
+    assert plant3.status_of(plant3.deserialize, blob) == "error"
+    assert plant3.messages[-1] == (
+        "error", "logStatusError", f"fmi3DeserializeFMUState: {len(blob)} bytes refused: it is a "
+        "state of WingRockPlant (fmi2), not of WingRockPlant (fmi3)")
     assert plant3.try_step(0.0, H) == "ok" and plant3.get("time") == [H]
     plant3.close()
 
@@ -241,12 +242,9 @@ def test_fmi3_command_takes_its_clock_from_the_master_after_a_step(fmus3):
     command.close()
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="pythonfmu3 0.3.4 drops the start time of fmi3EnterInitializationMode "
-                   "(its C++ wrapper never calls setup_experiment), so before the first doStep the "
-                   "FMU's time is 0 whatever the start time: the command FMU gives r(0) = 0 instead "
-                   "of r(20 s) = 1 rad; from the first step on its clock is the master's")
 def test_fmi3_command_starts_at_the_start_time(fmus3):
+    """pythonfmu3 0.3.4 drops the start time of fmi3EnterInitializationMode; the native loader
+    passes it on, so r(t_0) and ``time`` are right before the first step."""
     command = Driven(fmus3["command"], "cmd", {"scenario": "paper"}, start_time=20.0)
     values = command.get("r", "time")
     command.close()

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
 
 from fmu_common.scenarios import get_scenario
 from tests.fmi_driver import Driven
@@ -99,8 +100,8 @@ def test_serialized_state_continues_identically_in_a_fresh_instance(fmus, params
 def test_foreign_state_bytes_are_refused_without_breaking_the_instance(fmus):
     loop = Loop(fmus, {"mode": "mrac"})
     loop.run(1.0)
-    bad = loop.ctrl.fmu.deSerializeFMUstate(b'{"format": "something else"}')
-    loop.ctrl.fmu.setFMUstate(bad)  # logged as an error, state unchanged
+    with pytest.raises(FMICallException, match="status 3"):
+        loop.ctrl.fmu.deSerializeFMUstate(b'{"format": "something else"}')
     after = loop.run(2.0)
     assert np.all(np.isfinite(after)) and len(after) == 100
     loop.close()

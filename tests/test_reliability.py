@@ -18,7 +18,7 @@ from fmu_common.scenarios import get_scenario
 from fmu_controller.config import ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_plant import wing_rock
-from tests.fmi_driver import INIT_ERROR, Driven
+from tests.fmi_driver import INIT_ERROR, REFUSED, Driven
 
 PAPER = get_scenario("paper")
 
@@ -169,15 +169,15 @@ def test_tunable_gamma_changes_mid_run_and_bad_values_keep_the_previous(fmus):
     gammas = [None, None, -5.0, None, 1000.0, None]  # None: keep; -5 must be refused
     for k, gamma in enumerate(gammas):
         if gamma is not None:
-            ctrl.set(Gamma=gamma)
+            assert ctrl.try_set(Gamma=gamma) == ("ok" if gamma > 0 else REFUSED)
             if gamma > 0:
                 core.retune(Gamma=gamma)
         ctrl.set(phi=0.1, p=0.0, r=0.0)
         ctrl.step(k * 0.01, 0.01)
         core.advance(0.1, 0.0, 0.0, 0.01)
         assert ctrl.get("W_norm")[0] == core.W_norm
-    assert any("Gamma = -5.0 is out of range" in m[2] and "previous value is kept" in m[2]
-               for m in ctrl.messages)
+    assert ("error", "logStatusError", "fmi2SetReal: Gamma = -5.0 is out of range; valid range "
+            "[1e-09, 1e+06]; the previous value 10.0 is kept") in ctrl.messages
     assert core.W_norm > 1e-3  # Gamma = 1000 acted
     ctrl.close()
 
@@ -197,23 +197,30 @@ def test_a_retuned_configuration_has_one_owner():
 
 def test_fixed_parameter_cannot_change_after_initialization(fmus):
     ctrl = Driven(fmus["controller"], "c", {"mode": "mrac"})
-    ctrl.set(zeta=0.9)
-    assert "zeta is a fixed parameter" in ctrl.messages[-1][2]
+    assert ctrl.try_set(zeta=0.9) == REFUSED
+    assert ctrl.messages[-1] == ("error", "logStatusError", "fmi2SetReal: zeta is a fixed parameter; "
+                                 "it cannot be changed after initialization (the value 0.5 is kept)")
     ctrl.close()
 
 
 # ---------------------------------------------------------------- logging
-def test_logging_can_be_turned_off_and_filtered_by_category(fmus):
-    noisy = Driven(fmus["controller"], "c", {"mode": "mrac", "Gamma": -1.0})
-    off = Driven(fmus["controller"], "c", {"mode": "mrac", "Gamma": -1.0}, logging_on=False)
-    only_discard = Driven(fmus["controller"], "c", {"mode": "mrac", "Gamma": -1.0},
-                          categories=["logStatusDiscard"])
-    for f in (noisy, off, only_discard):
-        f.try_step(0.0, 0.01)
+def test_logging_can_be_turned_off_and_filtered_by_category_but_errors_always_reach_the_host(fmus):
+    """Debug logging (on/off, categories) filters every message except errors, which are not
+    debug messages: a host that turned logging off still learns why a call returned Error."""
+    params = {"mode": "mrac", "Gamma": -1.0}
+    noisy = Driven(fmus["controller"], "c", params)
+    off = Driven(fmus["controller"], "c", params, logging_on=False)
+    only_discard = Driven(fmus["controller"], "c", params, categories=["logStatusDiscard"])
+    only_events = Driven(fmus["controller"], "c", {"mode": "dmrac", "hidden_sizes": "8",
+                                                    "features": 4}, categories=["logEvents"])
+    for f in (noisy, off, only_discard, only_events):
+        for k in range(501):
+            f.try_step(k * 0.01, 0.01)
     assert {m[1] for m in noisy.messages} == {"logStatusError", "logStatusDiscard"}
-    assert off.messages == []
-    assert {m[1] for m in only_discard.messages} == {"logStatusDiscard"}
-    for f in (noisy, off, only_discard):
+    assert [m[1] for m in off.messages] == ["logStatusError"]
+    assert {m[1] for m in only_discard.messages} == {"logStatusError", "logStatusDiscard"}
+    assert only_events.messages and {m[1] for m in only_events.messages} == {"logEvents"}
+    for f in (noisy, off, only_discard, only_events):
         f.close()
 
 

@@ -4,8 +4,10 @@
  * pythonfmu's binary (renamed libpythonfmu-export.so, beside this one) embeds CPython but links no
  * libpython, so a host without Python cannot dlopen it, and its teardown releases a static
  * shared_ptr twice at process exit (the static destructor, then an __attribute__((destructor))
- * that resets the same object): a use-after-free that aborts hosts now and then.  This library is
- * the FMU's binary instead.  It links only libc and:
+ * that resets the same object): a use-after-free that aborts hosts now and then.  It also turns
+ * a Python exception in any call into Fatal and then keeps using the Python object it released,
+ * and several of pythonfmu3's functions throw C++ exceptions out of a C function (the host
+ * aborts).  This library is the FMU's binary instead.  It links only libc and:
  *
  *   1. on the first fmi*Instantiate* finds a Python (see find_python below), unless the host
  *      already runs one, and starts it: libpython is opened RTLD_GLOBAL | RTLD_NODELETE (numpy's
@@ -14,12 +16,17 @@
  *      pythonfmu never calls Py_Finalize.  Any failure makes fmi*Instantiate* return NULL with a
  *      message through the host's logger that names what is missing and how to point the FMU
  *      at a Python; nothing is started that could abort the host;
- *   2. opens the wrapped binary RTLD_LOCAL and forwards the other FMI functions to it through a
- *      jump (arguments and results pass untouched, so no signature is restated here);
- *   3. gives the wrapped binary its own logger, which passes every message on to the host's and
- *      counts those of status Error: exitInitializationMode and terminate return Error when
- *      the FMU logged one during the call (pythonfmu itself can only return OK or Fatal there,
- *      so a refused parameter would otherwise go unnoticed by a host that reads statuses);
+ *   2. opens the wrapped binary RTLD_LOCAL and implements every FMI function (fmi2_functions.c,
+ *      fmi3_functions.c): a call the FMU can serve goes to the wrapped binary, one it cannot
+ *      (a variable type or interface it does not have) is refused here with Error and a
+ *      message, as are a handle that is not a live instance of this FMU and null arrays;
+ *   3. gives the wrapped binary its own logger, with debug logging always on: it counts the
+ *      messages of status Error or Fatal, and passes every message on to the host's logger as
+ *      the host asked (Error and Fatal always; the others only with logging on and in one of
+ *      the categories the host chose, if it chose any).  A call during which the FMU logged an
+ *      error returns Error: the Python side refuses bad calls by logging an error and
+ *      returning normally (an exception would be Fatal), so every refusal reaches the host as
+ *      a status (pythonfmu itself can only return OK, Discard or Fatal);
  *   4. calls the wrapped binary's finalizePythonInterpreter() after the last instance is freed,
  *      and from an atexit handler registered after the binary was opened (so it runs before the
  *      binary's static destructors): its shared_ptr is then empty when they run.
@@ -31,7 +38,9 @@
  * and scipy, so a missing package or a broken installation (a wrong PYTHONHOME, say) is found
  * in a child process, never in the host's.  The environment is not changed.
  *
- * Built by cosim/native_loader.py with -DFMI_MAJOR=2 or 3 for x86-64 Linux.
+ * Built by cosim/native_loader.py with -DFMI_MAJOR=2 or 3 and -DSTART_TIME_VR=... (the value
+ * reference through which the FMI 3.0 start time reaches the Python side, see
+ * fmu_common/host_protocol.py) for x86-64 Linux.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -53,7 +62,18 @@
 #include <wchar.h>
 
 #if !defined(__x86_64__) || !defined(__linux__)
-#error "the FMU loader forwards calls with x86-64 jumps: build it for x86-64 Linux"
+#error "pythonfmu ships its Linux binary for x86-64 only: build the loader for x86-64 Linux"
+#endif
+
+#if FMI_MAJOR == 2
+#include "fmi2Functions.h"
+#elif FMI_MAJOR == 3
+#include "fmi3Functions.h"
+#ifndef START_TIME_VR
+#error "define START_TIME_VR (fmu_common.host_protocol.START_TIME_VR)"
+#endif
+#else
+#error "define FMI_MAJOR as 2 or 3"
 #endif
 
 #define EXPORT __attribute__((visibility("default")))
@@ -65,57 +85,8 @@
 
 extern char **environ;
 
-/* ---- forwarded functions: one jump slot each, filled from the wrapped binary -------------- */
-
-/* A slot not (yet) filled answers 3, which is fmi2Error and fmi3Error: every forwarded function
- * returns a status or nothing.  Only an instance made by the wrapped binary reaches them. */
-static int not_loaded(void) { return 3; }
-
-#define FORWARD(name)                                                                        \
-    __attribute__((used)) static void *slot_##name = (void *)not_loaded;                     \
-    __asm__(".pushsection .text\n.globl " #name "\n.type " #name ", @function\n" #name ":\n" \
-            "    jmp *slot_" #name "(%rip)\n.size " #name ", .-" #name "\n.popsection\n");
-
-#if FMI_MAJOR == 2
-#include "fmi2Functions.h"
-#define FORWARDED(X)                                                                         \
-    X(fmi2SetDebugLogging) X(fmi2SetupExperiment) X(fmi2EnterInitializationMode)             \
-    X(fmi2Reset) X(fmi2GetReal)               \
-    X(fmi2GetInteger) X(fmi2GetBoolean) X(fmi2GetString) X(fmi2SetReal) X(fmi2SetInteger)    \
-    X(fmi2SetBoolean) X(fmi2SetString) X(fmi2GetFMUstate) X(fmi2SetFMUstate)                 \
-    X(fmi2FreeFMUstate) X(fmi2SerializedFMUstateSize) X(fmi2SerializeFMUstate)               \
-    X(fmi2DeSerializeFMUstate) X(fmi2GetDirectionalDerivative)                               \
-    X(fmi2SetRealInputDerivatives) X(fmi2GetRealOutputDerivatives) X(fmi2DoStep)             \
-    X(fmi2CancelStep) X(fmi2GetStatus) X(fmi2GetRealStatus) X(fmi2GetIntegerStatus)          \
-    X(fmi2GetBooleanStatus) X(fmi2GetStringStatus)
-#elif FMI_MAJOR == 3
-#include "fmi3Functions.h"
-#define FORWARDED(X)                                                                         \
-    X(fmi3SetDebugLogging) X(fmi3EnterInitializationMode)      \
-    X(fmi3EnterEventMode) X(fmi3Reset) X(fmi3GetFloat32) X(fmi3GetFloat64)  \
-    X(fmi3GetInt8) X(fmi3GetUInt8) X(fmi3GetInt16) X(fmi3GetUInt16) X(fmi3GetInt32)          \
-    X(fmi3GetUInt32) X(fmi3GetInt64) X(fmi3GetUInt64) X(fmi3GetBoolean) X(fmi3GetString)     \
-    X(fmi3GetBinary) X(fmi3GetClock) X(fmi3SetFloat32) X(fmi3SetFloat64) X(fmi3SetInt8)      \
-    X(fmi3SetUInt8) X(fmi3SetInt16) X(fmi3SetUInt16) X(fmi3SetInt32) X(fmi3SetUInt32)        \
-    X(fmi3SetInt64) X(fmi3SetUInt64) X(fmi3SetBoolean) X(fmi3SetString) X(fmi3SetBinary)     \
-    X(fmi3SetClock) X(fmi3GetNumberOfVariableDependencies) X(fmi3GetVariableDependencies)    \
-    X(fmi3GetFMUState) X(fmi3SetFMUState) X(fmi3FreeFMUState) X(fmi3SerializedFMUStateSize)  \
-    X(fmi3SerializeFMUState) X(fmi3DeserializeFMUState) X(fmi3GetDirectionalDerivative)      \
-    X(fmi3GetAdjointDerivative) X(fmi3EnterConfigurationMode) X(fmi3ExitConfigurationMode)   \
-    X(fmi3GetIntervalDecimal) X(fmi3GetIntervalFraction) X(fmi3GetShiftDecimal)              \
-    X(fmi3GetShiftFraction) X(fmi3SetIntervalDecimal) X(fmi3SetIntervalFraction)             \
-    X(fmi3SetShiftDecimal) X(fmi3SetShiftFraction) X(fmi3EvaluateDiscreteStates)             \
-    X(fmi3UpdateDiscreteStates) X(fmi3EnterContinuousTimeMode) X(fmi3CompletedIntegratorStep) \
-    X(fmi3SetTime) X(fmi3SetContinuousStates) X(fmi3GetContinuousStateDerivatives)           \
-    X(fmi3GetEventIndicators) X(fmi3GetContinuousStates)                                     \
-    X(fmi3GetNominalsOfContinuousStates) X(fmi3GetNumberOfEventIndicators)                   \
-    X(fmi3GetNumberOfContinuousStates) X(fmi3EnterStepMode) X(fmi3GetOutputDerivatives)      \
-    X(fmi3DoStep) X(fmi3ActivateModelPartition)
-#else
-#error "define FMI_MAJOR as 2 or 3"
-#endif
-
-FORWARDED(FORWARD)
+/* FMI 2.0 and 3.0 number the statuses alike. */
+enum { OK = 0, WARNING = 1, DISCARD = 2, ERROR = 3, FATAL = 4 };
 
 /* ---- state of the loader ---------------------------------------------------------------- */
 
@@ -124,6 +95,7 @@ static void *wrapped;                      /* handle of the wrapped binary, once
 static void (*finalize_wrapped)(void);     /* its finalizePythonInterpreter() */
 static long live_instances;
 static char python_used[MESSAGE_SIZE];     /* the Python this library started, for the log */
+static void *python_symbols;               /* where Python's C API is: libpython or the host */
 
 typedef struct { char *text; size_t size, used; } Message;
 
@@ -358,6 +330,60 @@ static void release_python_state(void) {
     if (finalize_wrapped) finalize_wrapped();
 }
 
+/* ---- Python's C API, for the one look into a Python object (an FMU state) -------------- */
+
+typedef struct { int (*ensure)(void); void (*release)(int); void *(*get_item)(void *, const char *);
+                 const char *(*utf8)(void *); } PythonApi;
+static PythonApi api;
+
+static int find_api(Message *m) {
+    api.ensure = (int (*)(void))dlsym(python_symbols, "PyGILState_Ensure");
+    api.release = (void (*)(int))dlsym(python_symbols, "PyGILState_Release");
+    api.get_item = (void *(*)(void *, const char *))dlsym(python_symbols, "PyDict_GetItemString");
+    api.utf8 = (const char *(*)(void *))dlsym(python_symbols, "PyUnicode_AsUTF8");
+    if (api.ensure && api.release && api.get_item && api.utf8) return 0;
+    say(m, "the running Python lacks PyGILState_Ensure, PyDict_GetItemString or PyUnicode_AsUTF8");
+    return -1;
+}
+
+/* Why the FMU state `state` (a Python dict made by the FMU's _fmu_state_from_bytes) is not one
+ * this FMU can restore, copied into `why`; 0 if it is one.  See fmu_common/slave_core.py. */
+static int invalid_state(void *state, char *why, size_t size) {
+    int gil = api.ensure();
+    void *reason = api.get_item(state, "invalid");  /* borrowed; NULL if absent */
+    const char *text = reason ? api.utf8(reason) : NULL;
+    if (reason) snprintf(why, size, "%s", text ? text : "not an FMU state of this FMU");
+    api.release(gil);
+    return reason != NULL;
+}
+
+/* ---- loading the wrapped binary --------------------------------------------------------- */
+
+#if FMI_MAJOR == 2
+#define WRAPPED_FUNCTIONS(X)                                                                 \
+    X(fmi2Instantiate) X(fmi2FreeInstance) X(fmi2SetupExperiment)                            \
+    X(fmi2EnterInitializationMode) X(fmi2ExitInitializationMode) X(fmi2Terminate)            \
+    X(fmi2Reset) X(fmi2GetReal) X(fmi2GetInteger) X(fmi2GetBoolean) X(fmi2GetString)         \
+    X(fmi2SetReal) X(fmi2SetInteger) X(fmi2SetBoolean) X(fmi2SetString) X(fmi2GetFMUstate)  \
+    X(fmi2SetFMUstate) X(fmi2FreeFMUstate) X(fmi2SerializedFMUstateSize)                     \
+    X(fmi2SerializeFMUstate) X(fmi2DeSerializeFMUstate) X(fmi2GetDirectionalDerivative)      \
+    X(fmi2SetRealInputDerivatives) X(fmi2GetRealOutputDerivatives) X(fmi2DoStep)             \
+    X(fmi2CancelStep) X(fmi2GetStatus) X(fmi2GetRealStatus) X(fmi2GetIntegerStatus)          \
+    X(fmi2GetBooleanStatus) X(fmi2GetStringStatus)
+#else
+#define WRAPPED_FUNCTIONS(X)                                                                 \
+    X(fmi3InstantiateCoSimulation) X(fmi3FreeInstance) X(fmi3EnterInitializationMode)        \
+    X(fmi3ExitInitializationMode) X(fmi3Terminate) X(fmi3Reset) X(fmi3GetFloat64)            \
+    X(fmi3GetInt32) X(fmi3GetBoolean) X(fmi3GetString) X(fmi3SetFloat64) X(fmi3SetInt32)     \
+    X(fmi3SetBoolean) X(fmi3SetString) X(fmi3GetFMUState) X(fmi3SetFMUState)                 \
+    X(fmi3FreeFMUState) X(fmi3SerializedFMUStateSize) X(fmi3SerializeFMUState)              \
+    X(fmi3DeserializeFMUState) X(fmi3DoStep)
+#endif
+
+/* The wrapped binary's functions, as real_<name>. */
+#define DECLARE(name) static name##TYPE *real_##name;
+WRAPPED_FUNCTIONS(DECLARE)
+
 /* Make sure Python runs and the wrapped binary is loaded; called with `lock` held. */
 static int load(Message *m, Message *skipped) {
     if (wrapped) return 0;
@@ -367,12 +393,14 @@ static int load(Message *m, Message *skipped) {
         return -1;
     }
     int (*host_python)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    python_symbols = RTLD_DEFAULT;
     if (!host_python || !host_python()) {  /* else: the host runs Python, which is used as it is */
         Python py;
         if (find_python(folder, &py, m, skipped) != 0 || start_python(&py, m) != 0) return -1;
         snprintf(python_used, sizeof python_used, "Python %s at %s (%s), started by this FMU",
                  py.version, py.executable, py.packages);
     }
+    if (find_api(m) != 0) return -1;
     char path[PATH_MAX];
     snprintf(path, sizeof path, "%s/" WRAPPED, folder);
     void *handle = dlopen(path, RTLD_NOW | RTLD_LOCAL | RTLD_NODELETE);
@@ -381,44 +409,28 @@ static int load(Message *m, Message *skipped) {
         return -1;
     }
 #define FILL(name)                                                                           \
-    if (!(slot_##name = dlsym(handle, #name))) {                                             \
-        slot_##name = (void *)not_loaded;                                                    \
+    if (!(real_##name = (name##TYPE *)dlsym(handle, #name))) {                               \
         say(m, "%s lacks the function " #name, path);                                        \
         return -1;                                                                           \
     }
-    FORWARDED(FILL)
+    WRAPPED_FUNCTIONS(FILL)
     finalize_wrapped = (void (*)(void))dlsym(handle, "finalizePythonInterpreter");
     atexit(release_python_state);  /* registered after the binary's static destructors: runs first */
     wrapped = handle;
     return 0;
 }
 
-/* ---- the entry points written here ------------------------------------------------------ */
+/* ---- instances -------------------------------------------------------------------------- */
 
-/* Log statuses have the same numbers in FMI 2.0 and 3.0: OK 0, Warning 1, Error 3. */
-typedef void Emit(void *context, int status, const char *category, const char *text);
-
-/* What an instantiation tells the host's logger: why it failed, a candidate Python that was
- * passed over on the way to the one started, or (with logging on) which Python was started. */
-static void report(Emit *emit, void *context, int created, int loggingOn, const Message *error,
-                   const Message *skipped) {
-    char text[2 * MESSAGE_SIZE];
-    if (!created) {
-        if (error->used) emit(context, 3, "logStatusError", error->text);
-    } else if (skipped->used) {
-        snprintf(text, sizeof text, "running on %s; passed over %s", python_used, skipped->text);
-        emit(context, 1, "logStatusWarning", text);
-    } else if (loggingOn && python_used[0]) {
-        snprintf(text, sizeof text, "running on %s", python_used);
-        emit(context, 0, "logEvents", text);
-    }
-}
-
-/* An instance of the wrapped binary, with the host's callbacks it was made with. */
+/* An instance of the wrapped binary, with what the host asked for when it made it. */
 typedef struct Tracked {
     struct Tracked *next;
-    void *instance;
-    int errors;  /* messages of status Error or Fatal logged during the current call */
+    void *instance;          /* the wrapped binary's handle, which the host holds too */
+    int errors;              /* messages of status Error or Fatal logged during the current call */
+    int logging_on;          /* the host's debug logging ... */
+    size_t n_categories;     /* ... restricted to these categories, if any */
+    char **categories;
+    char *name;
 #if FMI_MAJOR == 2
     fmi2CallbackFunctions host, ours;  /* ours: the host's, with our logger and environment */
 #else
@@ -430,12 +442,79 @@ typedef struct Tracked {
 
 static Tracked *tracked;  /* every live instance made through fmi*Instantiate*, under `lock` */
 
+/* The live instance `instance` of this FMU, or NULL (a null or foreign handle). */
 static Tracked *find(void *instance) {
     pthread_mutex_lock(&lock);
     Tracked *t = tracked;
     while (t && t->instance != instance) t = t->next;
     pthread_mutex_unlock(&lock);
     return t;
+}
+
+static void free_categories(Tracked *t) {
+    for (size_t i = 0; i < t->n_categories; i++) free(t->categories[i]);
+    free(t->categories);
+    t->categories = NULL;
+    t->n_categories = 0;
+}
+
+static void forget(Tracked *t) {
+    free_categories(t);
+    free(t->name);
+    free(t);
+}
+
+/* fmi*SetDebugLogging: what reaches the host from now on (the wrapped binary logs everything). */
+static int set_logging(Tracked *t, int on, size_t n, const char *const categories[]) {
+    free_categories(t);
+    t->logging_on = on;
+    if (!on || n == 0) return OK;
+    if (!categories) return ERROR;
+    t->categories = calloc(n, sizeof *t->categories);
+    if (!t->categories) return ERROR;
+    for (size_t i = 0; i < n; i++) {
+        t->categories[t->n_categories] = strdup(categories[i] ? categories[i] : "");
+        if (!t->categories[t->n_categories]) return ERROR;
+        t->n_categories++;
+    }
+    return OK;
+}
+
+/* The category of a message that came without one (pythonfmu's C++ side sends none). */
+static const char *category_of(int status, const char *category) {
+    if (category && category[0]) return category;
+    static const char *by_status[] = {"logAll", "logStatusWarning", "logStatusDiscard",
+                                      "logStatusError", "logStatusFatal"};
+    return status >= OK && status <= FATAL ? by_status[status] : "logAll";
+}
+
+/* Whether a message goes on to the host: errors always (they are not debug messages), the rest
+ * with debug logging on, in a category the host chose ("logAll" or none chosen: every one). */
+static int passes(const Tracked *t, int status, const char *category) {
+    if (status >= ERROR) return 1;
+    if (!t->logging_on || t->n_categories == 0) return t->logging_on;
+    for (size_t i = 0; i < t->n_categories; i++)
+        if (!strcmp(t->categories[i], category) || !strcmp(t->categories[i], "logAll")) return 1;
+    return 0;
+}
+
+/* Log statuses have the same numbers in FMI 2.0 and 3.0: OK 0, Warning 1, Error 3. */
+typedef void Emit(void *context, int status, const char *category, const char *text);
+
+/* What an instantiation tells the host's logger: why it failed, a candidate Python that was
+ * passed over on the way to the one started, or (with logging on) which Python was started. */
+static void report(Emit *emit, void *context, int created, int loggingOn, const Message *error,
+                   const Message *skipped) {
+    char text[2 * MESSAGE_SIZE];
+    if (!created) {
+        if (error->used) emit(context, ERROR, "logStatusError", error->text);
+    } else if (skipped->used) {
+        snprintf(text, sizeof text, "running on %s; passed over %s", python_used, skipped->text);
+        emit(context, WARNING, "logStatusWarning", text);
+    } else if (loggingOn && python_used[0]) {
+        snprintf(text, sizeof text, "running on %s", python_used);
+        emit(context, OK, "logEvents", text);
+    }
 }
 
 /* Load Python and the wrapped binary, then run `call` (the wrapped instantiate function, with
@@ -446,178 +525,81 @@ static Tracked *find(void *instance) {
     Message skipped = {skipped_text, sizeof skipped_text, 0};                                \
     Instance instance = NULL;                                                                \
     pthread_mutex_lock(&lock);                                                               \
-    if (load(&error, &skipped) == 0) {                                                       \
+    if (!t) say(&error, "out of memory");                                                    \
+    else if (load(&error, &skipped) == 0) {                                                  \
         instance = call;                                                                     \
-        if (instance) live_instances++;                                                      \
-        if (instance && t) { t->instance = instance; t->next = tracked; tracked = t; }       \
+        if (instance) {                                                                      \
+            live_instances++;                                                                \
+            t->instance = instance;                                                          \
+            t->next = tracked;                                                               \
+            tracked = t;                                                                     \
+        }                                                                                    \
     }                                                                                        \
-    if (!instance) free(t);                                                                  \
+    if (!instance && t) forget(t);                                                           \
     pthread_mutex_unlock(&lock);                                                             \
     report(emit, context, instance != NULL, loggingOn, &error, &skipped);                    \
     return instance;
 
 /* Free an instance; after the last one, release the wrapped binary's Python state. */
-#define FREE_INSTANCE(free_type, name, handle)                                               \
+#define FREE_INSTANCE(name, handle)                                                          \
     if (!handle) return;                                                                     \
     pthread_mutex_lock(&lock);                                                               \
-    if (wrapped) {                                                                           \
-        ((free_type *)dlsym(wrapped, name))(handle);                                         \
-        for (Tracked **t = &tracked; *t; t = &(*t)->next)                                    \
-            if ((*t)->instance == handle) { Tracked *gone = *t; *t = gone->next; free(gone); break; } \
-        if (--live_instances == 0) release_python_state();                                   \
-    }                                                                                        \
+    for (Tracked **t = &tracked; *t; t = &(*t)->next)                                        \
+        if ((*t)->instance == handle) {                                                      \
+            Tracked *gone = *t;                                                              \
+            *t = gone->next;                                                                 \
+            real_##name(handle);                                                             \
+            forget(gone);                                                                    \
+            if (--live_instances == 0) release_python_state();                               \
+            break;                                                                           \
+        }                                                                                    \
     pthread_mutex_unlock(&lock);
 
-/* Run `call` on `instance`; an OK or Warning becomes Error if the FMU logged an error meanwhile. */
-#define ERRORS_AS_STATUS(Status, handle, call)                                               \
+/* The body of a function served by the wrapped binary: ERROR for a handle that is not a live
+ * instance; else `check` (a statement that may refuse the call), then `call`, whose OK,
+ * Warning or Discard becomes Error if the FMU logged an error meanwhile.  `t` (the instance)
+ * is in scope in `check` and `call`. */
+#define SERVED(Status, handle, check, call)                                                  \
     Tracked *t = find(handle);                                                               \
-    if (t) t->errors = 0;                                                                    \
-    Status status = wrapped ? call : (Status)3;                                              \
-    if (t && t->errors && status < (Status)3) status = (Status)3;                            \
+    if (!t) return (Status)ERROR;                                                            \
+    check;                                                                                   \
+    t->errors = 0;                                                                           \
+    Status status = call;                                                                    \
+    if (t->errors && status < (Status)ERROR) status = (Status)ERROR;                         \
     return status;
 
-#define WRAPPED_FUNCTION(name) ((name##TYPE *)dlsym(wrapped, #name))
+static void emit_for(const Tracked *t, int status, const char *text);
+
+/* Log `format` as an Error of `function` on `t`'s logger (if there is an instance) and return
+ * ERROR: a call refused by the loader itself. */
+static int refuse(const Tracked *t, const char *function, const char *format, ...)
+    __attribute__((format(printf, 3, 4)));
+static int refuse(const Tracked *t, const char *function, const char *format, ...) {
+    if (!t) return ERROR;
+    char text[MESSAGE_SIZE];
+    int n = snprintf(text, sizeof text, "%s: ", function);
+    va_list args;
+    va_start(args, format);
+    vsnprintf(text + n, sizeof text - (size_t)n, format, args);
+    va_end(args);
+    emit_for(t, ERROR, text);
+    return ERROR;
+}
+
+/* A value-reference array and a value array of `n` entries, as the FMI functions take them:
+ * NULL is allowed only for n = 0. */
+#define ARRAYS_GIVEN(function, vr, n, values)                                                \
+    if ((n) > 0 && (!(vr) || !(values)))                                                     \
+        return refuse(t, function, "%s is NULL for %zu value references", !(vr) ?            \
+                      "the value reference array" : "the value array", (size_t)(n))
+
+/* A pointer argument the function writes through or reads from. */
+#define GIVEN(function, pointer, what)                                                       \
+    if (!(pointer)) return refuse(t, function, "%s is NULL", what)
+
 
 #if FMI_MAJOR == 2
-EXPORT const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-EXPORT const char *fmi2GetVersion(void) { return fmi2Version; }
-
-typedef struct { const fmi2CallbackFunctions *functions; fmi2String instanceName; } Logger2;
-
-/* FMI 2.0 log messages are printf formats: every '%' of the text is doubled. */
-static void emit2(void *context, int status, const char *category, const char *text) {
-    const Logger2 *logger = context;
-    if (!logger->functions || !logger->functions->logger) return;
-    char escaped[4 * MESSAGE_SIZE];
-    size_t j = 0;
-    for (size_t i = 0; text[i] && j + 2 < sizeof escaped; i++) {
-        escaped[j++] = text[i];
-        if (text[i] == '%') escaped[j++] = '%';
-    }
-    escaped[j] = '\0';
-    logger->functions->logger(logger->functions->componentEnvironment, logger->instanceName,
-                              (fmi2Status)status, category, escaped);
-}
-
-/* The wrapped binary's logger: counts errors, passes the message on as pythonfmu would. */
-static void log_message2(fmi2ComponentEnvironment environment, fmi2String instanceName, fmi2Status status,
-                 fmi2String category, fmi2String message, ...) {
-    Tracked *t = environment;
-    if (status >= fmi2Error) t->errors++;
-    if (t->host.logger)
-        t->host.logger(t->host.componentEnvironment, instanceName, status, category, message);
-}
-
-EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                                     fmi2String fmuResourceLocation,
-                                     const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                                     fmi2Boolean loggingOn) {
-    Logger2 logger = {functions, instanceName};
-    Tracked *t = functions ? calloc(1, sizeof *t) : NULL;
-    if (t) {
-        t->host = t->ours = *functions;
-        t->ours.logger = log_message2;
-        t->ours.componentEnvironment = t;
-    }
-    INSTANTIATE(fmi2Component, emit2, &logger, loggingOn, t,
-                WRAPPED_FUNCTION(fmi2Instantiate)(instanceName, fmuType, fmuGUID,
-                                                  fmuResourceLocation, t ? &t->ours : functions,
-                                                  visible, loggingOn))
-}
-
-EXPORT void fmi2FreeInstance(fmi2Component c) { FREE_INSTANCE(fmi2FreeInstanceTYPE, "fmi2FreeInstance", c) }
-
-EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    ERRORS_AS_STATUS(fmi2Status, c, WRAPPED_FUNCTION(fmi2ExitInitializationMode)(c))
-}
-
-EXPORT fmi2Status fmi2Terminate(fmi2Component c) {
-    ERRORS_AS_STATUS(fmi2Status, c, WRAPPED_FUNCTION(fmi2Terminate)(c))
-}
-
+#include "fmi2_functions.c"
 #else
-EXPORT const char *fmi3GetVersion(void) { return fmi3Version; }
-
-typedef struct { fmi3InstanceEnvironment environment; fmi3LogMessageCallback logMessage; } Logger3;
-
-static void emit3(void *context, int status, const char *category, const char *text) {
-    const Logger3 *logger = context;
-    if (logger->logMessage) logger->logMessage(logger->environment, (fmi3Status)status, category, text);
-}
-
-/* The wrapped binary's callbacks: count errors, pass everything on with the host's environment. */
-static void log_message3(fmi3InstanceEnvironment environment, fmi3Status status, fmi3String category,
-                 fmi3String message) {
-    Tracked *t = environment;
-    if (status >= fmi3Error) t->errors++;
-    if (t->logMessage) t->logMessage(t->environment, status, category, message);
-}
-
-static void update3(fmi3InstanceEnvironment environment, fmi3Float64 intermediateUpdateTime,
-                    fmi3Boolean intermediateVariableSetRequested,
-                    fmi3Boolean intermediateVariableGetAllowed, fmi3Boolean intermediateStepFinished,
-                    fmi3Boolean canReturnEarly, fmi3Boolean *earlyReturnRequested,
-                    fmi3Float64 *earlyReturnTime) {
-    Tracked *t = environment;
-    t->intermediateUpdate(t->environment, intermediateUpdateTime, intermediateVariableSetRequested,
-                          intermediateVariableGetAllowed, intermediateStepFinished, canReturnEarly,
-                          earlyReturnRequested, earlyReturnTime);
-}
-
-EXPORT fmi3Instance fmi3InstantiateCoSimulation(
-    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
-    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
-    fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
-    size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
-    fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
-    Logger3 logger = {instanceEnvironment, logMessage};
-    Tracked *t = calloc(1, sizeof *t);
-    if (t) {
-        t->environment = instanceEnvironment;
-        t->logMessage = logMessage;
-        t->intermediateUpdate = intermediateUpdate;
-    }
-    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn, t,
-                WRAPPED_FUNCTION(fmi3InstantiateCoSimulation)(
-                    instanceName, instantiationToken, resourcePath, visible, loggingOn,
-                    eventModeUsed, earlyReturnAllowed, requiredIntermediateVariables,
-                    nRequiredIntermediateVariables, t ? (void *)t : instanceEnvironment,
-                    t ? log_message3 : logMessage, t && intermediateUpdate ? update3 : intermediateUpdate))
-}
-
-EXPORT fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
-    ERRORS_AS_STATUS(fmi3Status, c, WRAPPED_FUNCTION(fmi3ExitInitializationMode)(c))
-}
-
-EXPORT fmi3Status fmi3Terminate(fmi3Instance c) {
-    ERRORS_AS_STATUS(fmi3Status, c, WRAPPED_FUNCTION(fmi3Terminate)(c))
-}
-
-EXPORT fmi3Instance fmi3InstantiateModelExchange(
-    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
-    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
-    fmi3LogMessageCallback logMessage) {
-    Logger3 logger = {instanceEnvironment, logMessage};
-    Tracked *t = NULL;  /* pythonfmu3 makes co-simulation instances only */
-    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn, t,
-                WRAPPED_FUNCTION(fmi3InstantiateModelExchange)(
-                    instanceName, instantiationToken, resourcePath, visible, loggingOn,
-                    instanceEnvironment, logMessage))
-}
-
-EXPORT fmi3Instance fmi3InstantiateScheduledExecution(
-    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
-    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
-    fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
-    fmi3LockPreemptionCallback lockPreemption, fmi3UnlockPreemptionCallback unlockPreemption) {
-    Logger3 logger = {instanceEnvironment, logMessage};
-    Tracked *t = NULL;
-    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn, t,
-                WRAPPED_FUNCTION(fmi3InstantiateScheduledExecution)(
-                    instanceName, instantiationToken, resourcePath, visible, loggingOn,
-                    instanceEnvironment, logMessage, clockUpdate, lockPreemption,
-                    unlockPreemption))
-}
-
-EXPORT void fmi3FreeInstance(fmi3Instance c) { FREE_INSTANCE(fmi3FreeInstanceTYPE, "fmi3FreeInstance", c) }
+#include "fmi3_functions.c"
 #endif
