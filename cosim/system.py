@@ -50,14 +50,18 @@ def step_problem(step_size: float) -> str | None:
 
 
 def loop_parameters(scenario: Scenario, controller: Mapping[str, Any] | None = None,
-                    plant: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+                    plant: Mapping[str, Any] | None = None,
+                    scenario_start: float = 0.0) -> dict[str, dict[str, Any]]:
     """Parameter values of the loop's FMUs for ``scenario``.
 
     The plant starts at ``scenario.x0`` (unless ``plant`` overrides
-    ``phi0``/``p0``), the command FMU plays ``scenario``; ``controller`` and
-    ``plant`` are extra values by variable name.
+    ``phi0``/``p0``), the command FMU plays ``scenario`` from ``scenario_start``
+    [s] on; ``controller`` and ``plant`` are extra values by variable name.
     """
-    return {"command": {"scenario": scenario.name},
+    command = {"scenario": scenario.name}
+    if scenario_start:
+        command["scenario_start"] = float(scenario_start)
+    return {"command": command,
             "controller": dict(controller or {}),
             "plant": {"phi0": scenario.x0[0], "p0": scenario.x0[1], **(plant or {})}}
 
@@ -66,15 +70,17 @@ def closed_loop(fmus: Mapping[str, Path], scenario: Scenario,
                 controller: Mapping[str, Any] | None = None,
                 plant: Mapping[str, Any] | None = None,
                 algorithm: str = "gauss-seidel", echo_log=None,
-                command_fmu: bool = False) -> CoSimulation:
+                command_fmu: bool = False, scenario_start: float = 0.0) -> CoSimulation:
     """A :class:`CoSimulation` of ``scenario`` (see :func:`loop_parameters`).
 
     With ``command_fmu`` the command comes from ``fmus["command"]`` instead of
     the master's source; the controller is stepped before the plant, so in
     Gauss-Seidel order the plant gets the command computed from the same
-    instant's measurement.
+    instant's measurement.  ``scenario_start`` [s] moves the command on the
+    time axis, ``r(t) = r_scenario(t - scenario_start)``: with a run started
+    at that time the loop plays the scenario as a run from 0 does.
     """
-    parameters = loop_parameters(scenario, controller, plant)
+    parameters = loop_parameters(scenario, controller, plant, scenario_start)
     if command_fmu:
         return CoSimulation({name: fmus[name] for name in FMU_ORDER}, connections=CONNECTIONS,
                             parameters=parameters, order=FMU_ORDER, algorithm=algorithm,
@@ -84,7 +90,8 @@ def closed_loop(fmus: Mapping[str, Path], scenario: Scenario,
         {"controller": fmus["controller"], "plant": fmus["plant"]},
         connections=CONNECTIONS,
         parameters=parameters,
-        sources={"command.r": scenario.command},
+        sources={"command.r": scenario.command if not scenario_start else
+                 (lambda t: scenario.command(t - scenario_start))},
         order=["controller", "plant"],
         algorithm=algorithm,
         echo_log=echo_log,

@@ -85,8 +85,8 @@ class DescribedSlave3(HostProtocol, SlaveCore, Fmi3Slave):
             kwargs["unit"] = var.unit
         self.register_variable(_PY_TYPES[var.type](var.name, getter=getter, setter=setter, **kwargs))
 
-    def other_reference(self, vr: int) -> str | None:
-        return "time, the independent variable" if vr == self._time_vr else None
+    def other_reference(self, vr: int) -> tuple[str, str] | None:
+        return ("time, the independent variable", "Float64") if vr == self._time_vr else None
 
     # ------------------------------------------------------------------ values
     def get_float64(self, vrs: list[int]) -> list[float]:

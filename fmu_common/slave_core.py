@@ -201,7 +201,7 @@ class SlaveCore:
     def _checked_names(self, vrs: list[int], type_: str, function: str) -> list[str] | None:
         """The variable names of ``vrs`` if each is a variable of ``type_`` (remembered), else
         ``None`` with an error logged that names the first wrong reference."""
-        problem = self._reference_problem(vrs, type_)
+        problem = self._reference_problem(vrs, type_)  # a wrong reference or type
         if problem is not None:
             self.log_error(f"{function}: {problem}; nothing was {'read' if 'Get' in function else 'set'}")
             return None
@@ -216,17 +216,19 @@ class SlaveCore:
             vr &= _U32
             if vr >= len(self._name_of):
                 other = self.other_reference(vr)
+                if other is not None and other[1] == kind:  # got by the adapter, never set
+                    return f"value reference {vr} is {other[0]}, which cannot be set"
                 if other is not None:
-                    return f"value reference {vr} is {other}, not a {kind} variable that can be set"
-                return (f"value reference {vr} is not a {kind} variable: this FMU has no variable "
-                        f"with that reference")
+                    return f"value reference {vr} is {other[0]}, of type {other[1]}, not {kind}"
+                return f"value reference {vr} (asked for as {kind}) is not a variable of this FMU"
             if self._type_of[vr] != type_:
-                return (f"value reference {vr} is {self._name_of[vr]}, a "
-                        f"{self.TYPE_NAMES[self._type_of[vr]]} variable, not a {kind} one")
+                return (f"value reference {vr} is {self._name_of[vr]}, of type "
+                        f"{self.TYPE_NAMES[self._type_of[vr]]}, not {kind}")
         return None
 
-    def other_reference(self, vr: int) -> str | None:
-        """What the adapter's own variable ``vr`` (beyond ``VARIABLES``) is, for messages."""
+    def other_reference(self, vr: int) -> tuple[str, str] | None:
+        """``(description, FMI type)`` of the adapter's own variable ``vr`` (beyond
+        ``VARIABLES``), for messages; ``None`` if there is none."""
         return None
 
     def _write(self, name: str, value: Any, function: str) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_PREFIX = Path.home() / ".cache" / "native-fmi-hosts"
 FMIL_LOOP_SOURCE = ROOT / "tests" / "native" / "fmil_loop.c"
+FMIL_PROBE_SOURCE = ROOT / "tests" / "native" / "fmil_probe.c"
 
 
 def prefix() -> Path:
@@ -55,12 +57,22 @@ def fmusim() -> Path:
 
 def compile_fmil_loop(out_dir: Path) -> Path:
     """``tests/native/fmil_loop.c`` compiled against FMI Library into ``out_dir``."""
+    return compile_fmil_host(FMIL_LOOP_SOURCE, out_dir)
+
+
+def compile_fmil_probe(out_dir: Path) -> Path:
+    """``tests/native/fmil_probe.c`` (one FMU, call by call) compiled into ``out_dir``."""
+    return compile_fmil_host(FMIL_PROBE_SOURCE, out_dir)
+
+
+def compile_fmil_host(source: Path, out_dir: Path) -> Path:
+    """A host program ``source`` compiled against FMI Library into ``out_dir``."""
     cc = shutil.which(os.environ.get("CC") or "cc")
     if cc is None:
         pytest.skip("no C compiler (cc) to build the FMI Library host")
-    exe = out_dir / "fmil_loop"
+    exe = out_dir / source.stem
     lib = prefix() / "lib"
-    done = subprocess.run([cc, "-O2", "-w", "-o", str(exe), str(FMIL_LOOP_SOURCE),
+    done = subprocess.run([cc, "-O2", "-w", "-o", str(exe), str(source),
                            f"-I{prefix() / 'include'}", f"-L{lib}", "-lfmilib_shared",
                            f"-Wl,-rpath,{lib}", "-ldl"], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
@@ -83,3 +95,33 @@ def write_csv(path: Path, table: np.ndarray) -> Path:
     lines += [",".join(repr(float(x)) for x in row) for row in table]
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+@dataclass
+class ProbeCall:
+    """One command of an ``fmil_probe`` script: its status (or status counts) and its messages."""
+
+    command: str
+    status: str
+    logs: list[str] = field(default_factory=list)
+    values: list[str] = field(default_factory=list)  # what a get printed
+
+
+def run_probe(probe: Path, fmu: Path, commands: list[str], timeout: float = 300) -> list[ProbeCall]:
+    """Run ``commands`` (the lines of an ``fmil_probe`` script) on ``fmu`` in an empty
+    environment; one :class:`ProbeCall` per command, with the FMU's messages logged during it."""
+    done = subprocess.run([str(probe), str(fmu)], input="\n".join(commands) + "\n", env=clean_env(),
+                          capture_output=True, text=True, timeout=timeout)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr
+    calls, logs, values = [], [], []
+    for line in done.stdout.splitlines():
+        if line.startswith("log: "):
+            logs.append(line[5:])
+        elif line.startswith("value "):
+            values.append(line.split(" ", 2)[2])
+        elif " -> " in line:
+            command, _, status = line.rpartition(" -> ")
+            calls.append(ProbeCall(command, status, logs, values))
+            logs, values = [], []
+    assert [c.command for c in calls] == commands, done.stdout[-2000:]
+    return calls

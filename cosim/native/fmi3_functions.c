@@ -220,7 +220,7 @@ static fmi3Status no_variable_of(fmi3Instance instance, const char *function, co
     if (!t) return fmi3Error;
     if (n == 0) return fmi3OK;
     if (!valueReferences) return refuse(t, function, "the value reference array is NULL");
-    return refuse(t, function, "value reference %u is not a %s variable: this FMU has no %s "
+    return refuse(t, function, "value reference %u (asked for as %s): this FMU has no %s "
                   "variables (its variables are Float64, Int32, Boolean and String)",
                   valueReferences[0], type, type);
 }

@@ -3,8 +3,9 @@
  * and plant FMUs (FMI 2.0 or 3.0, each unit its own) the way cosim/master.py does in Gauss-Seidel
  * order, and writes every Real/Float64 output at every communication point to a CSV file.
  *
- *   fmil_loop OUT.csv STOP STEP COMMAND.fmu CONTROLLER.fmu PLANT.fmu [unit.name=value ...]
+ *   fmil_loop OUT.csv [START:]STOP STEP COMMAND.fmu CONTROLLER.fmu PLANT.fmu [unit.name=value ...]
  *
+ * The run goes from START (default 0) to STOP [s], the communication points are START + k STEP.
  * unit is command, controller or plant; a value is parsed by the variable's declared type.
  * At t_k: read plant and command outputs, set the controller's phi, p, r, read the controller's
  * outputs, set the plant's delta_a, record, then doStep(t_k, h) for command, controller, plant.
@@ -34,6 +35,7 @@ typedef struct {
 
 static jm_callbacks *callbacks;
 static fmi_import_context_t *context;
+static double start;  /* the run's start time [s] */
 
 static int failed(const Unit *u, const char *call, int status) {
     if (status <= 1) return 0;  /* OK or Warning, the same numbers in FMI 2.0 and 3.0 */
@@ -67,7 +69,7 @@ static int load(Unit *u, const char *role, const char *fmu, const char *tmp_root
                 u->out_name[u->n_out++] = fmi2_import_get_variable_name(v);
             }
         }
-        return failed(u, "fmi2SetupExperiment", fmi2_import_setup_experiment(u->f2, 0, 0.0, 0.0, 0, 0.0));
+        return failed(u, "fmi2SetupExperiment", fmi2_import_setup_experiment(u->f2, 0, 0.0, start, 0, 0.0));
     }
     if (u->version == fmi_version_3_0_enu) {
         u->f3 = fmi3_import_parse_xml(context, u->dir, NULL);
@@ -175,11 +177,13 @@ static void release(Unit *u) {
 
 int main(int argc, char **argv) {
     if (argc < 7) {
-        fprintf(stderr, "usage: fmil_loop OUT.csv STOP STEP COMMAND.fmu CONTROLLER.fmu PLANT.fmu [unit.name=value ...]\n");
+        fprintf(stderr, "usage: fmil_loop OUT.csv [START:]STOP STEP COMMAND.fmu CONTROLLER.fmu PLANT.fmu [unit.name=value ...]\n");
         return 2;
     }
-    double stop = strtod(argv[2], NULL), h = strtod(argv[3], NULL);
-    long n_steps = (long)(stop / h + 0.5);
+    char *colon = strchr(argv[2], ':');
+    start = colon ? strtod(argv[2], NULL) : 0.0;
+    double stop = strtod(colon ? colon + 1 : argv[2], NULL), h = strtod(argv[3], NULL);
+    long n_steps = (long)((stop - start) / h + 0.5);
     callbacks = jm_get_default_callbacks();
     callbacks->log_level = jm_log_level_warning;
     context = fmi_import_allocate_context(callbacks);
@@ -209,7 +213,7 @@ int main(int argc, char **argv) {
         plant_in = vr_of(plant, "delta_a");
         for (int i = 0; i < 3 && !rc; i++)
             rc = units[i].f2 ? failed(&units[i], "fmi2EnterInitializationMode", fmi2_import_enter_initialization_mode(units[i].f2))
-                             : failed(&units[i], "fmi3EnterInitializationMode", fmi3_import_enter_initialization_mode(units[i].f3, 0, 0.0, 0.0, 0, 0.0));
+                             : failed(&units[i], "fmi3EnterInitializationMode", fmi3_import_enter_initialization_mode(units[i].f3, 0, 0.0, start, 0, 0.0));
     }
     if (!rc) rc = exchange(command, controller, plant, ctl_in, plant_in);
     for (int i = 0; i < 3 && !rc; i++)
@@ -222,7 +226,7 @@ int main(int argc, char **argv) {
         fprintf(csv, "\n");
     }
     for (long k = 0; k <= n_steps && !rc; k++) {
-        double t = k * h;
+        double t = start + k * h;
         rc = exchange(command, controller, plant, ctl_in, plant_in);
         if (rc) break;
         fprintf(csv, "%.17g", t);
