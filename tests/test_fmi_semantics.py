@@ -309,3 +309,59 @@ def test_the_hosts_clock_and_fmis_state_machine_in_a_native_host(probe, fmus, fm
             assert len(call.logs) == 1 and f"fmi{version}" in call.logs[0] and "refused" in call.logs[0]
         elif call.command.startswith("step"):
             assert call.logs == []
+
+
+# ---------------------------------------------------------------- a run shifted in time
+SHIFT = 100.0
+
+
+def shifted_equals_unshifted(unshifted: np.ndarray, shifted: np.ndarray) -> None:
+    """Every output of the shifted run within 1e-9 of the unshifted one, the time axis moved by
+    :data:`SHIFT`, and the training rounds at the same rows (the same time after the start; an
+    accepted round changes ``train_loss``).  The shifted run may record fewer columns (a native
+    host that writes the Real outputs only)."""
+    assert len(shifted) == len(unshifted)
+    np.testing.assert_allclose(shifted["time"] - SHIFT, unshifted["time"], rtol=0, atol=1e-9)
+    for name in shifted.dtype.names:
+        if name != "time":
+            np.testing.assert_allclose(shifted[name], unshifted[name], rtol=0, atol=1e-9, err_msg=name)
+    rounds = np.flatnonzero(np.diff(unshifted["controller.train_loss"]))
+    assert len(rounds) >= 3 and np.array_equal(
+        np.flatnonzero(np.diff(shifted["controller.train_loss"])), rounds)
+
+
+@pytest.mark.parametrize("version,stop", [(2, 100.0), (3, 25.0)])
+def test_the_paper_scenario_shifted_by_100_s_gives_the_same_run(fmus, fmus3, version, stop):
+    """Start time and command moved by 100 s: the same outputs, training at the same times after
+    the start, and the log says when on the host's clock (the whole paper run in FMI 2.0)."""
+    from cosim.system import closed_loop
+    from fmu_common.scenarios import get_scenario
+
+    paper, b = get_scenario("paper"), built(fmus, fmus3, version)
+    unshifted = closed_loop(b, paper, {"mode": "sdmrac"}, command_fmu=True).run(stop, H)
+    shifted = closed_loop(b, paper, {"mode": "sdmrac"}, command_fmu=True,
+                          scenario_start=SHIFT).run(SHIFT + stop, H, start_time=SHIFT)
+    shifted_equals_unshifted(unshifted.data, shifted.data)
+    if version == 2:
+        assert shifted.data["command.r"].max() == 1.0 and shifted.data["command.r"].min() == -1.0
+    events = [r.message for r in shifted.log if r.message.startswith("training round")]
+    assert events[0].startswith("training round 1 at t = 105 s")
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_the_shifted_paper_scenario_in_a_native_host(fmus, fmus3, version, tmp_path):
+    from cosim.system import closed_loop
+    from fmu_common.scenarios import get_scenario
+
+    native_hosts.require()
+    loop = native_hosts.compile_fmil_loop(tmp_path)
+    paper, b, stop = get_scenario("paper"), built(fmus, fmus3, version), 25.0
+    done = native_hosts.subprocess.run(
+        [str(loop), str(tmp_path / "shifted.csv"), f"{SHIFT!r}:{SHIFT + stop!r}", repr(H),
+         str(b["command"]), str(b["controller"]), str(b["plant"]), "command.scenario=paper",
+         f"command.scenario_start={SHIFT!r}", "controller.mode=sdmrac",
+         f"plant.phi0={paper.x0[0]!r}", f"plant.p0={paper.x0[1]!r}"],
+        env=native_hosts.clean_env(), capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    unshifted = closed_loop(b, paper, {"mode": "sdmrac"}, command_fmu=True).run(stop, H).data
+    shifted_equals_unshifted(unshifted, native_hosts.read_csv(tmp_path / "shifted.csv"))
