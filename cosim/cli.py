@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any, NoReturn, Sequence
 
@@ -36,7 +35,8 @@ EXIT_INTERRUPTED = 130
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line instead of usage + message
-        raise UsageError(f"{self.prog}: {message}")
+        command = self.prog.partition(" ")[2]  # "sdmrac run" -> "run"; main() says "sdmrac: error:"
+        raise UsageError(f"{command}: {message}" if command else message)
 
 
 def parse_assignments(items: Sequence[str]) -> dict[str, dict[str, Any]]:
@@ -169,11 +169,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.ssp is not None:
         return _run_ssp(args)
     scenario, controller, plant, step, stop = _loop(args)
+    out = _output_folder(Path(args.out or f"results/{scenario.name}-{args.mode}"))
     fmus = _build(args)
-    out = Path(args.out or f"results/{scenario.name}-{args.mode}")
     sim = closed_loop(fmus, scenario, controller, plant, args.algorithm, echo_log=print_problems)
-    return _simulate_and_write(sim, 0.0, stop, step, out, f"{args.mode} {scenario.name}",
+    return _simulate_and_write(sim, 0.0, stop, step, args.record_every, out,
+                               f"{args.mode} {scenario.name}",
                                f"{args.mode} on scenario '{scenario.name}'", {"scenario": scenario.name})
+
+
+def _output_folder(folder: Path, given: Path | None = None) -> Path:
+    """``folder``, created and writable: else a one-line UsageError (naming ``--out given``)
+    before anything runs."""
+    from .results import folder_problem
+
+    problem = folder_problem(folder)
+    if problem:
+        raise UsageError(f"--out {given or folder}: {problem}")
+    return folder
 
 
 def _run_ssp(args: argparse.Namespace) -> int:
@@ -191,6 +203,7 @@ def _run_ssp(args: argparse.Namespace) -> int:
                          f"parameter bindings define the system (--step and --stop-time may override its "
                          f"default experiment)")
     path = Path(args.ssp)
+    out = _output_folder(Path(args.out or f"results/{path.stem}"))
     with tempfile.TemporaryDirectory(prefix="sdmrac-ssp-") as tmp:
         fmus, connections, parameters, experiment = load_ssp(path, tmp)
         step = experiment.step_size if args.step is None else args.step
@@ -201,45 +214,68 @@ def _run_ssp(args: argparse.Namespace) -> int:
                              f"{'--step' if step is None else '--stop-time'}")
         sim = CoSimulation(fmus, connections, parameters, algorithm=args.algorithm,
                            echo_log=print_problems)
-        return _simulate_and_write(sim, experiment.start_time, stop, step,
-                                   Path(args.out or f"results/{path.stem}"), path.stem,
-                                   f"SSP '{path.name}'", {"ssp": str(path)})
+        return _simulate_and_write(sim, experiment.start_time, stop, step, args.record_every, out,
+                                   path.stem, f"SSP '{path.name}'", {"ssp": str(path)})
 
 
-def _simulate_and_write(sim: CoSimulation, start: float, stop: float, step: float, out: Path,
-                        label: str, title: str, metadata: dict[str, Any]) -> int:
-    """Run ``sim`` with a progress bar; write CSV, metadata and (if it is the loop) the plot."""
-    from .plots import plot_run
+def _simulate_and_write(sim: CoSimulation, start: float, stop: float, step: float,
+                        record_every: int, out: Path, label: str, title: str,
+                        metadata: dict[str, Any]) -> int:
+    """Run ``sim`` with a progress bar; write CSV, metadata and (if it is the loop) the plot.
+
+    If writing into ``out`` fails at the end (the disk filled up, the folder
+    went away), the results go to a new temporary folder instead and the
+    error says where: a finished run is never lost.
+    """
     from .progress import progress_bar
-    from .results import write_csv, write_json
 
-    started = time.perf_counter()
     try:
         with progress_bar(stop - start, label) as bar:
-            result = sim.run(stop, step, start_time=start, progress=bar)
+            result = sim.run(stop, step, start_time=start, progress=bar, record_every=record_every,
+                             timings=False)
         status = 0
     except SimulationError as exc:
         result = exc.result
         print(f"sdmrac: {'stopped' if exc.interrupted else 'run failed'}: {exc}; "
               f"writing the {len(result.data)} rows recorded so far", file=sys.stderr)
         status = EXIT_INTERRUPTED if exc.interrupted else EXIT_FAILED
-    written = [write_csv(out / "results.csv", result.data),
-               write_json(out / "metadata.json", {**result.metadata, **metadata})]
-    if status == 0:
-        try:
-            written.append(plot_run(result.data, f"{title} (h = {step:g} s, {sim.algorithm})",
-                                    out / "run.png"))
-        except ValueError as exc:  # a system other than the project's loop: no such columns
-            print(f"sdmrac: no plot: {exc}", file=sys.stderr)
+    plot_title = f"{title} (h = {step:g} s, {sim.algorithm})" if status == 0 else None
+    try:
+        written = _write_run(out, result, metadata, plot_title)
+    except OSError as exc:
+        fallback = Path(tempfile.mkdtemp(prefix="sdmrac-results-"))
+        written = _write_run(fallback, result, metadata, plot_title)
+        print(f"sdmrac: error: cannot write the results into {out} ({exc.strerror or exc}); they "
+              f"are in {fallback}/ instead", file=sys.stderr)
+        status = status or EXIT_FAILED
     print("wrote " + ", ".join(str(p) for p in written))
     if status == 0:
-        print(run_summary(result.data, title, step, sim.algorithm, time.perf_counter() - started, written))
+        print(run_summary(result.data, title, step, sim.algorithm, result.metadata["wall_time_s"],
+                          written))
     return status
+
+
+def _write_run(out: Path, result: Any, metadata: dict[str, Any], plot_title: str | None) -> list[Path]:
+    """``results.csv``, ``metadata.json`` and, with a ``plot_title``, ``run.png`` into ``out``."""
+    from .plots import plot_run
+    from .results import write_csv, write_json
+
+    written = [write_csv(out / "results.csv", result.data),
+               write_json(out / "metadata.json", {**result.metadata, **metadata})]
+    if plot_title is not None:
+        try:
+            written.append(plot_run(result.data, plot_title, out / "run.png"))
+        except ValueError as exc:  # a system other than the project's loop: no such columns
+            print(f"sdmrac: no plot: {exc}", file=sys.stderr)
+    return written
 
 
 def run_summary(data: np.ndarray, title: str, step: float, algorithm: str, wall_s: float,
                 written: Sequence[Path]) -> str:
     """One paragraph on a finished run: tracking error, training rounds, wall time, the output folder.
+
+    ``wall_s`` is the master's ``wall_time_s`` of ``metadata.json``: the
+    stepping loop, without loading the FMUs and writing the results.
 
     ``RMS e_phi = sqrt(mean_k (phi_true,k - phi_m,k)^2)`` [rad] over the recorded rows, the true
     roll angle as in the experiments (:func:`cosim.experiments.metrics.true_state`, ``rms``);
@@ -249,7 +285,7 @@ def run_summary(data: np.ndarray, title: str, step: float, algorithm: str, wall_
 
     columns = set(data.dtype.names)
     span = data["time"][-1] - data["time"][0]
-    parts = [f"{title}: {span:g} s simulated (h = {step:g} s, {algorithm}) in {wall_s:.1f} s wall time"]
+    parts = [f"{title}: {span:g} s simulated (h = {step:g} s, {algorithm}) in {wall_s:.3g} s wall time"]
     if {"plant.phi", "controller.phi_m"} <= columns:
         e_phi = true_state(data)[0] - data["controller.phi_m"]  # scored as the experiments are
         parts.append(f"RMS e_phi = {rms(e_phi):.4g} rad (max |e_phi| = {np.max(np.abs(e_phi)):.3g} rad)")
@@ -265,6 +301,10 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 
     scenario, controller, plant, step, stop = _loop(args)
     mode = controller.pop("mode")
+    if Path(args.out).is_dir():
+        raise UsageError(f"--out {args.out}: is a folder; give the SSP file to write, e.g. "
+                         f"{Path(args.out) / 'loop.ssp'}")
+    _output_folder(Path(args.out).parent, Path(args.out))
     path = export_ssp(args.out, mode, scenario, controller, plant, _build(args), step, stop_time=stop)
     print(f"wrote {path}")
     return 0
@@ -324,6 +364,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--algorithm", choices=ALGORITHMS, default="gauss-seidel")
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default results/SCENARIO-MODE, or results/SSP-NAME)")
+    p.add_argument("--record-every", type=positive_int, default=1, metavar="N",
+                   help="record every N-th communication point (and the last; default 1): long runs "
+                        "in less memory")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("export-ssp", help="write the loop (all three FMUs) as an SSP 1.0 archive")

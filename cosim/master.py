@@ -288,13 +288,19 @@ class CoSimulation:
 
     # ------------------------------------------------------------------ run
     def run(self, stop_time: float, step_size: float, start_time: float = 0.0,
-            progress: Callable[[int, int], None] | None = None, record_every: int = 1) -> Result:
+            progress: Callable[[int, int], None] | None = None, record_every: int = 1,
+            timings: bool = True) -> Result:
         """Simulate from ``start_time`` to ``stop_time`` with communication step ``step_size``.
 
         The number of steps is ``round((stop - start) / h)``; ``stop - start``
         must be a whole multiple of ``h`` (to 1e-9 relative).  Every
         ``record_every``-th communication point is recorded (and always the
-        last), so long runs need not keep every row in memory.
+        last), so long runs need not keep every row in memory.  With
+        ``timings`` the wall time of every call is kept (``Result.timings``,
+        8 bytes per call).  A run whose records and timings would take more
+        than half the memory available now is refused up front with a
+        :class:`MasterError` that gives the estimate and the ``record_every``
+        that fits (:func:`memory_problem`).
 
         Stages: :meth:`_load` (unzip, instantiate, parameters),
         :meth:`_initialize` (initialization mode and the first exchange),
@@ -303,6 +309,10 @@ class CoSimulation:
         so far (:meth:`_failure`).
         """
         n_steps = _step_count(start_time, stop_time, step_size, record_every)
+        problem = memory_problem(n_steps, record_every, self._recorded_columns(),
+                                 len(self.order) + 1 if timings else 0, available_memory())
+        if problem:
+            raise MasterError(problem)
         self.log.clear()
         workdir = Path(tempfile.mkdtemp(prefix="sdmrac-cosim-"))
         instances: dict[str, _Instance] = {}
@@ -312,8 +322,8 @@ class CoSimulation:
             self._load(workdir, instances, start_time, stop_time)
             plan = self._initialize(instances, start_time, stop_time)
             recorder = _Recorder(["time", *plan.record_names], n_steps, record_every)
-            timings, elapsed = self._step(instances, plan, recorder, start_time, step_size,
-                                          n_steps, progress, interrupted)
+            call_times, elapsed = self._step(instances, plan, recorder, start_time, step_size,
+                                             n_steps, progress, interrupted, timings)
         except (_CallFailed, _Interrupted) as failure:
             raise self._failure(failure, recorder, start_time, step_size, stop_time) from None
         finally:
@@ -323,8 +333,14 @@ class CoSimulation:
             shutil.rmtree(workdir, ignore_errors=True)
         result = self._result(recorder.columns, recorder.rows(), start_time, step_size, stop_time)
         result.metadata["wall_time_s"] = elapsed
-        result.timings = timings
+        result.timings = call_times
         return result
+
+    def _recorded_columns(self) -> int:
+        """Values per recorded row: time, the sources and every exchangeable output."""
+        outputs = sum(1 for md in self.model_descriptions.values() for v in md.modelVariables
+                      if v.causality == "output" and fmi_direct.exchangeable(md.fmiVersion == "3.0", v.type))
+        return 1 + len(self.sources) + outputs
 
     def _load(self, workdir: Path, instances: dict[str, _Instance], start_time: float,
               stop_time: float) -> None:
@@ -367,13 +383,18 @@ class CoSimulation:
     def _step(self, instances: dict[str, _Instance], plan: _ExchangePlan, recorder: "_Recorder",
               start_time: float, step_size: float, n_steps: int,
               progress: Callable[[int, int], None] | None,
-              interrupted: "_InterruptFlag") -> tuple[dict[str, np.ndarray], float]:
+              interrupted: "_InterruptFlag", keep_timings: bool) -> tuple[dict[str, np.ndarray], float]:
         """Exchange and record at every communication point, then ``doStep`` every instance;
-        returns the wall time of every call and of the whole loop [s]."""
+        returns the wall time of every call (``{}`` unless ``keep_timings``) and of the whole
+        loop [s]."""
         steppers = [(name, *fmi_direct.stepper(instances[name].fmu)) for name in self.order]
-        # Wall time of every exchange and doStep call (a few clock reads per step).
-        timings = {"exchange": np.zeros(n_steps + 1),
-                   **{f"doStep.{name}": np.zeros(n_steps) for name in self.order}}
+        # Wall time of every exchange and doStep call (a few clock reads per step).  Without
+        # ``keep_timings`` each timer is one scratch slot that every step writes over (a
+        # zero-stride view), so the loop is the same and the memory does not grow with the run.
+        sizes = {"exchange": n_steps + 1, **{f"doStep.{name}": n_steps for name in self.order}}
+        timings = {key: np.zeros(n) if keep_timings else
+                   np.lib.stride_tricks.as_strided(np.zeros(1), (n,), (0,), writeable=True)
+                   for key, n in sizes.items()}
         exchange_timer = timings["exchange"]
         step_timers = [timings[f"doStep.{name}"] for name in self.order]
         clock = _time.perf_counter
@@ -406,7 +427,7 @@ class CoSimulation:
             raise _CallFailed(name, t, "step", exc) from None
         except KeyboardInterrupt:
             raise _Interrupted(t) from None
-        return timings, clock() - started
+        return timings if keep_timings else {}, clock() - started
 
     def _failure(self, failure: "_CallFailed | _Interrupted", recorder: "_Recorder", start: float,
                  step: float, stop: float) -> SimulationError:
@@ -452,11 +473,10 @@ class CoSimulation:
 
     def _result(self, columns: list[str], rows: np.ndarray, start: float, step: float,
                 stop: float) -> Result:
+        # The recorded rows seen as a structured array with one float64 field per column: a
+        # view of the recorder's buffer, not a copy (long runs keep one copy in memory).
         dtype = np.dtype([(c, "f8") for c in columns])
-        data = np.zeros(len(rows), dtype=dtype)
-        for i, c in enumerate(columns):
-            if rows.size:
-                data[c] = rows[:, i]
+        data = np.ascontiguousarray(rows).view(dtype).reshape(len(rows))
         meta = {"algorithm": self.algorithm, "order": self.order, "start_time": start,
                 "stop_time": stop, "step_size": step,
                 "fmus": {n: str(p) for n, p in self.paths.items()},
@@ -509,21 +529,71 @@ class _Recorder:
 
     def __init__(self, columns: list[str], n_steps: int, record_every: int) -> None:
         self.columns = columns
-        self.recorded = np.zeros(n_steps + 1, dtype=bool)
-        self.recorded[::record_every] = True
-        self.recorded[-1] = True
-        self.buffer = np.empty((int(self.recorded.sum()), len(columns)))
+        self.n_steps, self.every = n_steps, record_every
+        self.buffer = np.empty((recorded_rows(n_steps, record_every), len(columns)))
         self.count = 0
 
     def record(self, k: int, t: float, values: np.ndarray) -> None:
         """Keep ``(t, values)`` if communication point ``k`` is recorded."""
-        if self.recorded[k]:
+        if k % self.every == 0 or k == self.n_steps:
             self.buffer[self.count, 0] = t
             self.buffer[self.count, 1:] = values
             self.count += 1
 
     def rows(self) -> np.ndarray:
         return self.buffer[:self.count]
+
+
+def recorded_rows(n_steps: int, record_every: int) -> int:
+    """Rows of a run of ``n_steps`` steps: points 0, ``record_every``, ... and the last."""
+    return n_steps // record_every + 1 + (n_steps % record_every != 0)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation now (Linux ``MemAvailable``), or ``None``."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def memory_problem(n_steps: int, record_every: int, columns: int, timers: int,
+                   available: int | None) -> str | None:
+    """Why a run cannot keep its results in memory, or ``None``.
+
+    Estimate [bytes]: ``8 (rows columns + timers n_steps)``, the record buffer
+    (one float64 per value of each recorded row; the results are a view of
+    it) and the per-call timings.  Refused above half of ``available`` (the
+    master, the FMUs and writing the results need the rest); the message
+    names the smallest ``record_every`` that fits.
+    """
+    if available is None:
+        return None
+    budget = available // 2
+    timing_bytes = 8 * timers * n_steps
+
+    def need(every: int) -> int:
+        return 8 * recorded_rows(n_steps, every) * columns + timing_bytes
+
+    if need(record_every) <= budget:
+        return None
+    gib = 2 ** 30
+    what = (f"recording {recorded_rows(n_steps, record_every)} communication points of {columns} "
+            f"values{' and the time of every call' if timers else ''} needs "
+            f"{need(record_every) / gib:.1f} GiB of memory, more than half of the "
+            f"{available / gib:.1f} GiB available")
+    if need(n_steps) > budget:
+        return f"{what}: the time of every call alone does not fit; shorten the run"
+    low, high = record_every, n_steps  # need() falls with record_every: the smallest that fits
+    while low < high:
+        mid = (low + high) // 2
+        low, high = (low, mid) if need(mid) <= budget else (mid + 1, high)
+    return (f"{what}: record one point in {low} (record_every = {low}, --record-every {low} on "
+            f"the command line: {need(low) / gib:.2g} GiB), or shorten the run")
 
 
 class _InterruptFlag:

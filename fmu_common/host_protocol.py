@@ -30,11 +30,16 @@ a host clock computed as ``t_0 + k h`` or summed step by step:
 
 Anything that raises in these calls is reported as an error, never as an
 exception: pythonfmu turns an exception into Fatal and then uses the Python
-object it released, which crashes the host.
+object it released, which crashes the host.  A Python warning issued during
+them (numpy's ``RuntimeWarning: overflow ...``) goes to the FMI logger as a
+``logStatusWarning`` message of the instance, not to the host's stderr; other
+warnings of the process are shown as before (:func:`_show_warning`).
 """
 from __future__ import annotations
 
 import math
+import os
+import warnings
 from typing import Any
 
 #: The value reference through which the native loader hands the FMI 3.0 start time to the
@@ -45,6 +50,25 @@ INSTANTIATED = "instantiated"
 INITIALIZATION = "in initialization mode"
 SIMULATING = "simulating"
 TERMINATED = "terminated"
+
+
+class _Running:
+    """The instance whose mode-changing call is running on this interpreter, if any."""
+
+    instance: Any = None
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """``warnings.showwarning`` while an FMU's call runs: to that instance's FMI logger."""
+    instance = _Running.instance
+    if instance is None:
+        _host_show_warning(message, category, filename, lineno, file, line)
+        return
+    instance.log_warning(f"{category.__name__}: {message} ({os.path.basename(filename)}:{lineno})")
+
+
+_host_show_warning = warnings.showwarning
+warnings.showwarning = _show_warning
 
 
 def clock_tolerance(t: float, h: float) -> float:
@@ -95,7 +119,14 @@ class HostProtocol:
                 f"{self.FMI}DoStep at t = {current_time!r} s refused: the FMU is at "
                 f"t = {self.time!r} s, where the previous step ended (or the start time); it "
                 f"cannot skip time or roll back (restore a saved FMU state to go back)")
-        accepted = self._guarded("DoStep", super().do_step, current_time, step_size)
+        _Running.instance = self
+        try:
+            accepted = super().do_step(current_time, step_size)
+        except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
+            self.log_error(f"{self.FMI}DoStep failed: {type(exc).__name__}: {exc}")
+            accepted = False
+        finally:
+            _Running.instance = None
         if accepted:
             self.time = current_time + step_size
         return bool(accepted)
@@ -110,8 +141,11 @@ class HostProtocol:
 
     def _guarded(self, function: str, call, *args: Any) -> Any:
         """``call(*args)``, with an exception reported as an error of ``fmi2/3<function>``."""
+        _Running.instance = self
         try:
             return call(*args)
         except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
             self.log_error(f"{self.FMI}{function} failed: {type(exc).__name__}: {exc}")
             return None
+        finally:
+            _Running.instance = None

@@ -73,8 +73,11 @@ class Variable:
         """Human-readable valid range, used in error messages."""
         if self.choices:
             return "one of " + ", ".join(repr(c) for c in self.choices)
-        lo = "-inf" if self.min is None else f"{self.min:g}"
-        hi = "inf" if self.max is None else f"{self.max:g}"
+        def number(x: float) -> str:  # integers in full: [0, 2147483647], not [0, 2.14748e+09]
+            return str(int(x)) if self.type == "Integer" else f"{x:g}"
+
+        lo = "-inf" if self.min is None else number(self.min)
+        hi = "inf" if self.max is None else number(self.max)
         return f"[{lo}, {hi}]"
 
     def check(self, value: Any) -> str | None:

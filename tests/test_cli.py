@@ -36,12 +36,15 @@ def sdmrac(*args: str, cwd=None) -> subprocess.CompletedProcess:
     (["build", "--fmi", "4"], "invalid choice: 4"),
     (["run", "--ssp", "loop.ssp", "--fmi", "3"], "--ssp cannot be combined with --fmi"),
     (["frobnicate"], "invalid choice: 'frobnicate'"),
+    (["run", "--seed", "-1"], "seed = -1 is out of range; valid range [0, 2147483647]"),
+    (["run", "--record-every", "0"], "run: argument --record-every"),
 ])
 def test_user_mistakes_give_one_line_and_exit_code_2(args, fragment, tmp_path):
     proc = sdmrac(*args, cwd=tmp_path)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and fragment in lines[0] and "Traceback" not in proc.stderr
+    assert lines[0].startswith("sdmrac: error: ") and not lines[0].startswith("sdmrac: error: sdmrac")
     assert proc.stdout == "" and list(tmp_path.iterdir()) == []  # refused before building or writing
 
 

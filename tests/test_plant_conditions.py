@@ -271,7 +271,7 @@ def test_defaults_are_the_paper_plant_bit_for_bit(fmus):
 # ---------------------------------------------------------------------- validation
 @pytest.mark.parametrize("name,value,valid", [
     ("sensor_noise_phi", -0.1, "[0, 1]"), ("sensor_noise_p", float("nan"), "[0, 10]"),
-    ("seed", -1, "[0, 2.14748e+09]"), ("delta_a_limit", -1.0, "[0, 1e+06]"),
+    ("seed", -1, "[0, 2147483647]"), ("delta_a_limit", -1.0, "[0, 1e+06]"),
     ("delta_a_rate_limit", -5.0, "[0, 1e+09]"), ("delta_a_delay", 11.0, "[0, 10]"),
 ])
 def test_invalid_condition_parameters_are_logged_and_every_step_refused(fmus, name, value, valid):
@@ -286,8 +286,8 @@ def test_a_delay_line_refuses_a_master_that_goes_back_in_time(fmus):
     plant = Driven(fmus["plant"], parameters={"delta_a_delay": 0.02})
     plant.step(0.0, H)
     plant.step(H, H)
-    assert plant.try_step(0.0, H) == "discard"
-    assert any("is not after the last one" in m for status, _, m in plant.messages if status == "discard")
+    assert plant.try_step(0.0, H) == "discard"  # the FMU's clock refuses it before the delay line
+    assert f"refused: the FMU is at t = {2 * H!r} s" in plant.messages[-1][2]
     assert plant.try_step(2 * H, H) == "ok"
     plant.close()
 

@@ -53,6 +53,15 @@ def _report(failures: list[str], diverged: list[str], total: int, written: list[
     return 1 if failures else 0
 
 
+def _writable(out: Path) -> None:
+    """A one-line UsageError before any run if results cannot be written into ``out``."""
+    from ..results import folder_problem
+
+    problem = folder_problem(out)
+    if problem:
+        raise UsageError(f"--out {out}: {problem}")
+
+
 def cmd_paper(args: argparse.Namespace) -> int:
     from .execute import ExecutionError
     from .paper import PaperDesign, run_paper
@@ -62,6 +71,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         design = PaperDesign(seeds=args.seeds, stop_time=args.stop_time)
     except SpecError as exc:
         raise UsageError(str(exc)) from None
+    _writable(args.out)
     fmus = _build(args.build_dir)
     print(f"paper experiment: {len(design.specs())} runs ({design.seeds_note()})")
     try:
@@ -94,6 +104,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         design = CompareDesign(seeds=args.seeds, stop_time=args.stop_time, **options)
     except SpecError as exc:
         raise UsageError(str(exc)) from None
+    _writable(args.out)
     fmus = _build(args.build_dir)
     print(f"compare: {len(design.tuning_specs())} tuning runs, then the held-out conditions "
           f"({', '.join(design.conditions)}) and the noisy Gamma sweep")
@@ -135,6 +146,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except SweepFileError as exc:
         raise UsageError(str(exc)) from None
     out = args.out if args.out is not None else Path("results") / f"sweep-{Path(args.file).stem}"
+    _writable(out)
     fmus = _build(args.build_dir)
     print(f"sweep {args.file}: {len(plan.specs)} runs")
     try:
