@@ -14,7 +14,9 @@ event mode has (FMI 2.0 section 4.2.4, FMI 3.0 section 4.2.1)::
 simulating; a call out of this order is refused: the FMU logs an error and
 does nothing, and the native loader (``cosim/native/fmu_loader.c``) returns
 Error for every call during which an error was logged.  ``reset`` starts a
-new instance (pythonfmu creates the Python object again).
+new instance (pythonfmu creates the Python object again).  A restored FMU
+state brings its mode with it (fmusim restores a state saved while
+simulating into a freshly instantiated FMU and steps on).
 
 The clock is the host's.  The FMU's current time :attr:`SlaveCore.time` is
 the start time the host gave (``fmi2SetupExperiment``, or
@@ -50,6 +52,7 @@ INSTANTIATED = "instantiated"
 INITIALIZATION = "in initialization mode"
 SIMULATING = "simulating"
 TERMINATED = "terminated"
+PHASES = (INSTANTIATED, INITIALIZATION, SIMULATING, TERMINATED)
 
 
 class _Running:

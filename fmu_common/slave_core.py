@@ -47,7 +47,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Callable, ClassVar
 
-from .host_protocol import INSTANTIATED, INITIALIZATION, START_TIME_VR, TERMINATED
+from .host_protocol import INITIALIZATION, INSTANTIATED, PHASES, START_TIME_VR, TERMINATED
 from .provenance import foreign_packages
 from .state_codec import StateFormatError, decode_state, encode_state, snapshot
 from .variables import Variable
@@ -306,7 +306,7 @@ class SlaveCore:
         try:
             return {"model": self.state_identity(), "values": dict(self.values),
                     "initialized": self.initialized, "config_error": self.config_error,
-                    "start_time": self.start_time, "time": self.time,
+                    "phase": self.phase, "start_time": self.start_time, "time": self.time,
                     "core": snapshot(self.core_state())}
         except Exception as exc:  # noqa: BLE001
             self.log_error(f"{self.FMI}GetFMUstate failed: {type(exc).__name__}: {exc}")
@@ -326,6 +326,7 @@ class SlaveCore:
         self.values = values
         self.initialized = state["initialized"]
         self.config_error = state["config_error"]
+        self.phase = state["phase"]  # the whole FMU is restored, its mode included (as fmusim assumes)
         self.start_time, self.time = float(state["start_time"]), float(state["time"])
         self._input_check = _UNCHECKED
         self.mark_outputs_stale()
@@ -343,9 +344,11 @@ class SlaveCore:
         names = {v.name for v in cls.VARIABLES}
         if not isinstance(state.get("values"), dict) or set(state["values"]) != names:
             return "its variables are not this FMU's (saved by another build of it)"
-        missing = {"initialized", "config_error", "start_time", "time", "core"} - set(state)
+        missing = {"initialized", "config_error", "phase", "start_time", "time", "core"} - set(state)
         if missing:
             return f"it lacks {', '.join(sorted(missing))}"
+        if state["phase"] not in PHASES:
+            return f"its mode {state['phase']!r} is none of FMI's"
         return None
 
     @staticmethod

@@ -219,3 +219,29 @@ def test_a_passed_over_python_is_a_warning_and_python3_on_path_is_used(hosts, fm
     assert "[Warning]" in done.stdout
     assert "passed over the Python that built the FMU, /opt/nowhere/bin/python" in done.stdout
     assert f"started by this FMU" in done.stdout and sys.executable in done.stdout
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_fmusim_state_files_continue_a_run(hosts, fmus, fmus3, version, tmp_path):
+    """fmusim 0.0.39 passes the FMU state where fmi*FreeFMUstate expects a pointer to it (its
+    FMIUtil.c): the loader recognises the state, frees it with a warning and returns OK, so
+    ``--final-fmu-state-file`` and ``--initial-fmu-state-file`` work (before: SIGSEGV)."""
+    plant = by_version(fmus, fmus3, version)["plant"]
+    state = tmp_path / "after-1s.state"
+
+    def fmusim(start: float, stop: float, out: str, *state_option: str) -> np.ndarray:
+        done = subprocess.run([str(native_hosts.fmusim()), "--interface-type", "cs", "--start-time",
+                               repr(start), "--stop-time", repr(stop), "--output-interval", repr(H),
+                               "--output-file", str(tmp_path / out), *state_option, str(plant)],
+                              env=clean_env(), capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stdout + done.stderr
+        return read_csv(tmp_path / out)
+
+    whole = fmusim(0.0, 2.0, "whole.csv")
+    first = fmusim(0.0, 1.0, "first.csv", "--final-fmu-state-file", str(state))
+    second = fmusim(1.0, 2.0, "second.csv", "--initial-fmu-state-file", str(state))
+    n = round(1.0 / H)
+    for name in whole.dtype.names:  # 16 digits written; the step sizes fmusim computes from its
+        # clock differ by rounding between a run from 0 and one from 1 s
+        np.testing.assert_allclose(first[name], whole[name][:n + 1], rtol=1e-15, err_msg=name)
+        np.testing.assert_allclose(second[name], whole[name][n:], rtol=1e-13, atol=1e-13, err_msg=name)

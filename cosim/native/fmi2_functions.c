@@ -77,7 +77,9 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
                                      visible, fmi2True))
 }
 
-EXPORT void fmi2FreeInstance(fmi2Component c) { FREE_INSTANCE(fmi2FreeInstance, c) }
+EXPORT void fmi2FreeInstance(fmi2Component c) {
+    FREE_INSTANCE(fmi2FreeInstance, real_fmi2FreeFMUstate, c)
+}
 
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                       const fmi2String categories[]) {
@@ -151,26 +153,67 @@ EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], 
 
 /* ---- FMU states ------------------------------------------------------------------------- */
 
+/* A state passed back in *FMUstate is replaced, as the standard allows (pythonfmu would leak it). */
+static fmi2Status get_state2(Tracked *t, fmi2Component c, fmi2FMUstate *state) {
+    if (*state && has_state(t, *state)) {
+        untrack_state(t, *state);
+        real_fmi2FreeFMUstate(c, state);
+    }
+    *state = NULL;
+    fmi2Status status = real_fmi2GetFMUstate(c, state);
+    if (*state && track_state(t, *state) != 0) {
+        real_fmi2FreeFMUstate(c, state);
+        *state = NULL;
+        return (fmi2Status)refuse(t, "fmi2GetFMUstate", "out of memory");
+    }
+    return status;
+}
+
 EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     SERVED(fmi2Status, c, GIVEN("fmi2GetFMUstate", FMUstate, "the FMUstate pointer"),
-           real_fmi2GetFMUstate(c, FMUstate))
+           get_state2(t, c, FMUstate))
 }
+
+/* The state must be one this instance made and has not freed. */
+#define LIVE_STATE2(function, state)                                                         \
+    GIVEN(function, state, "the FMU state");                                                 \
+    if (!has_state(t, state))                                                                \
+        return refuse(t, function, "the FMU state %p is not a live state of this instance "   \
+                      "(freed, or made by another)", (void *)(state))
 
 EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    SERVED(fmi2Status, c, GIVEN("fmi2SetFMUstate", FMUstate, "the FMU state"),
-           real_fmi2SetFMUstate(c, FMUstate))
+    SERVED(fmi2Status, c, LIVE_STATE2("fmi2SetFMUstate", FMUstate), real_fmi2SetFMUstate(c, FMUstate))
 }
 
-/* A null pointer or state is ignored, as the standard says; the freed state becomes NULL. */
+/* A null pointer or state is ignored, as the standard says, and the freed state becomes NULL.
+ * fmusim 0.0.39 passes the state itself where a pointer to it is due: that state is freed too,
+ * with a warning message (it cannot be mistaken for a pointer to a host variable). */
+static fmi2Status free_state2(Tracked *t, fmi2Component c, fmi2FMUstate *state) {
+    if (has_state(t, state)) {
+        fmi2FMUstate passed = (fmi2FMUstate)state;
+        untrack_state(t, passed);
+        real_fmi2FreeFMUstate(c, &passed);
+        emit_for(t, WARNING, "fmi2FreeFMUstate: the argument is the FMU state itself, not a "
+                 "pointer to it; the state was freed");
+        return fmi2OK;  /* done: fmusim stops on a Warning */
+    }
+    if (!*state) return fmi2OK;
+    if (!has_state(t, *state))
+        return (fmi2Status)refuse(t, "fmi2FreeFMUstate", "the FMU state %p is not a live state of "
+                                  "this instance (freed, or made by another)", *state);
+    untrack_state(t, *state);
+    fmi2Status status = real_fmi2FreeFMUstate(c, state);
+    *state = NULL;
+    return status;
+}
+
 EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    SERVED(fmi2Status, c, if (!FMUstate || !*FMUstate) return fmi2OK,
-           real_fmi2FreeFMUstate(c, FMUstate);
-           *FMUstate = NULL)
+    SERVED(fmi2Status, c, if (!FMUstate) return fmi2OK, free_state2(t, c, FMUstate))
 }
 
 EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
     SERVED(fmi2Status, c,
-           GIVEN("fmi2SerializedFMUstateSize", FMUstate, "the FMU state");
+           LIVE_STATE2("fmi2SerializedFMUstateSize", FMUstate);
            GIVEN("fmi2SerializedFMUstateSize", size, "the size pointer"),
            real_fmi2SerializedFMUstateSize(c, FMUstate, size))
 }
@@ -191,7 +234,7 @@ static fmi2Status serialize2(Tracked *t, fmi2Component c, fmi2FMUstate state, fm
 EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
                                         fmi2Byte serializedState[], size_t size) {
     SERVED(fmi2Status, c,
-           GIVEN("fmi2SerializeFMUstate", FMUstate, "the FMU state");
+           LIVE_STATE2("fmi2SerializeFMUstate", FMUstate);
            GIVEN("fmi2SerializeFMUstate", serializedState, "the byte array"),
            serialize2(t, c, FMUstate, serializedState, size))
 }
@@ -200,12 +243,19 @@ EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
  * Python side marks them (see fmu_common/slave_core.py), the loader frees the mark. */
 static fmi2Status deserialize2(Tracked *t, fmi2Component c, const fmi2Byte bytes[], size_t size,
                                fmi2FMUstate *state) {
+    if (*state && has_state(t, *state)) {  /* replaced, as in fmi2GetFMUstate */
+        untrack_state(t, *state);
+        real_fmi2FreeFMUstate(c, state);
+    }
+    *state = NULL;
     fmi2Status status = real_fmi2DeSerializeFMUstate(c, bytes, size, state);
-    char why[MESSAGE_SIZE];
-    if (status > fmi2Warning || !*state || !invalid_state(*state, why, sizeof why)) return status;
+    char why[MESSAGE_SIZE] = "";
+    if (status > fmi2Warning || !*state) return status;
+    if (!invalid_state(*state, why, sizeof why) && track_state(t, *state) == 0) return status;
     real_fmi2FreeFMUstate(c, state);
     *state = NULL;
-    return (fmi2Status)refuse(t, "fmi2DeSerializeFMUstate", "%zu bytes refused: %s", size, why);
+    return (fmi2Status)refuse(t, "fmi2DeSerializeFMUstate", "%zu bytes refused: %s", size,
+                              why[0] ? why : "out of memory");
 }
 
 EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],

@@ -100,7 +100,9 @@ EXPORT fmi3Instance fmi3InstantiateScheduledExecution(
     return NULL;
 }
 
-EXPORT void fmi3FreeInstance(fmi3Instance instance) { FREE_INSTANCE(fmi3FreeInstance, instance) }
+EXPORT void fmi3FreeInstance(fmi3Instance instance) {
+    FREE_INSTANCE(fmi3FreeInstance, real_fmi3FreeFMUState, instance)
+}
 
 EXPORT fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
                                       const fmi3String categories[]) {
@@ -273,26 +275,68 @@ EXPORT fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference v
 
 /* ---- FMU states ------------------------------------------------------------------------- */
 
-EXPORT fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    SERVED(fmi3Status, instance, GIVEN("fmi3GetFMUState", FMUState, "the FMUState pointer"),
-           real_fmi3GetFMUState(instance, FMUState))
+/* A state passed back in *FMUState is replaced, as the standard allows (pythonfmu3 would leak it). */
+static fmi3Status get_state3(Tracked *t, fmi3Instance instance, fmi3FMUState *state) {
+    if (*state && has_state(t, *state)) {
+        untrack_state(t, *state);
+        real_fmi3FreeFMUState(instance, state);
+    }
+    *state = NULL;
+    fmi3Status status = real_fmi3GetFMUState(instance, state);
+    if (*state && track_state(t, *state) != 0) {
+        real_fmi3FreeFMUState(instance, state);
+        *state = NULL;
+        return (fmi3Status)refuse(t, "fmi3GetFMUState", "out of memory");
+    }
+    return status;
 }
 
+EXPORT fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    SERVED(fmi3Status, instance, GIVEN("fmi3GetFMUState", FMUState, "the FMUState pointer"),
+           get_state3(t, instance, FMUState))
+}
+
+/* The state must be one this instance made and has not freed. */
+#define LIVE_STATE3(function, state)                                                         \
+    GIVEN(function, state, "the FMU state");                                                 \
+    if (!has_state(t, state))                                                                \
+        return refuse(t, function, "the FMU state %p is not a live state of this instance "   \
+                      "(freed, or made by another)", (void *)(state))
+
 EXPORT fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
-    SERVED(fmi3Status, instance, GIVEN("fmi3SetFMUState", FMUState, "the FMU state"),
+    SERVED(fmi3Status, instance, LIVE_STATE3("fmi3SetFMUState", FMUState),
            real_fmi3SetFMUState(instance, FMUState))
 }
 
-/* A null pointer or state is ignored, as the standard says; the freed state becomes NULL. */
+/* A null pointer or state is ignored, as the standard says, and the freed state becomes NULL.
+ * fmusim 0.0.39 passes the state itself where a pointer to it is due: that state is freed too,
+ * with a warning message (it cannot be mistaken for a pointer to a host variable). */
+static fmi3Status free_state3(Tracked *t, fmi3Instance instance, fmi3FMUState *state) {
+    if (has_state(t, state)) {
+        fmi3FMUState passed = (fmi3FMUState)state;
+        untrack_state(t, passed);
+        real_fmi3FreeFMUState(instance, &passed);
+        emit_for(t, WARNING, "fmi3FreeFMUState: the argument is the FMU state itself, not a "
+                 "pointer to it; the state was freed");
+        return fmi3OK;  /* done: fmusim stops on a Warning */
+    }
+    if (!*state) return fmi3OK;
+    if (!has_state(t, *state))
+        return (fmi3Status)refuse(t, "fmi3FreeFMUState", "the FMU state %p is not a live state of "
+                                  "this instance (freed, or made by another)", *state);
+    untrack_state(t, *state);
+    fmi3Status status = real_fmi3FreeFMUState(instance, state);
+    *state = NULL;
+    return status;
+}
+
 EXPORT fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    SERVED(fmi3Status, instance, if (!FMUState || !*FMUState) return fmi3OK,
-           real_fmi3FreeFMUState(instance, FMUState);
-           *FMUState = NULL)
+    SERVED(fmi3Status, instance, if (!FMUState) return fmi3OK, free_state3(t, instance, FMUState))
 }
 
 EXPORT fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
     SERVED(fmi3Status, instance,
-           GIVEN("fmi3SerializedFMUStateSize", FMUState, "the FMU state");
+           LIVE_STATE3("fmi3SerializedFMUStateSize", FMUState);
            GIVEN("fmi3SerializedFMUStateSize", size, "the size pointer"),
            real_fmi3SerializedFMUStateSize(instance, FMUState, size))
 }
@@ -313,7 +357,7 @@ static fmi3Status serialize3(Tracked *t, fmi3Instance instance, fmi3FMUState sta
 EXPORT fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
                                         fmi3Byte serializedState[], size_t size) {
     SERVED(fmi3Status, instance,
-           GIVEN("fmi3SerializeFMUState", FMUState, "the FMU state");
+           LIVE_STATE3("fmi3SerializeFMUState", FMUState);
            GIVEN("fmi3SerializeFMUState", serializedState, "the byte array"),
            serialize3(t, instance, FMUState, serializedState, size))
 }
@@ -322,12 +366,19 @@ EXPORT fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUS
  * Python side marks them (see fmu_common/slave_core.py), the loader frees the mark. */
 static fmi3Status deserialize3(Tracked *t, fmi3Instance instance, const fmi3Byte bytes[], size_t size,
                                fmi3FMUState *state) {
+    if (*state && has_state(t, *state)) {  /* replaced, as in fmi3GetFMUState */
+        untrack_state(t, *state);
+        real_fmi3FreeFMUState(instance, state);
+    }
+    *state = NULL;
     fmi3Status status = real_fmi3DeserializeFMUState(instance, bytes, size, state);
-    char why[MESSAGE_SIZE];
-    if (status > fmi3Warning || !*state || !invalid_state(*state, why, sizeof why)) return status;
+    char why[MESSAGE_SIZE] = "";
+    if (status > fmi3Warning || !*state) return status;
+    if (!invalid_state(*state, why, sizeof why) && track_state(t, *state) == 0) return status;
     real_fmi3FreeFMUState(instance, state);
     *state = NULL;
-    return (fmi3Status)refuse(t, "fmi3DeserializeFMUState", "%zu bytes refused: %s", size, why);
+    return (fmi3Status)refuse(t, "fmi3DeserializeFMUState", "%zu bytes refused: %s", size,
+                              why[0] ? why : "out of memory");
 }
 
 EXPORT fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],

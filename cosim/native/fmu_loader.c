@@ -431,6 +431,8 @@ typedef struct Tracked {
     size_t n_categories;     /* ... restricted to these categories, if any */
     char **categories;
     char *name;
+    void **states;           /* the FMU states this instance handed out and not yet freed */
+    size_t n_states, states_size;
 #if FMI_MAJOR == 2
     fmi2CallbackFunctions host, ours;  /* ours: the host's, with our logger and environment */
 #else
@@ -461,7 +463,37 @@ static void free_categories(Tracked *t) {
 static void forget(Tracked *t) {
     free_categories(t);
     free(t->name);
+    free(t->states);
     free(t);
+}
+
+/* The FMU states of an instance: a state is valid from the get or deserialize that made it to
+ * the free; a host that uses another pointer (freed, made by another instance, or the state
+ * passed where a pointer to it is due) is refused instead of crashing in pythonfmu. */
+static int has_state(const Tracked *t, const void *state) {
+    for (size_t i = 0; state && i < t->n_states; i++)
+        if (t->states[i] == state) return 1;
+    return 0;
+}
+
+static int track_state(Tracked *t, void *state) {
+    if (t->n_states == t->states_size) {
+        size_t size = t->states_size ? 2 * t->states_size : 8;
+        void **grown = realloc(t->states, size * sizeof *grown);
+        if (!grown) return -1;
+        t->states = grown;
+        t->states_size = size;
+    }
+    t->states[t->n_states++] = state;
+    return 0;
+}
+
+static void untrack_state(Tracked *t, const void *state) {
+    for (size_t i = 0; i < t->n_states; i++)
+        if (t->states[i] == state) {
+            t->states[i] = t->states[--t->n_states];
+            return;
+        }
 }
 
 /* fmi*SetDebugLogging: what reaches the host from now on (the wrapped binary logs everything). */
@@ -540,14 +572,16 @@ static void report(Emit *emit, void *context, int created, int loggingOn, const 
     report(emit, context, instance != NULL, loggingOn, &error, &skipped);                    \
     return instance;
 
-/* Free an instance; after the last one, release the wrapped binary's Python state. */
-#define FREE_INSTANCE(name, handle)                                                          \
+/* Free an instance (and the FMU states it still holds, which die with it); after the last
+ * one, release the wrapped binary's Python state. */
+#define FREE_INSTANCE(name, free_state, handle)                                              \
     if (!handle) return;                                                                     \
     pthread_mutex_lock(&lock);                                                               \
     for (Tracked **t = &tracked; *t; t = &(*t)->next)                                        \
         if ((*t)->instance == handle) {                                                      \
             Tracked *gone = *t;                                                              \
             *t = gone->next;                                                                 \
+            for (size_t i = 0; i < gone->n_states; i++) free_state(handle, &gone->states[i]); \
             real_##name(handle);                                                             \
             forget(gone);                                                                    \
             if (--live_instances == 0) release_python_state();                               \
