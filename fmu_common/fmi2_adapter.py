@@ -56,6 +56,7 @@ class DescribedSlave(HostProtocol, SlaveCore, Fmi2Slave):
 
     STATUS = Fmi2Status
     FMI = "fmi2"
+    FMU_STATE = "FMUstate"
     TYPE_NAMES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"}
 
     def _declare(self, var: Variable, initial: str | None, getter: Getter, setter: Setter | None) -> None:

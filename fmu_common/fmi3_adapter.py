@@ -56,6 +56,7 @@ class DescribedSlave3(HostProtocol, SlaveCore, Fmi3Slave):
 
     STATUS = Fmi3Status
     FMI = "fmi3"
+    FMU_STATE = "FMUState"
     TYPE_NAMES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
     START_TIME_BY_REFERENCE = True
 

@@ -92,6 +92,7 @@ class SlaveCore:
     STATUS: ClassVar[type[IntEnum]]
     #: The adapter's prefix of FMI function names ("fmi2", "fmi3") and its names of the types.
     FMI: ClassVar[str]
+    FMU_STATE: ClassVar[str]  # "FMUstate" (FMI 2.0) or "FMUState" (FMI 3.0), as in the function names
     TYPE_NAMES: ClassVar[dict[str, str]]
     #: Whether the start time arrives as a set of ``START_TIME_VR`` (FMI 3.0, from the loader).
     START_TIME_BY_REFERENCE: ClassVar[bool] = False
@@ -309,19 +310,19 @@ class SlaveCore:
                     "phase": self.phase, "start_time": self.start_time, "time": self.time,
                     "core": snapshot(self.core_state())}
         except Exception as exc:  # noqa: BLE001
-            self.log_error(f"{self.FMI}GetFMUstate failed: {type(exc).__name__}: {exc}")
+            self.log_error(f"{self.FMI}Get{self.FMU_STATE} failed: {type(exc).__name__}: {exc}")
             return {"invalid": f"the state could not be taken ({exc})"}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         problem = self.foreign_state(state)
         if problem is not None:
-            self.log_error(f"{self.FMI}SetFMUstate: FMU state not restored: {problem}")
+            self.log_error(f"{self.FMI}Set{self.FMU_STATE}: FMU state not restored: {problem}")
             return
         values = dict(state["values"])
         try:
             self.restore_core_state(snapshot(state["core"]), values)
         except (ValueError, KeyError, TypeError, OSError, RuntimeError) as exc:
-            self.log_error(f"{self.FMI}SetFMUstate: FMU state not restored: {exc}")
+            self.log_error(f"{self.FMI}Set{self.FMU_STATE}: FMU state not restored: {exc}")
             return
         self.values = values
         self.initialized = state["initialized"]

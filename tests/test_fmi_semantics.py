@@ -365,3 +365,35 @@ def test_the_shifted_paper_scenario_in_a_native_host(fmus, fmus3, version, tmp_p
     assert done.returncode == 0, done.stderr
     unshifted = closed_loop(b, paper, {"mode": "sdmrac"}, command_fmu=True).run(stop, H).data
     shifted_equals_unshifted(unshifted, native_hosts.read_csv(tmp_path / "shifted.csv"))
+
+
+# ---------------------------------------------------------------- Python warnings
+def test_a_python_warning_during_a_step_goes_to_the_fmi_logger_not_to_stderr(monkeypatch):
+    """numpy's RuntimeWarning (overflow ...) raised in a step reaches the host as a
+    logStatusWarning message of the instance (the slave class is driven in this process)."""
+    import warnings
+
+    from fmu_common import host_protocol
+    from fmu_plant import plant_behaviour
+    from fmu_plant.plant_fmu import WingRockPlant
+
+    integrate = plant_behaviour.wing_rock.integrate
+
+    def overflowing(*args, **kwargs):
+        np.float64(1e308) * np.float64(10.0)  # RuntimeWarning: overflow encountered
+        return integrate(*args, **kwargs)
+
+    monkeypatch.setattr(plant_behaviour.wing_rock, "integrate", overflowing)
+    plant = WingRockPlant(instance_name="p", resources=".")
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = host_protocol._show_warning  # pytest records warnings itself
+        plant.setup_experiment(0.0)
+        plant.enter_initialization_mode()
+        plant.exit_initialization_mode()
+        assert plant.do_step(0.0, H)
+        with pytest.warns(RuntimeWarning):  # outside an FMU's call: the host's, as before
+            np.float64(1e308) * np.float64(10.0)
+    warned = [m.msg for m in plant.log_queue if m.category == "logStatusWarning"]
+    assert len(warned) == 1 and warned[0].startswith("RuntimeWarning: overflow encountered")
+    assert "(test_fmi_semantics.py:" in warned[0]
