@@ -58,12 +58,18 @@ PHASES = (INSTANTIATED, INITIALIZATION, SIMULATING, TERMINATED)
 class _Running:
     """The instance whose mode-changing call is running on this interpreter, if any."""
 
-    instance: Any = None
+    __slots__ = ("instance",)
+
+    def __init__(self) -> None:
+        self.instance: Any = None
+
+
+_running = _Running()  # an instance: setting a class attribute costs 5x more (per step)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """``warnings.showwarning`` while an FMU's call runs: to that instance's FMI logger."""
-    instance = _Running.instance
+    instance = _running.instance
     if instance is None:
         _host_show_warning(message, category, filename, lineno, file, line)
         return
@@ -86,6 +92,10 @@ class HostProtocol:
     Mixed into an adapter before :class:`~fmu_common.slave_core.SlaveCore`,
     whose ``phase``, ``time``, ``start_time``, ``FMI`` and log helpers it uses.
     """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._behaviour_step = super().do_step  # the behaviour's, looked up once (per-step path)
 
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
                          tolerance: float | None = None) -> None:
@@ -112,27 +122,27 @@ class HostProtocol:
         self._guarded("ExitInitializationMode", super().exit_initialization_mode)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        # The per-step path: two comparisons when the host's clock is the FMU's to the bit.
         if self.phase != SIMULATING:
             self.log_error(f"{self.FMI}DoStep refused: the FMU is {self.phase} (steps are taken "
                            f"after {self.FMI}ExitInitializationMode and before {self.FMI}Terminate)")
             return False
-        if not math.isfinite(current_time) or (
-                abs(current_time - self.time) > clock_tolerance(self.time, step_size)):
-            return self.refuse_step(
+        if current_time != self.time and not (
+                abs(current_time - self.time) <= clock_tolerance(self.time, step_size)):
+            return self.refuse_step(  # also NaN: it fails both comparisons
                 f"{self.FMI}DoStep at t = {current_time!r} s refused: the FMU is at "
                 f"t = {self.time!r} s, where the previous step ended (or the start time); it "
                 f"cannot skip time or roll back (restore a saved FMU state to go back)")
-        _Running.instance = self
+        _running.instance = self
         try:
-            accepted = super().do_step(current_time, step_size)
+            accepted = self._behaviour_step(current_time, step_size)
         except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
             self.log_error(f"{self.FMI}DoStep failed: {type(exc).__name__}: {exc}")
             accepted = False
-        finally:
-            _Running.instance = None
+        _running.instance = None
         if accepted:
             self.time = current_time + step_size
-        return bool(accepted)
+        return accepted
 
     def terminate(self) -> None:
         if self.phase != SIMULATING:
@@ -144,11 +154,11 @@ class HostProtocol:
 
     def _guarded(self, function: str, call, *args: Any) -> Any:
         """``call(*args)``, with an exception reported as an error of ``fmi2/3<function>``."""
-        _Running.instance = self
+        _running.instance = self
         try:
             return call(*args)
         except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
             self.log_error(f"{self.FMI}{function} failed: {type(exc).__name__}: {exc}")
             return None
         finally:
-            _Running.instance = None
+            _running.instance = None

@@ -193,11 +193,20 @@ class SlaveCore:
             self.log_error(f"{function} refused: the FMU is terminated (values are set before "
                            f"{self.FMI}Terminate)")
             return
+        spec, stored, inputs = self.spec, self.values, False
         try:
             for name, value in zip(names, values):
-                self._write(name, value, function)
-        except Exception as exc:  # noqa: BLE001
+                var = spec[name]
+                if var.causality == "input":  # the per-step path, inline
+                    stored[name] = _CAST[var.type](value)
+                    inputs = True
+                else:
+                    self._write_parameter(var, value, function)
+        except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
             self.log_error(f"{function} failed: {type(exc).__name__}: {exc}")
+        if inputs:
+            self._outputs_stale = True
+            self._input_check = _UNCHECKED
 
     def _checked_names(self, vrs: list[int], type_: str, function: str) -> list[str] | None:
         """The variable names of ``vrs`` if each is a variable of ``type_`` (remembered), else
@@ -233,7 +242,17 @@ class SlaveCore:
         return None
 
     def _write(self, name: str, value: Any, function: str) -> None:
+        """Set ``name`` to ``value`` as ``function`` (e.g. "fmi2SetReal") does, or refuse it."""
         var = self.spec[name]
+        if var.causality == "input":
+            self.values[name] = _CAST[var.type](value)
+            self._outputs_stale = True
+            self._input_check = _UNCHECKED
+        else:
+            self._write_parameter(var, value, function)
+
+    def _write_parameter(self, var: Variable, value: Any, function: str) -> None:
+        name = var.name
         if var.causality == "output":
             self.log_error(f"{function}: {name} is an output; it cannot be set")
             return
@@ -241,11 +260,6 @@ class SlaveCore:
             self.log_error(f"{function}: {name} = {value!r} is not a string")
             return
         value = _CAST[var.type](value)
-        if var.causality == "input":
-            self.values[name] = value
-            self._outputs_stale = True
-            self._input_check = _UNCHECKED
-            return
         if not self.initialized:
             # Checked as a whole at exitInitializationMode, which refuses to run on a bad value.
             self.values[name] = value

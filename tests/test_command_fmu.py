@@ -41,6 +41,23 @@ def test_r_starts_at_the_command_of_the_experiment_start_time(fmus):
         fmu.close()
 
 
+@pytest.mark.parametrize("version", [2, 3])
+def test_scenario_start_moves_the_scenario_on_the_hosts_time_axis(fmus, fmus3, version):
+    """r(t) = r_paper(t - scenario_start): from t0 = 100 s with scenario_start = 100 s the FMU
+    plays the paper scenario as a run from 0 does, at every communication point."""
+    fmu = Driven((fmus if version == 2 else fmus3)["command"], start_time=100.0,
+                 parameters={"scenario": "paper", "scenario_start": 100.0})
+    n = round(PAPER.stop_time / H)
+    try:
+        got = [fmu.get("r")[0]]
+        for k in range(n):
+            fmu.step(100.0 + k * H, H)
+            got.append(fmu.get("r")[0])
+    finally:
+        fmu.close()
+    assert got == [PAPER.command(k * H) for k in range(n + 1)]
+
+
 def test_unknown_scenario_fails_initialization_with_the_valid_names(fmus):
     sim = CoSimulation({"command": fmus["command"]}, parameters={"command": {"scenario": "nope"}})
     with pytest.raises(SimulationError, match=r"command failed .* during initialize: .*"
