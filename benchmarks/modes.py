@@ -16,18 +16,16 @@ import time
 from pathlib import Path
 
 from cosim.build import DEFAULT_BUILD_DIR, build_all
+from cosim.experiments.compare import CONTENDERS
 from cosim.experiments.metrics import run_metrics
 from cosim.system import closed_loop
 from fmu_common.scenarios import get_scenario
+from fmu_controller.modes import DEEP_MODES, mode_label
 
-RUNS = {
-    "baseline": {"mode": "baseline"},
-    "mrac (oracle basis)": {"mode": "mrac", "basis": "wing_rock"},
-    "mrac (RBF basis)": {"mode": "mrac", "basis": "rbf"},
-    "dmrac": {"mode": "dmrac"},
-    "sdmrac": {"mode": "sdmrac"},
-    "sdmrac, async trainer": {"mode": "sdmrac", "trainer": "async"},
-}
+#: Every contender of the comparison (each mode, each fixed basis), and the last deep mode again
+#: with the asynchronous trainer.
+RUNS = {c.label: {"mode": c.mode, **dict(c.fixed)} for c in CONTENDERS.values()}
+RUNS[f"{mode_label(DEEP_MODES[-1])}, async trainer"] = {"mode": DEEP_MODES[-1], "trainer": "async"}
 
 
 def main() -> None:

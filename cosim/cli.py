@@ -16,7 +16,8 @@ from typing import Any, NoReturn, Sequence
 import numpy as np
 
 from fmu_common.scenarios import SCENARIOS, get_scenario
-from fmu_controller.config import BASES, MODES, ConfigError, ControllerConfig
+from fmu_controller.config import ConfigError, ControllerConfig
+from fmu_controller.modes import BASES, MODES
 from fmu_plant.plant_behaviour import parameter_problem as plant_parameter_problem
 
 from .archive import ArchiveError

@@ -168,7 +168,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("plant", help="the plant FMU (WingRockPlant.fmu or your own)")
     parser.add_argument("controller", help="the controller FMU (SDMRACController.fmu)")
-    parser.add_argument("--mode", default="mrac", help="controller mode: baseline, mrac, dmrac, sdmrac")
+    parser.add_argument("--mode", default="mrac", help="controller mode (default mrac; the controller FMU's mode parameter describes them all)")
     parser.add_argument("--step", type=float, default=0.01, help="communication step [s]")
     parser.add_argument("--stop-time", type=float, default=100.0, help="horizon [s]")
     parser.add_argument("--out", help="write every row to this CSV file")

@@ -48,7 +48,7 @@ class ScenarioCommandBehaviour(SlaveCore):
     """Piecewise-constant reference command r(t) of a named scenario."""
 
     author = "S-DMRAC project"
-    description = "Reference command r(t) of a named S-DMRAC scenario (paper, steps, regulation)"
+    description = f"Reference command r(t) of a named S-DMRAC scenario ({', '.join(SCENARIOS)})"
     VARIABLES = VARIABLES
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.01)
 

@@ -14,8 +14,8 @@ from typing import Any, Mapping
 
 from fmu_common.variables import Variable
 
-MODES = ("baseline", "mrac", "dmrac", "sdmrac")
-BASES = ("wing_rock", "rbf")
+from .modes import BASES, MODES, bases_description, mode_info, modes_description
+
 TRAINERS = ("sync", "async")
 ACTIVATIONS = ("tanh", "relu")
 PRECISIONS = ("float32", "float64")
@@ -42,11 +42,9 @@ class ControllerConfig:
     :data:`PARAMETERS`, declared here once with its unit, range and description."""
 
     mode: str = _param(
-        "sdmrac", "Controller: baseline (u_ad = 0), mrac (fixed basis), dmrac (deep features), "
-        "sdmrac (Bayesian deep features)", choices=MODES)
+        "sdmrac", f"Controller: {modes_description()}", choices=MODES)
     basis: str = _param(
-        "wing_rock", "Fixed basis of mode mrac: wing_rock (oracle regressor [1, phi, p, |phi|p, "
-        "|p|p, phi^3]) or rbf (Gaussian grid plus bias)", choices=BASES)
+        "wing_rock", f"Fixed basis of mode mrac: {bases_description()}", choices=BASES)
     seed: int = _param(0, "Seed of the random draws and of the network initialisation",
                        min=0, max=2 ** 31 - 1)
     omega_n: float = _param(2.0, "Reference model natural frequency", unit="1/s",
@@ -156,7 +154,7 @@ class ControllerConfig:
     @property
     def deep(self) -> bool:
         """Whether the mode uses learned deep features."""
-        return self.mode in ("dmrac", "sdmrac")
+        return mode_info(self.mode).deep
 
     def gain_mismatch(self) -> float:
         """Largest deviation from the matching conditions for the double integrator.

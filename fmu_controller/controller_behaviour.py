@@ -23,6 +23,7 @@ from fmu_common.variables import Variable
 from fmu_controller.blas_threads import limiting_available, one_blas_thread
 from fmu_controller.config import MAX_WEIGHTS, PARAMETERS, ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
+from fmu_controller.modes import MODES
 
 #: Largest communication step the FMU accepts [s].
 MAX_COMMUNICATION_STEP = 10.0
@@ -71,7 +72,7 @@ class SDMRACControllerBehaviour(SlaveCore):
 
     author = "S-DMRAC project"
     description = ("Model reference adaptive controller for phi_dot = p, p_dot = u + Delta(x): "
-                   "modes baseline, mrac, dmrac, sdmrac")
+                   f"modes {', '.join(MODES)}")
     VARIABLES = VARIABLES
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.01)
 

@@ -45,6 +45,7 @@ from .bayes_layers import (INIT_SIGMA_RATIO, LayerCache, gaussian_kl, inverse_so
                            local_reparameterisation, local_reparameterisation_backward,
                            softplus, softplus_and_slope)
 from .config import ControllerConfig
+from .modes import mode_info
 
 #: Number of network inputs: ``(phi, p)``.
 INPUTS = 2
@@ -57,7 +58,7 @@ _ACTIVATIONS: dict[str, Callable[..., np.ndarray]] = {
 class Architecture:
     """What must agree between a network file and the configuration."""
 
-    mode: str  # "dmrac" or "sdmrac"
+    mode: str  # one of the deep modes
     hidden: tuple[int, ...]
     features: int
     activation: str
@@ -70,7 +71,7 @@ class Architecture:
 
     @property
     def bayesian(self) -> bool:
-        return self.mode == "sdmrac"
+        return mode_info(self.mode).bayesian
 
     @property
     def widths(self) -> tuple[int, ...]:

@@ -165,8 +165,9 @@ def test_compare_smoke_run_writes_every_table_for_every_condition_and_mode(fmus,
         assert (out / name).stat().st_size > 0, name
     with open(out / "tuning.csv") as fh:
         tuning = list(csv.DictReader(fh))
-    assert len(tuning) == 4 * 2  # four adaptive modes, two Gammas, one learning point
-    for mode in ("mrac", "rbf_mrac", "dmrac", "sdmrac"):
+    adaptive = [name for name, c in CONTENDERS.items() if c.adaptive]
+    assert len(tuning) == len(adaptive) * 2  # two Gammas, one learning point
+    for mode in adaptive:
         rows = [r for r in tuning if r["mode"] == mode]
         assert sum(r["chosen"] == "1" for r in rows) == 1
         assert all(float(r["rms_e_phi_mean"]) > 0 for r in rows)

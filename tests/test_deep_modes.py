@@ -8,6 +8,7 @@ from cosim.inprocess import run_inprocess
 from cosim.master import SimulationError
 from cosim.system import closed_loop
 from fmu_common.scenarios import get_scenario
+from fmu_controller.modes import DEEP_MODES
 from tests.fmi_driver import Driven
 
 PAPER = get_scenario("paper")
@@ -28,14 +29,14 @@ def runs(fmus):
     return out
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_deep_modes_track_at_least_3x_better_than_baseline(runs, mode):
     assert rms(runs[mode]["controller.e_phi"]) < rms(runs["baseline"]["controller.e_phi"]) / 3
     assert runs[mode]["controller.train_count"][-1] >= 15  # training happened, every 5 s
     assert runs[mode]["controller.train_rejected"][-1] == 0
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_deep_estimate_follows_delta_over_the_last_50_s(runs, mode):
     d = runs[mode]
     late = d["time"] >= 50.0

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from fmu_common.scenarios import get_scenario
+from fmu_controller.modes import DEEP_MODES
 from tests.fmi_driver import Driven
 
 PAPER = get_scenario("paper")
@@ -67,7 +68,7 @@ def test_restore_at_30s_replays_30_to_60s_identically(fmus, params):
     assert np.ptp(first[:, 2]) > 0.5  # the window has real activity (the -1 rad step at 60 s is excluded)
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_state_saved_one_step_before_a_swap_continues_identically_across_it(fmus, mode):
     """The swap at t = 4 s (features and the refitted W) is a function of the saved state."""
     loop = Loop(fmus, {**SMALL_SDMRAC, "mode": mode})

@@ -10,6 +10,7 @@ from fmu_common.scenarios import get_scenario
 from fmu_controller.config import ControllerConfig
 from fmu_controller.head_refit import REFIT_RIDGE, feature_draws, refit_weights
 from fmu_controller.learner import DeepLearner
+from fmu_controller.modes import DEEP_MODES
 
 PAPER = get_scenario("paper")
 SMALL = {"hidden_sizes": "16,16", "features": 6, "train_steps": 20, "batch_size": 32,
@@ -74,7 +75,7 @@ def test_refit_that_reproduces_already_is_the_old_weights():
     np.testing.assert_allclose(refit_weights(f @ W, f[:, None, :], f[0], f[0], W), W, atol=1e-12)
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_feature_draws_are_the_controllers_draws(mode):
     learner = DeepLearner(ControllerConfig.from_values({**SMALL, "mode": mode}))
     f = learner.features
@@ -85,7 +86,7 @@ def test_feature_draws_are_the_controllers_draws(mode):
         np.testing.assert_allclose(row, f.features(phi, p), rtol=0, atol=1e-14)
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_swap_keeps_u_ad_mean_at_the_current_state_and_fits_the_stored_targets(mode):
     learner = DeepLearner(ControllerConfig.from_values({**SMALL, "mode": mode,
                                                         "train_interval": 1.0}))
@@ -114,7 +115,7 @@ def test_swap_keeps_u_ad_mean_at_the_current_state_and_fits_the_stored_targets(m
     learner.close()
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_u_ad_mean_changes_by_at_most_0_1_per_step_through_six_swaps(mode):
     data, info = run_inprocess(PAPER, 0.01, {"mode": mode, "seed": 0}, stop_time=30.0)
     assert info["train_count"] == 6  # at t = 5, 10, .., 30 s
@@ -123,7 +124,7 @@ def test_u_ad_mean_changes_by_at_most_0_1_per_step_through_six_swaps(mode):
     assert step[info["timings"]["trained"]].max() <= 0.05  # the swap steps themselves
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_w_stays_in_the_projection_ball_through_swaps(mode):
     data, info = run_inprocess(PAPER, 0.01, {"mode": mode, "seed": 0, "W_max": 0.5},
                                stop_time=30.0)

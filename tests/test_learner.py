@@ -7,8 +7,8 @@ import time
 import numpy as np
 import pytest
 
-import fmu_controller.training_worker as training_worker
 import fmu_controller.training_schedule as training_schedule
+import fmu_controller.training_worker as training_worker
 from cosim.inprocess import run_inprocess
 from fmu_common.scenarios import get_scenario
 from fmu_common.state_codec import decode_state, encode_state
@@ -16,6 +16,7 @@ from fmu_controller.config import ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_controller.head_refit import refit_head
 from fmu_controller.learner import DeepLearner
+from fmu_controller.modes import DEEP_MODES
 from fmu_controller.network import Architecture, FeatureNetwork
 from fmu_controller.weights_file import WeightsFileError, load_network, save_network
 from tests import torch_reference
@@ -42,7 +43,7 @@ def _feed(learner: DeepLearner, n: int, h: float = 0.01) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ features
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 @pytest.mark.parametrize("activation", ["tanh", "relu"])
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_inference_copy_agrees_with_the_torch_reference_to_1e_12(mode, activation, precision):
@@ -114,7 +115,7 @@ def test_dmrac_features_are_one_deterministic_draw():
 
 
 # ------------------------------------------------------------------ files
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_saved_network_loads_back_bit_identically(tmp_path, mode):
     path = str(tmp_path / "net.pt")
     a = _learner(mode=mode, train_interval=0.5, save_weights_file=path)
@@ -191,7 +192,7 @@ def test_without_torch_a_weights_file_is_refused_at_initialisation_naming_it(
 
 
 # ------------------------------------------------------------------ determinism and state
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_same_seed_gives_bit_identical_sync_runs(mode):
     params = {"mode": mode, "seed": 3}
     a, info_a = run_inprocess(PAPER, 0.01, params, stop_time=15.0)
@@ -215,7 +216,7 @@ def _closed_loop(core, k0: int, k1: int, phi: float, p: float, h: float = 0.01):
     return np.array(rows), phi, p
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_set_state_of_get_state_reproduces_the_future_exactly(mode):
     """Through the FMU state codec (plain data only), with training rounds in the future window."""
     config = ControllerConfig.from_values({**SMALL, "mode": mode, "train_interval": 1.0})
@@ -489,7 +490,7 @@ def _round_inputs(mode: str):
     return learner, x, np.sin(x[:, 0]) + x[:, 1]
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_a_round_in_the_worker_process_equals_the_same_round_in_process(mode):
     learner, x, y = _round_inputs(mode)
     config = learner.config

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from fmu_controller.config import ControllerConfig
+from fmu_controller.modes import DEEP_MODES
 from fmu_controller.network import Architecture, FeatureNetwork, Objective
 from fmu_controller.training_round import Adam, objective, train_round
 from tests import torch_reference
@@ -39,7 +40,7 @@ OBJECTIVES = {"sdmrac": Objective(nll_scale=0.5 / 0.3 ** 2, kl_scale=1.0 / 30),
               "dmrac": Objective(nll_scale=1.0, l2_weight=1e-3)}
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 @pytest.mark.parametrize("activation", ["tanh", "relu"])
 def test_loss_and_gradient_equal_torch_autograd_to_1e_12(mode, activation):
     net = _net(mode, activation)
@@ -55,7 +56,7 @@ def test_loss_and_gradient_equal_torch_autograd_to_1e_12(mode, activation):
                                    err_msg=name)
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_float32_gradient_agrees_with_float64_to_float32_precision(mode):
     wide, narrow = _net(mode), _net(mode, dtype=np.float32)
     assert narrow.theta.dtype == np.float32
@@ -103,7 +104,7 @@ def test_adam_state_round_trips_and_copies_are_independent():
         Adam(11, 0.1).load_state_arrays(adam.state_arrays())
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_a_whole_float64_round_equals_torch_training_with_the_same_draws(mode):
     """train_round's minibatches and noise come from the round's rng in a fixed order;
     replaying them through the torch reference and torch.optim.Adam gives the same network."""

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ..build import DEFAULT_BUILD_DIR, RECIPES, build_fmu, missing_build_dir
 from ..cli_types import UsageError, int_at_least, positive_float, positive_int
+from .protocol import GAMMAS, LEARNING_GRID, SEEDS, TUNING_SEEDS, listed
 
 #: The FMU roles an experiment runs.
 ROLES = ("plant", "controller")
@@ -78,8 +79,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .compare import CompareDesign, point_text, run_compare
     from .execute import ExecutionError
     from .spec import SpecError
-
-    from .compare import LEARNING_GRID
 
     options = {}
     if args.gammas is not None:
@@ -159,8 +158,8 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """Register ``paper``, ``compare`` and ``sweep`` on the ``sdmrac`` subparsers."""
     p = subparsers.add_parser("paper", help="the paper's comparison over many seeds (S-DMRAC vs "
                                             "DMRAC, MRAC, baseline): figures, tables, verdicts")
-    p.add_argument("--seeds", type=positive_int, default=5,
-                   help="seeds 0..N-1 of the deep modes (default 5)")
+    p.add_argument("--seeds", type=positive_int, default=SEEDS,
+                   help=f"seeds 0..N-1 of the deep modes (default {SEEDS})")
     p.add_argument("--out", type=Path, default=Path("results") / "paper",
                    help="output folder (default results/paper)")
     p.add_argument("--stop-time", type=positive_float, default=None,
@@ -170,18 +169,19 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
 
     p = subparsers.add_parser("compare", help="every mode tuned by one protocol, then judged on "
                                               "held-out conditions: tables, Pareto figure, claims")
-    p.add_argument("--seeds", type=positive_int, default=5,
-                   help="evaluation seeds 0..N-1 (default 5; the tuning seeds are 100, 101)")
+    p.add_argument("--seeds", type=positive_int, default=SEEDS,
+                   help=f"evaluation seeds 0..N-1 (default {SEEDS}; the tuning seeds are "
+                        f"{', '.join(map(str, TUNING_SEEDS))})")
     p.add_argument("--out", type=Path, default=Path("results") / "compare",
                    help="output folder (default results/compare)")
     p.add_argument("--stop-time", type=positive_float, default=None,
                    help="shorter horizon for a quick check [s] (default: each scenario's)")
     p.add_argument("--gammas", type=_list_of(positive_float, "positive numbers"), default=None,
-                   help="Gamma grid, e.g. 1,3,10,30,100 (the default)")
+                   help=f"Gamma grid (default {listed(GAMMAS)})")
     p.add_argument("--learning-rates", type=_list_of(positive_float, "positive numbers"), default=None,
-                   help="learning_rate grid of the deep modes (default 0.0003,0.001)")
+                   help=f"learning_rate grid of the deep modes (default {listed(LEARNING_GRID['learning_rate'])})")
     p.add_argument("--train-steps", type=_list_of(positive_int, "positive integers"), default=None,
-                   help="train_steps grid of the deep modes (default 30,100)")
+                   help=f"train_steps grid of the deep modes (default {listed(LEARNING_GRID['train_steps'])})")
     p.add_argument("--conditions", type=_list_of(str, "condition names"), default=None,
                    help="held-out conditions to judge (default all; must include paper)")
     _executor_options(p)

@@ -57,27 +57,20 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from matplotlib import ticker
 
+from fmu_controller.modes import BASIS_TABLE, DEEP_MODES, DEFAULT_BASIS, MODE_TABLE, mode_info, mode_label
+
 from ..plots import plt, save_figure
 from ..results import atomic_write_text
 from .aggregate import csv_number, format_number, markdown_table, mean_pm_std, summarize, write_csv_rows
 from .divergence import outcome_lines
 from .conditions import CONDITIONS, Condition, get_condition
 from .execute import ExecutionReport, execute
-from .spec import DETERMINISTIC_MODES, RunSpec, SpecError, make_spec
+from .protocol import CHATTER_BOUND, GAMMAS, LEARNING_GRID, SEEDS, TUNING_SEEDS
+from .spec import RunSpec, SpecError, make_spec
 from .store import RunStore
 from .tuning import GridScore, Point, Selection, select
 from .verdicts import Verdict, paper_verdicts
 
-#: Seeds of the tuning runs; the evaluation uses 0..N-1, so N must stay below them.
-TUNING_SEEDS: tuple[int, ...] = (100, 101)
-#: Adaptation rates tried for every adaptive mode, smallest first (ties go to the first).
-GAMMAS: tuple[float, ...] = (1.0, 3.0, 10.0, 30.0, 100.0)
-#: Learning parameters tried for the deep modes (their full product, with every Gamma).
-LEARNING_GRID: dict[str, tuple[Any, ...]] = {"learning_rate": (0.0003, 0.001), "train_steps": (30, 100)}
-#: Largest mean chatter a tuned point may have on the tuning set [rad/s^2 per step].
-CHATTER_BOUND = 0.04
-#: The deep modes (the only ones with learning parameters).
-DEEP_MODES = ("dmrac", "sdmrac")
 
 
 @dataclass(frozen=True)
@@ -91,20 +84,28 @@ class Contender:
 
     @property
     def deterministic(self) -> bool:
-        return self.mode in DETERMINISTIC_MODES
+        return not mode_info(self.mode).random
 
     @property
     def adaptive(self) -> bool:
-        return self.mode != "baseline"
+        return mode_info(self.mode).adaptive
 
 
-CONTENDERS: dict[str, Contender] = {c.name: c for c in (
-    Contender("baseline", "baseline", "baseline"),
-    Contender("mrac", "MRAC (oracle basis)", "mrac"),
-    Contender("rbf_mrac", "MRAC (RBF basis)", "mrac", (("basis", "rbf"),)),
-    Contender("dmrac", "DMRAC", "dmrac"),
-    Contender("sdmrac", "S-DMRAC", "sdmrac"),
-)}
+def _contenders() -> dict[str, Contender]:
+    """Every mode of the mode table, and every fixed basis of the modes that use one
+    (``mrac`` with the default basis, ``rbf_mrac``, ...), in the table's order."""
+    out = []
+    for mode in MODE_TABLE:
+        bases = [b.name for b in BASIS_TABLE] if mode.uses_basis else [DEFAULT_BASIS]
+        for basis in bases:
+            default = basis == DEFAULT_BASIS
+            out.append(Contender(mode.name if default else f"{basis}_{mode.name}",
+                                 mode_label(mode.name, basis), mode.name,
+                                 () if default else (("basis", basis),)))
+    return {c.name: c for c in out}
+
+
+CONTENDERS: dict[str, Contender] = _contenders()
 
 
 @dataclass(frozen=True)
@@ -112,7 +113,7 @@ class CompareDesign:
     """Which runs the comparison makes (see the module docstring); ``stop_time = None``: each
     scenario's horizon [s]."""
 
-    seeds: int = 5
+    seeds: int = SEEDS
     stop_time: float | None = None
     gammas: tuple[float, ...] = GAMMAS
     learning_grid: tuple[tuple[str, tuple[Any, ...]], ...] = tuple(LEARNING_GRID.items())

@@ -27,19 +27,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+from fmu_controller.modes import MODES, mode_info, mode_label
+
 from ..results import atomic_write_text
 from .aggregate import QUANTITIES, csv_number, markdown_table, mean_pm_std, summarize, write_csv_rows
 from .divergence import Divergence, outcome_lines
 from .execute import ExecutionReport, execute
 from .figures import CANDIDATE_COLOR, REFERENCE_COLOR, Runs, plot_states, plot_uncertainty, plot_weights
-from .spec import DETERMINISTIC_MODES, RunSpec, SpecError, make_spec
+from .protocol import SEEDS
+from .spec import RunSpec, SpecError, make_spec
 from .store import RunStore
 from .verdicts import Verdict, paper_verdicts, verdicts_markdown
 
-PAPER_MODES: tuple[str, ...] = ("sdmrac", "dmrac", "mrac", "baseline")
+#: The candidate first, then the others from the most to the least elaborate.
+PAPER_MODES: tuple[str, ...] = tuple(reversed(MODES))
 
-MODE_LABELS: dict[str, str] = {"sdmrac": "S-DMRAC", "dmrac": "DMRAC", "mrac": "MRAC (oracle basis)",
-                               "baseline": "baseline (no adaptation)"}
+MODE_LABELS: dict[str, str] = {m: mode_label(m) for m in MODES}
 
 
 @dataclass(frozen=True)
@@ -50,7 +53,7 @@ class PaperDesign:
     quick check (claim 4 needs the horizon to reach past the first command change).
     """
 
-    seeds: int = 5
+    seeds: int = SEEDS
     stop_time: float | None = None
     modes: tuple[str, ...] = PAPER_MODES
     candidate: str = "sdmrac"
@@ -68,7 +71,7 @@ class PaperDesign:
 
     def seeds_of(self, mode: str) -> range:
         """Seeds run for ``mode``: only 0 for the deterministic modes."""
-        return range(1) if mode in DETERMINISTIC_MODES else range(self.seeds)
+        return range(self.seeds) if mode_info(mode).random else range(1)
 
     def mode_specs(self, mode: str) -> list[RunSpec]:
         return [make_spec(mode, seed, self.scenario, self.step_size, self.stop_time)
@@ -78,8 +81,8 @@ class PaperDesign:
         return [s for mode in self.modes for s in self.mode_specs(mode)]
 
     def seeds_note(self) -> str:
-        stochastic = [m for m in self.modes if m not in DETERMINISTIC_MODES]
-        deterministic = [m for m in self.modes if m in DETERMINISTIC_MODES]
+        stochastic = [m for m in self.modes if mode_info(m).random]
+        deterministic = [m for m in self.modes if not mode_info(m).random]
         parts = []
         if stochastic:
             parts.append(f"{', '.join(stochastic)}: seeds 0..{self.seeds - 1}")

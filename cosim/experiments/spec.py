@@ -21,16 +21,12 @@ from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 
 from fmu_common.scenarios import SCENARIOS
-from fmu_controller.config import MODES
+from fmu_controller.modes import DETERMINISTIC_MODES, MODES
 from fmu_plant.wing_rock import PAPER_WEIGHTS
 
 from ..master import ALGORITHMS
 from ..names import CONTROLLER_PARAMETERS, PLANT_PARAMETERS, unknown_names
 from ..system import step_problem
-
-#: Modes without any random element (no feature draws, no network): the seed
-#: changes nothing, so experiments run them once.
-DETERMINISTIC_MODES: tuple[str, ...] = ("baseline", "mrac")
 
 #: Controller parameters that are fields of the spec itself, not overrides.
 _SPEC_FIELDS = ("mode", "seed")

@@ -41,13 +41,14 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from fmu_controller.config import ControllerConfig
+from fmu_controller.modes import DETERMINISTIC_MODES
 
 from ..results import atomic_write_text
 from .aggregate import (QUANTITIES, csv_number, markdown_table, mean_pm_std, summarize, value_of,
                         write_csv_rows)
 from .divergence import outcome_lines
 from .execute import ExecutionReport, execute
-from .spec import DETERMINISTIC_MODES, RunSpec, SpecError, make_spec
+from .spec import RunSpec, SpecError, make_spec
 from .store import RunStore
 
 #: Keys whose value may be a list: the grid.
