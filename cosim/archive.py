@@ -17,11 +17,13 @@ import defusedxml
 import defusedxml.ElementTree as SafeET
 import fmpy
 
+from fmu_common.errors import SdmracError
+
 #: Refuse archives that would unpack to more than this many bytes.
 MAX_UNPACKED_BYTES = 2 * 1024 ** 3
 
 
-class ArchiveError(ValueError):
+class ArchiveError(SdmracError, ValueError):
     """The archive is not a valid zip file or contains an unsafe member."""
 
 

@@ -1,8 +1,12 @@
 """Command-line interface ``sdmrac``.
 
-User mistakes (unknown names, missing files, invalid values) end with one
-line on stderr and exit code 2; a simulation that fails mid-run writes the
-results recorded so far, says where it failed, and exits with code 1.
+Exit codes: 0 done; 2 a problem the user can fix (every
+:class:`~fmu_common.errors.SdmracError`: unknown names, missing files, invalid
+values, a compiler that fails; and operating-system errors such as a folder
+that cannot be written), reported in one line on stderr; 1 a simulation that
+failed mid-run (the results recorded so far are written and the message says
+where it failed), or a software failure: one line, and the traceback with
+``sdmrac --debug``; 130 interrupted.
 """
 from __future__ import annotations
 
@@ -16,18 +20,17 @@ from typing import Any, NoReturn, Sequence
 import numpy as np
 
 from fmu_common.scenarios import SCENARIOS, get_scenario
-from fmu_controller.config import ConfigError, ControllerConfig
+from fmu_common.errors import SdmracError
+from fmu_controller.config import ControllerConfig
 from fmu_controller.modes import BASES, MODES
 from fmu_plant.plant_behaviour import parameter_problem as plant_parameter_problem
 
-from .archive import ArchiveError
 from . import native_loader
-from .build import DEFAULT_BUILD_DIR, FMI_VERSIONS, build_fmu, missing_build_dir, recipes
-from .cli_types import UsageError, parse_value, positive_int
+from .build import FMI_VERSIONS
+from .cli_types import UsageError, add_build_dir_option, built_fmus, parse_value, positive_int
 from .experiments.commands import add_commands as add_experiment_commands
-from .master import ALGORITHMS, CoSimulation, MasterError, SimulationError
+from .master import ALGORITHMS, CoSimulation, SimulationError
 from .names import CONTROLLER_PARAMETERS, PLANT_PARAMETERS, unknown_names
-from .ssp import SspError
 from .system import MAX_STEP, step_problem
 
 EXIT_FAILED = 1
@@ -73,21 +76,9 @@ def _check_files(config: ControllerConfig) -> None:
 
 
 def _build(args: argparse.Namespace) -> dict[str, Path]:
-    """The FMUs in ``--build-dir``, built where missing or outdated (see
-    :func:`cosim.build.missing_build_dir`: only ``build`` creates a folder it is given)."""
-    verbose = args.command == "build"
-    if not verbose:
-        problem = missing_build_dir(args.build_dir)
-        if problem:
-            raise UsageError(problem)
-    build_dir = DEFAULT_BUILD_DIR if args.build_dir is None else args.build_dir
-    paths = {}
-    for role, recipe in recipes(getattr(args, "fmi", 2)).items():
-        path, rebuilt = build_fmu(recipe, build_dir, force=getattr(args, "force", False))
-        if verbose or rebuilt:
-            print(f"{'built ' if rebuilt else 'up to date'} {path}")
-        paths[role] = path
-    return paths
+    """Every FMU of ``--fmi`` in ``--build-dir`` (:func:`cosim.cli_types.built_fmus`)."""
+    return built_fmus(args.build_dir, getattr(args, "fmi", 2), force=getattr(args, "force", False),
+                      verbose=args.command == "build")
 
 
 def cmd_build(args: argparse.Namespace) -> int:
@@ -104,6 +95,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     _scenario(args.scenario)
     values = parse_assignments(args.set)
+    if values["plant"]:  # both paths run the paper's plant: a plant setting would be dropped
+        raise UsageError(f"--set plant.{next(iter(values['plant']))}: bench times the nominal "
+                         f"wing-rock plant and takes controller settings only")
     controller = {"mode": args.mode, **values["controller"]}
     _check_files(ControllerConfig.from_values(controller))  # report bad values before running anything
     _check_step(args.step)
@@ -280,12 +274,11 @@ def _scenario(name: str):
 
 def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sdmrac", description="S-DMRAC as FMI co-simulation components")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of a software failure (first option only)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    def with_build_dir(p: argparse.ArgumentParser, creates: bool = False) -> None:
-        p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR if creates else None,
-                       help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR}"
-                            f"{'; created if missing' if creates else '; a folder given here must exist'})")
+    with_build_dir = add_build_dir_option
 
     def with_fmi(p: argparse.ArgumentParser) -> None:
         p.add_argument("--fmi", type=int, choices=FMI_VERSIONS, default=2,
@@ -351,15 +344,23 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv[:1]
     try:
         args = make_parser().parse_args(argv)
         return args.func(args)
-    except (UsageError, MasterError, ConfigError, ArchiveError, SspError, FileNotFoundError) as exc:
+    except (SdmracError, OSError) as exc:
         print(f"sdmrac: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("sdmrac: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception as exc:  # noqa: BLE001 (a software failure: one line unless --debug)
+        if debug:
+            raise
+        print(f"sdmrac: internal error: {type(exc).__name__}: {exc} (a bug; `sdmrac --debug ...` "
+              f"shows the traceback)", file=sys.stderr)
+        return EXIT_FAILED
 
 
 def entry_point() -> NoReturn:

@@ -1,4 +1,5 @@
-"""What the ``sdmrac`` commands share: the user-mistake error and the argparse value types.
+"""What the ``sdmrac`` commands share: the user-mistake error, the argparse value types, and the
+``--build-dir`` option with the FMUs it holds.
 
 Commands (:mod:`cosim.cli`, :mod:`cosim.experiments.commands`) raise
 :class:`UsageError` for a user mistake; the command line prints its message
@@ -8,10 +9,15 @@ with a message naming the value, which argparse reports the same way.
 from __future__ import annotations
 
 import argparse
-from typing import Callable
+from pathlib import Path
+from typing import Callable, Iterable
+
+from fmu_common.errors import SdmracError
+
+from .build import DEFAULT_BUILD_DIR, build_fmu, missing_build_dir, recipes
 
 
-class UsageError(Exception):
+class UsageError(SdmracError):
     """A user mistake: reported in one line with exit code 2."""
 
 
@@ -58,3 +64,32 @@ def positive_float(text: str) -> float:
     if not value > 0:
         raise argparse.ArgumentTypeError(f"{value:g} must be positive")
     return value
+
+
+def add_build_dir_option(p: argparse.ArgumentParser, creates: bool = False) -> None:
+    """``--build-dir``: where the FMUs are; only a command that ``creates`` it makes a missing one."""
+    p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR if creates else None,
+                   help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR}"
+                        f"{'; created if missing' if creates else '; a folder given here must exist'})")
+
+
+def built_fmus(build_dir: Path | None, fmi_version: int = 2, roles: Iterable[str] | None = None,
+               force: bool = False, verbose: bool = False) -> dict[str, Path]:
+    """The FMUs of ``roles`` (default all) in ``build_dir``, built where missing or outdated.
+
+    ``None`` is the default folder, created on first use; a folder the user names must exist
+    unless ``verbose`` (``sdmrac build``, which creates it and reports every FMU; other commands
+    report only what they rebuilt).  See :func:`cosim.build.missing_build_dir`.
+    """
+    if not verbose:
+        problem = missing_build_dir(build_dir)
+        if problem:
+            raise UsageError(problem)
+    folder = DEFAULT_BUILD_DIR if build_dir is None else build_dir
+    available = recipes(fmi_version)
+    paths = {}
+    for role in (available if roles is None else roles):
+        paths[role], rebuilt = build_fmu(available[role], folder, force=force)
+        if verbose or rebuilt:
+            print(f"{'built ' if rebuilt else 'up to date'} {paths[role]}")
+    return paths

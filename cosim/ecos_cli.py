@@ -23,13 +23,15 @@ import sys
 from pathlib import Path
 from typing import Mapping, Sequence
 
+from fmu_common.errors import SdmracError
+
 from .ecos_runtime import EcosUnavailable, import_ecospy, library_dir
 
 #: Shortest run ``ecos simulate`` survives (fewer steps: floating point exception).
 ECOS_MIN_STEPS = 10
 
 
-class EcosCliError(RuntimeError):
+class EcosCliError(SdmracError, RuntimeError):
     """ecospy or its bundled binaries are missing."""
 
 

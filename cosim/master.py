@@ -51,6 +51,8 @@ from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2C
                        fmi2True, fmi2Warning)
 from fmpy.fmi3 import FMU3Slave
 
+from fmu_common.errors import SdmracError
+
 from . import fmi_direct
 from .archive import read_model_description, safe_extract
 
@@ -58,7 +60,7 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
 
-class MasterError(Exception):
+class MasterError(SdmracError):
     """A problem with the system description: unknown names, missing connections."""
 
 

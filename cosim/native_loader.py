@@ -27,6 +27,8 @@ from pathlib import Path
 
 import fmpy
 
+from fmu_common.errors import SdmracError
+
 SOURCE = Path(__file__).resolve().parent / "native" / "fmu_loader.c"
 #: pythonfmu's own binary, kept beside the loader under this name.
 WRAPPED_NAME = "libpythonfmu-export.so"
@@ -41,7 +43,7 @@ _FLAGS = ("-std=c11", "-O2", "-Wall", "-Wextra", "-Wno-format-truncation", "-sha
           "-fvisibility=hidden", "-Wl,-z,defs")
 
 
-class LoaderError(RuntimeError):
+class LoaderError(SdmracError, RuntimeError):
     """The loader could not be compiled or does not fit the FMU's binary."""
 
 
@@ -73,10 +75,24 @@ def compile_loader(fmi_version: int, out: Path) -> Path:
         raise LoaderError(why)
     cmd = [compiler(), *_FLAGS, f"-DFMI_MAJOR={fmi_version}", f"-I{_HEADERS}", "-o", str(out),
            str(SOURCE), "-ldl", "-lpthread"]
-    done = subprocess.run(cmd, capture_output=True, text=True)
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise LoaderError(f"the C compiler {cmd[0]} cannot be run ({exc.strerror}); set CC to a "
+                          f"working C compiler") from None
     if done.returncode != 0:
-        raise LoaderError(f"compiling {SOURCE.name} failed:\n{done.stderr.strip()}")
+        raise LoaderError(f"the C compiler {cmd[0]} failed on {SOURCE.name} (exit code "
+                          f"{done.returncode}): {_first_error(done.stderr + done.stdout)}; set CC to "
+                          f"a working C compiler")
     return out
+
+
+def _first_error(output: str) -> str:
+    """The line of a compiler's output that says what went wrong, or that it said nothing."""
+    lines = [line.strip() for line in output.splitlines() if line.strip()]
+    if not lines:
+        return "it printed nothing"
+    return next((line for line in lines if "error" in line.lower()), lines[-1])
 
 
 def exported_functions(library: Path) -> set[str]:

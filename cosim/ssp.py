@@ -46,6 +46,7 @@ import defusedxml
 import defusedxml.ElementTree as SafeET
 from fmpy import read_model_description
 
+from fmu_common.errors import SdmracError
 from fmu_common.scenarios import Scenario
 
 from .archive import safe_extract
@@ -71,7 +72,7 @@ _VALUE_TYPES = ("Real", "Integer", "Boolean", "String")
 _VALUE_TAGS = {f"{{{NS['ssv']}}}{t}" for t in _VALUE_TYPES}
 
 
-class SspError(ValueError):
+class SspError(SdmracError, ValueError):
     """The SSP archive is malformed, unsafe or uses a feature that is not supported."""
 
 

@@ -15,11 +15,13 @@ from typing import Any
 
 import numpy as np
 
+from .errors import SdmracError
+
 _MAGIC = "sdmrac-fmu-state/1"
 _ALLOWED_DTYPES = {"float64", "float32", "int64", "int32", "uint8", "uint32", "uint64", "bool"}
 
 
-class StateFormatError(ValueError):
+class StateFormatError(SdmracError, ValueError):
     """The bytes are not a state written by :func:`encode_state`."""
 
 

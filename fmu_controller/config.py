@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Mapping
 
+from fmu_common.errors import SdmracError
 from fmu_common.variables import Variable
 
 from .modes import BASES, MODES, bases_description, mode_info, modes_description
@@ -25,7 +26,7 @@ TARGETS = ("mrgen", "measured")
 MAX_WEIGHTS = 32
 
 
-class ConfigError(ValueError):
+class ConfigError(SdmracError, ValueError):
     """A parameter is invalid; the message names it, its value and the valid range."""
 
 

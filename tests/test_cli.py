@@ -1,6 +1,7 @@
 """The sdmrac command line: one-line errors with exit code 2, and real output files."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -36,6 +37,8 @@ def sdmrac(*args: str, cwd=None) -> subprocess.CompletedProcess:
     (["build", "--fmi", "4"], "invalid choice: 4"),
     (["run", "--ssp", "loop.ssp", "--fmi", "3"], "--ssp cannot be combined with --fmi"),
     (["frobnicate"], "invalid choice: 'frobnicate'"),
+    (["bench", "--set", "plant.W0=abc"], "bench times the nominal wing-rock plant and takes controller settings only"),
+    (["bench", "--set", "controller.Gamma=abc"], "Gamma = 'abc' is not a number"),
 ])
 def test_user_mistakes_give_one_line_and_exit_code_2(args, fragment, tmp_path):
     proc = sdmrac(*args, cwd=tmp_path)
@@ -152,3 +155,46 @@ def test_the_run_summary_scores_the_true_state_under_sensor_noise(tmp_path):
     data["controller.phi_m"] = [0.0, 0.1, 0.1]
     text = run_summary(data, "t", 0.01, "gauss-seidel", 1.0, [tmp_path / "results.csv"])
     assert f"RMS e_phi = {np.sqrt((0.04 + 0.09) / 3):.4g} rad (max |e_phi| = 0.3 rad)" in text
+
+
+def test_a_compiler_that_fails_is_one_line_naming_it_with_exit_code_2(tmp_path):
+    fake = tmp_path / "fakecc"
+    fake.write_text("#!/bin/sh\necho 'fakecc: error: no such option -O2' >&2\nexit 4\n")
+    fake.chmod(0o755)
+    for cc, said in ((str(fake), "fakecc: error: no such option -O2"), ("/bin/false", "it printed nothing")):
+        proc = subprocess.run([sys.executable, "-m", "cosim.cli", "build", "--force", "--build-dir",
+                               str(tmp_path / "fmus")], capture_output=True, text=True, timeout=600,
+                              env={**os.environ, "CC": cc})
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in proc.stderr
+        assert f"the C compiler {cc} failed on fmu_loader.c" in lines[0] and said in lines[0]
+
+
+def test_every_error_class_of_the_project_derives_from_the_one_base():
+    from fmu_common.errors import SdmracError
+
+    import cosim.archive, cosim.cli_types, cosim.ecos_cli, cosim.master, cosim.native_loader, cosim.ssp
+    import cosim.experiments.execute, cosim.experiments.spec, cosim.experiments.sweep
+    import fmu_common.state_codec, fmu_controller.config, fmu_controller.weights_file
+
+    user_errors = [cosim.archive.ArchiveError, cosim.cli_types.UsageError, cosim.ecos_cli.EcosCliError,
+                   cosim.master.MasterError, cosim.native_loader.LoaderError, cosim.ssp.SspError,
+                   cosim.experiments.execute.ExecutionError, cosim.experiments.spec.SpecError,
+                   cosim.experiments.sweep.SweepFileError, fmu_common.state_codec.StateFormatError,
+                   fmu_controller.config.ConfigError, fmu_controller.weights_file.WeightsFileError]
+    assert all(issubclass(cls, SdmracError) for cls in user_errors)
+
+
+def test_a_software_failure_is_one_line_with_exit_code_1_and_a_traceback_with_debug(monkeypatch, capsys):
+    import cosim.cli
+
+    def broken(args):
+        raise ZeroDivisionError("simulated bug")
+
+    monkeypatch.setattr(cosim.cli, "cmd_validate", broken)
+    assert cosim.cli.main(["validate", "x.fmu"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "internal error: ZeroDivisionError: simulated bug" in err[0] and "--debug" in err[0]
+    with pytest.raises(ZeroDivisionError):
+        cosim.cli.main(["--debug", "validate", "x.fmu"])

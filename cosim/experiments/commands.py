@@ -11,8 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..build import DEFAULT_BUILD_DIR, RECIPES, build_fmu, missing_build_dir
-from ..cli_types import UsageError, int_at_least, positive_float, positive_int
+from ..cli_types import UsageError, add_build_dir_option, built_fmus, int_at_least, positive_float, positive_int
 from .protocol import GAMMAS, LEARNING_GRID, SEEDS, TUNING_SEEDS, listed
 
 #: The FMU roles an experiment runs.
@@ -21,17 +20,8 @@ _workers = int_at_least(0, "0 (run in this process) or more")
 
 
 def _build(build_dir: Path | None) -> dict[str, Path]:
-    """The FMUs in ``build_dir`` (``None``: the default folder), built where missing or outdated;
-    a folder the user names must exist (see :func:`cosim.build.missing_build_dir`)."""
-    problem = missing_build_dir(build_dir)
-    if problem:
-        raise UsageError(problem)
-    paths = {}
-    for role in ROLES:
-        paths[role], rebuilt = build_fmu(RECIPES[role], DEFAULT_BUILD_DIR if build_dir is None else build_dir)
-        if rebuilt:
-            print(f"built  {paths[role]}")
-    return paths
+    """The FMUs an experiment runs, in ``build_dir`` (:func:`cosim.cli_types.built_fmus`)."""
+    return built_fmus(build_dir, roles=ROLES)
 
 
 def _report(failures: list[str], diverged: list[str], total: int, written: list[Path], out: Path,
@@ -149,9 +139,7 @@ def _executor_options(p: argparse.ArgumentParser) -> None:
                    help="Dask worker processes of the embedded cluster (default 2; 0: run in this process)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="use this existing Dask cluster instead of an embedded one")
-    p.add_argument("--build-dir", type=Path, default=None,
-                   help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR}; a folder given here "
-                        f"must exist)")
+    add_build_dir_option(p)
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:

@@ -29,6 +29,8 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from fmu_common.errors import SdmracError
+
 from ..progress import RunsProgress
 from .run import FmuBlob, digests, one_line, read_fmus, run_spec
 from .spec import RunSpec
@@ -38,7 +40,7 @@ from .store import FAILED, RunRecord, RunStore
 POLL_S = 0.2
 
 
-class ExecutionError(ValueError):
+class ExecutionError(SdmracError, ValueError):
     """The executor cannot be set up as asked (bad worker count or scheduler address)."""
 
 

@@ -20,8 +20,9 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 
+from fmu_common.errors import SdmracError
 from fmu_common.scenarios import SCENARIOS
-from fmu_controller.modes import DETERMINISTIC_MODES, MODES
+from fmu_controller.modes import MODES
 from fmu_plant.wing_rock import PAPER_WEIGHTS
 
 from ..master import ALGORITHMS
@@ -38,7 +39,7 @@ _PLANT_WEIGHTS = tuple(f"W{i}" for i in range(len(PAPER_WEIGHTS)))
 Overrides = tuple[tuple[str, Any], ...]
 
 
-class SpecError(ValueError):
+class SpecError(SdmracError, ValueError):
     """A run specification names something unknown or has a value of the wrong kind."""
 
 

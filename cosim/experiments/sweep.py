@@ -40,6 +40,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from fmu_common.errors import SdmracError
 from fmu_controller.config import ControllerConfig
 from fmu_controller.modes import DETERMINISTIC_MODES
 
@@ -58,7 +59,7 @@ KNOWN_KEYS = ("modes", "seeds", *GRID_KEYS, "stop_time", "algorithm", "controlle
 CONFIG_COLUMNS = ("mode", "scenario", "step_size", "Gamma", "W_scale")
 
 
-class SweepFileError(ValueError):
+class SweepFileError(SdmracError, ValueError):
     """The sweep file cannot be read or describes an invalid sweep (one-line message)."""
 
 
