@@ -98,6 +98,24 @@ def jacobi_reference(initial_inputs: tuple[float, float, float] | None = None) -
 
 
 @cache
+def gauss_seidel_reference() -> np.ndarray:
+    """``(N_STEPS + 1, 3)`` array of ``(phi, p, u)`` of our master's Gauss-Seidel scheme:
+    ``u_k = g_k(x_k, r_k)`` read before the controller's step; ``u_n`` as read at the end."""
+    core = _new_core()
+    phi, p = SCENARIO.x0
+    out = np.empty((N_STEPS + 1, 3))
+    for k in range(N_STEPS + 1):
+        r = SCENARIO.command(k * H)
+        u = core.evaluate(phi, p, r).delta_a
+        out[k] = (phi, p, u)
+        if k == N_STEPS:
+            break
+        core.advance(phi, p, r, H)
+        phi, p = wing_rock.integrate(wing_rock.PAPER_WEIGHTS, phi, p, u, H)
+    return out
+
+
+@cache
 def sequential_reference() -> np.ndarray:
     """``(N_STEPS + 1, 3)`` array of ``(phi, p, u)`` of the sequential scheme; ``u_n`` is NaN."""
     core = _new_core()

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import pytest
 
-from tests.interop import (SCENARIO, TOLERANCE, jacobi_reference, master_trajectory, max_differences,
-                           record, sequential_reference)
+from tests.interop import (SCENARIO, TOLERANCE, gauss_seidel_reference, jacobi_reference, master_trajectory,
+                           max_differences, record, sequential_reference)
 
 
 def test_our_jacobi_master_has_the_tools_jacobi_semantics_exactly(interop_master):
@@ -23,8 +23,11 @@ def test_our_jacobi_master_has_the_tools_jacobi_semantics_exactly(interop_master
 
 
 def test_our_gauss_seidel_master_reads_the_controller_before_its_step(interop_master):
+    """u_k = g_k(x_k, r_k), read before the controller's doStep; the container's sequential
+    scheme reads g_{k+1}(x_k, r_k) after it, which is all that separates the two."""
     ours = master_trajectory(interop_master["gauss-seidel"])
+    assert max(max_differences(ours, gauss_seidel_reference()).values()) < TOLERANCE
     diff = max_differences(ours, sequential_reference())
     record("our master (gauss-seidel) vs the container's sequential semantics", **diff,
            cause="u_k = g_k(x_k, r_k) read before the controller's doStep instead of g_{k+1}(x_k, r_k)")
-    assert diff["phi"] > 1e-4  # the adaptation acts one step earlier in the sequential scheme
+    assert diff == pytest.approx(max_differences(gauss_seidel_reference(), sequential_reference()), abs=TOLERANCE)

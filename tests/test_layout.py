@@ -28,6 +28,76 @@ def _imported_anywhere(path: Path) -> set[str]:
     return names
 
 
+#: The project's packages by layer: a module imports only from its own package or a lower layer.
+LAYERS = {"fmu_common": 0, "fmu_plant": 1, "fmu_controller": 1, "fmu_command": 1, "cosim": 2}
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """``{module: project modules it imports}`` over every module of :data:`LAYERS`; importing
+    ``a.b.c`` also imports the packages ``a`` and ``a.b``."""
+    modules = {}
+    for package in LAYERS:
+        for path in (ROOT / package).rglob("*.py"):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    graph = {}
+    for name, path in modules.items():
+        deps = set()
+        for imported in _imported_anywhere(path):
+            parts = imported.split(".")
+            deps.update(m for m in (".".join(parts[:i]) for i in range(1, len(parts) + 1)) if m in modules)
+        graph[name] = deps - {name} - {name.rsplit(".", i)[0] for i in range(1, name.count(".") + 1)}
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_no_import_cycle_among_the_projects_modules():
+    graph = _module_graph()
+    assert len(graph) > 50  # the walk found the project
+    assert _cycles(graph) == []
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_modules_import_only_their_own_package_and_lower_layers():
+    wrong = [f"{a} -> {b}" for a, deps in _module_graph().items() for b in deps
+             if a.split(".")[0] != b.split(".")[0] and LAYERS[b.split(".")[0]] >= LAYERS[a.split(".")[0]]]
+    assert wrong == []
+
+
 @pytest.mark.parametrize("path, forbidden", [
     ("cosim/experiments/commands.py", "cosim.cli"),
     ("fmu_controller/training_worker.py", "fmu_controller.training_schedule"),
