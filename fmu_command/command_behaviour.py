@@ -19,7 +19,7 @@ FMI 3.0 the same attribute is the independent variable ``time``.
 ``r`` depends on time only (no inputs, no direct feedthrough), so its value
 at a communication point does not depend on where the FMU is in a master's
 stepping order -- as long as the master reads it after the FMU has stepped to
-that point (see the README for stepping orders that advance the FMU before
+that point (see docs/fmu-reference.md for stepping orders that advance the FMU before
 its consumer within one step).
 
 The FMU scripts combine :class:`ScenarioCommandBehaviour` with an FMI

@@ -4,8 +4,8 @@ Written for this project: the noise must be supplied explicitly (the ``N``
 feature draws of a control step are fixed between two resamplings, see
 :mod:`fmu_controller.learner`), and at the network's size (a few 10^4
 weights, minibatches of 100) a hand-written backward pass in numpy beats
-torch's autograd, whose per-operation overhead dominates (figures in the
-README).  The gradients are checked against torch autograd in the tests.
+torch's autograd, whose per-operation overhead dominates (figures in
+docs/design.md).  The gradients are checked against torch autograd in the tests.
 
 Variational posterior, independent for every weight ``w_ij`` and bias ``b_j``::
 

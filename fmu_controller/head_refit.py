@@ -73,7 +73,7 @@ measured 1.1 rad/s^2 under 0.1 it needs a window of at least 0.11 s (longer
 for larger jumps: 1.9 at 500 training steps), two networks in the state and
 in every step of the window, and it still ends at the trained head's
 estimate fitted to stale targets; the refit needs neither (its cost per
-swap is in the README).
+swap is in docs/design.md).
 
 The caller keeps ``W'`` inside the projection ball ``|W| <= W_max``
 (scaling it onto the sphere if needed) so the Lyapunov argument of the

@@ -48,7 +48,7 @@ MRGeN target whenever the trajectory passed its point again (tried) took
 S-DMRAC to 0.26x at 100 steps but not past 300.  Measured targets, averaged
 in the buffer, give 0.05x-0.15x (DMRAC) and 0.11x-0.28x (S-DMRAC) over
 100-1000 steps and 1-10 s intervals, with RMS ``e_phi`` flat within 5 %
-(README, "Training").  A
+(docs/design.md, "Training").  A
 window of 0.1 s keeps sensor noise of std ``s`` on ``p`` down to
 ``s sqrt(2) / 0.1 s`` in a target; the commanded ``delta_a`` is taken as the
 applied one, so actuator limits or delays the controller is not told of bias

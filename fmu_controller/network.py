@@ -22,7 +22,7 @@ hand-written gradient (checked against torch autograd in the tests).
 
 Training runs in the network's ``dtype``: float32 by default
 (``training_precision``), float64 on request.  float32 shortens a round
-(figures in the README and ``sdmrac bench``) and
+(figures in docs/design.md and ``sdmrac bench``) and
 is what the authors' PyTorch code trains in; its rounding (1e-7 relative) is
 far below the minibatch and Monte-Carlo noise of the gradient (1e-2).  The
 control step evaluates the features in float64 with :class:`NumpyFeatures`,

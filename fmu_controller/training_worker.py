@@ -3,7 +3,7 @@
 Why a process: the control step and the master are Python, and so is the
 glue between the numpy operations of a training round.  On a thread the two
 contend for the interpreter lock, which slows the stepping thread while a
-round runs (figures in the README); in its own process a round runs on the second core
+round runs (figures in docs/performance.md); in its own process a round runs on the second core
 untouched, and the thread that waits for it sleeps in a pipe read.
 
 Protocol (:class:`WorkerProcess`): the parent writes one pickled

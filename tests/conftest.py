@@ -48,3 +48,13 @@ def fmi3_container(fmus, tmp_path_factory) -> Path:
 
     return build_container(fmus, tmp_path_factory.mktemp("fmi3"), ("controller", "plant", "command"),
                            fmi_version=3, expose_parameters=True)
+
+
+def pytest_terminal_summary(terminalreporter):
+    """The FMI Compliance Checker's verdict per FMU, when its tests ran."""
+    from tests.native_hosts import CHECKER_SUMMARIES
+
+    if CHECKER_SUMMARIES:
+        terminalreporter.section("FMI Compliance Checker")
+        for line in CHECKER_SUMMARIES:
+            terminalreporter.line(line)

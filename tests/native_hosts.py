@@ -53,6 +53,27 @@ def fmusim() -> Path:
     return prefix() / "bin" / "fmusim"
 
 
+def fmucheck() -> Path:
+    """The FMI Compliance Checker (FMI 1.0 and 2.0), built with the other hosts."""
+    return prefix() / "bin" / "fmuCheck.linux64"
+
+
+def require_checker() -> None:
+    """:func:`require`, and the Compliance Checker too (a build of the hosts from before it was
+    added has none: rebuilding them adds it)."""
+    require()
+    if not fmucheck().is_file():
+        why = (f"the FMI Compliance Checker is not in {fmucheck().parent}: rebuild the native "
+               f"hosts ('bash .ci/native-hosts' after removing {prefix()})")
+        if os.environ.get("SDMRAC_REQUIRE_NATIVE_HOSTS") == "1":
+            pytest.fail(why)
+        pytest.skip(why)
+
+
+#: The Compliance Checker's summary per FMU, printed at the end of the test session (conftest).
+CHECKER_SUMMARIES: list[str] = []
+
+
 def compile_fmil_loop(out_dir: Path) -> Path:
     """``tests/native/fmil_loop.c`` compiled against FMI Library into ``out_dir``."""
     cc = shutil.which(os.environ.get("CC") or "cc")
