@@ -15,14 +15,23 @@ and prints one Markdown row:
 
     python benchmarks/learning_curves.py [--modes sdmrac,dmrac] [--seeds 0,1]
         [--curve steps|interval|both] [--plant paper|W0,..,W5[,U_sin,U_bump]] [--set NAME=VALUE ...]
+        [--out FILE.md]
+
+``--out`` also writes the table, headed by the command that made it, to a
+Markdown file: the docs include these files (``docs/learning/``) rather than
+copies of the figures.
 """
 from __future__ import annotations
 
 import argparse
+import shlex
+import sys
+from pathlib import Path
 
 import numpy as np
 
 from cosim.cli_types import setting
+from cosim.results import atomic_write_text
 from cosim.inprocess import run_inprocess, visited_model_error
 from fmu_common.scenarios import get_scenario
 from fmu_controller.config import ConfigError, ControllerConfig
@@ -53,6 +62,7 @@ def main() -> None:
                     help="'paper', or the weights W0..W5 and optionally U_sin,U_bump, comma-separated")
     ap.add_argument("--set", action="append", type=setting, default=[], metavar="NAME=VALUE",
                     help="controller parameter (repeatable), e.g. train_interval=1000")
+    ap.add_argument("--out", type=Path, default=None, help="also write the table to this Markdown file")
     args = ap.parse_args()
     extra = dict(args.set)
     try:
@@ -68,9 +78,9 @@ def main() -> None:
         settings += [("train_steps", s, {"train_steps": s}) for s in STEPS if s]
     if args.curve in ("interval", "both"):
         settings += [("train_interval", i, {"train_interval": i}) for i in INTERVALS]
-    print("| mode | setting | RMS e_phi [rad] | max step change [rad/s^2] | final model error "
-          "[rad/s^2] | ratio to untrained | rounds | points |")
-    print("|---|---|---|---|---|---|---|---|")
+    lines = ["| mode | setting | RMS e_phi [rad] | max step change [rad/s^2] | final model error "
+             "[rad/s^2] | ratio to untrained | rounds | points |", "|---|---|---|---|---|---|---|---|"]
+    print("\n".join(lines))
     for mode in args.modes.split(","):
         untrained = {}
         for name, value, overrides in settings:
@@ -79,9 +89,17 @@ def main() -> None:
             mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
             if value == 0:
                 untrained = mean
-            print(f"| {mode} | {name} = {value:g} | {mean['rms']:.4f} | {mean['jump']:.3f} | "
-                  f"{mean['model']:.3f} | {mean['model'] / untrained['model']:.2f} | "
-                  f"{mean['rounds']:.0f} | {mean['points']:.0f} |", flush=True)
+            lines.append(f"| {mode} | {name} = {value:g} | {mean['rms']:.4f} | {mean['jump']:.3f} | "
+                         f"{mean['model']:.3f} | {mean['model'] / untrained['model']:.2f} | "
+                         f"{mean['rounds']:.0f} | {mean['points']:.0f} |")
+            print(lines[-1], flush=True)
+    if args.out is not None:
+        command = shlex.join(["python", "benchmarks/learning_curves.py", *sys.argv[1:]])
+        head = [f"<!-- written by: {command} -->", "",
+                f"Paper scenario, h = 0.01 s, in-process loop (the FMU's controller core), plant "
+                f"{args.plant}, mean over seeds {args.seeds}; the untrained row has no training "
+                f"round in the run.", ""]
+        print(f"wrote {atomic_write_text(args.out, chr(10).join(head + lines) + chr(10))}")
 
 
 if __name__ == "__main__":

@@ -60,7 +60,7 @@ def parse_assignments(items: Sequence[str]) -> dict[str, dict[str, Any]]:
         problem = unknown_names(inst, [var], known[inst])
         if problem:
             raise UsageError(f"--set {item!r}: {problem}")
-        out[inst][var] = parse_value(value)
+        out[inst][var] = parse_value(value, known[inst][var].type)
     return out
 
 

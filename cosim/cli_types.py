@@ -21,8 +21,12 @@ class UsageError(SdmracError):
     """A user mistake: reported in one line with exit code 2."""
 
 
-def parse_value(text: str) -> int | float | str:
-    """The value of a ``NAME=VALUE`` setting: an int if it reads as one, else a float, else text."""
+def parse_value(text: str, declared: str | None = None) -> int | float | str:
+    """The value of a ``NAME=VALUE`` setting: the text for a ``declared`` String parameter
+    (``hidden_sizes=64`` is the text ``"64"``), else an int if it reads as one, else a float,
+    else the text (which the parameter's own check then reports)."""
+    if declared == "String":
+        return text
     for cast in (int, float):
         try:
             return cast(text)
@@ -32,11 +36,15 @@ def parse_value(text: str) -> int | float | str:
 
 
 def setting(text: str) -> tuple[str, int | float | str]:
-    """An argparse type: ``NAME=VALUE`` as ``(NAME, parse_value(VALUE))``."""
+    """An argparse type: a controller setting ``NAME=VALUE`` as ``(NAME, parse_value(VALUE))``,
+    typed as the controller parameter of that name declares."""
+    from .names import CONTROLLER_PARAMETERS
+
     name, sep, value = text.partition("=")
     if not sep or not name:
         raise argparse.ArgumentTypeError(f"{text!r}: expected NAME=VALUE")
-    return name, parse_value(value)
+    declared = CONTROLLER_PARAMETERS.get(name)
+    return name, parse_value(value, declared.type if declared else None)
 
 
 def int_at_least(minimum: int, meaning: str) -> Callable[[str], int]:

@@ -198,3 +198,12 @@ def test_a_software_failure_is_one_line_with_exit_code_1_and_a_traceback_with_de
     assert len(err) == 1 and "internal error: ZeroDivisionError: simulated bug" in err[0] and "--debug" in err[0]
     with pytest.raises(ZeroDivisionError):
         cosim.cli.main(["--debug", "validate", "x.fmu"])
+
+
+def test_a_string_parameter_that_reads_as_a_number_stays_text():
+    from cosim.cli import parse_assignments
+    from cosim.cli_types import setting
+
+    assert parse_assignments(["controller.hidden_sizes=64", "controller.Gamma=5"])["controller"] == \
+        {"hidden_sizes": "64", "Gamma": 5}
+    assert setting("hidden_sizes=64") == ("hidden_sizes", "64") and setting("seed=3") == ("seed", 3)
