@@ -1,12 +1,13 @@
 # Two entry points for a fresh machine with Python 3.11:
 #   make main   set up .venv, build the FMUs, run the paper experiment (results/)
 #   make test   set up .venv, run the test suite
+#   make test-fast  the quick tier: the suite without the tests marked slow
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: main test setup clean
+.PHONY: main test test-fast setup clean
 
 setup: $(STAMP)
 
@@ -23,6 +24,9 @@ main: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow" --durations=15
 
 clean:
 	rm -rf build results

@@ -5,6 +5,8 @@ import pytest
 
 from cosim.bench import format_table, run_bench
 
+pytestmark = pytest.mark.slow  # whole benchmark runs
+
 
 def test_bench_reports_the_median_of_repeated_runs_of_both_paths(fmus):
     controller = {"mode": "dmrac", "train_interval": 10.0}

@@ -77,6 +77,7 @@ def test_the_loop_accepts_steps_up_to_the_fmus_limit_and_no_further(fmus):
         loop.run(too_long, too_long)
 
 
+@pytest.mark.slow
 def test_run_defaults_to_the_fmus_default_mode_and_prints_a_summary(fmus, tmp_path):
     from fmpy import read_model_description
 
@@ -108,6 +109,7 @@ def test_run_writes_csv_metadata_and_plot(fmus, tmp_path):
     assert '"algorithm": "gauss-seidel"' in (out / "metadata.json").read_text()
 
 
+@pytest.mark.slow
 def test_run_sets_the_plant_conditions(fmus, tmp_path):
     out = tmp_path / "noisy"
     proc = sdmrac("run", "--mode", "mrac", "--stop-time", "5", "--build-dir", str(fmus["plant"].parent),

@@ -49,6 +49,7 @@ def test_unknown_scenario_fails_initialization_with_the_valid_names(fmus):
         sim.run(1.0, H)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_loop_with_the_command_fmu_is_bit_identical_to_the_source_version(fmus, algorithm):
     source = closed_loop(fmus, PAPER, {"mode": "mrac"}, algorithm=algorithm).run(PAPER.stop_time, H)

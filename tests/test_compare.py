@@ -152,6 +152,7 @@ def sdmrac():
     return lambda *args: cosim.cli.main([str(a) for a in args])
 
 
+@pytest.mark.slow
 def test_compare_smoke_run_writes_every_table_for_every_condition_and_mode(fmus, tmp_path, sdmrac, capsys):
     out = tmp_path / "compare"
     build = fmus["plant"].parent

@@ -81,6 +81,7 @@ def test_projection_is_inactive_inside_the_inner_ball():
         assert np.array_equal(integrate_projected(theta, small, 1.0, W_MAX, EPS), theta + small)
 
 
+@pytest.mark.slow
 def test_projection_keeps_the_bound_under_adversarial_updates():
     rng = np.random.default_rng(1)
     theta = np.zeros(10)

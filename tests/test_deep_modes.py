@@ -11,6 +11,8 @@ from fmu_common.scenarios import get_scenario
 from fmu_controller.modes import DEEP_MODES
 from tests.fmi_driver import Driven
 
+pytestmark = pytest.mark.slow  # 100 s deep-mode co-simulations
+
 PAPER = get_scenario("paper")
 H = 0.01
 

@@ -18,6 +18,8 @@ from cosim.experiments.spec import make_spec
 from cosim.experiments.store import RunStore
 from cosim.progress import RunsProgress
 
+pytestmark = pytest.mark.slow  # Dask clusters
+
 ROLES = ("plant", "controller")
 
 

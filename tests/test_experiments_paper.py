@@ -12,6 +12,8 @@ from cosim.experiments.metrics import METRIC_NAMES, run_metrics
 from cosim.experiments.paper import PaperDesign, run_paper
 import cosim.cli
 
+pytestmark = pytest.mark.slow  # Dask clusters and whole experiment runs
+
 FIGURES = ("fig1_states.png", "fig2_uncertainty.png", "fig3_weights.png")
 
 

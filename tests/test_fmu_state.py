@@ -8,6 +8,8 @@ from fmu_common.scenarios import get_scenario
 from fmu_controller.modes import DEEP_MODES
 from tests.fmi_driver import Driven
 
+pytestmark = pytest.mark.slow  # long co-simulations saved and restored
+
 PAPER = get_scenario("paper")
 H = 0.01
 OUTS = ("delta_a", "u_ad", "u_ad_std", "phi_m", "p_m", "W_norm", "W_1", "W_6")

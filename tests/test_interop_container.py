@@ -25,6 +25,8 @@ from tests.interop import (H, SCENARIO, START_VALUES, STOP, TOLERANCE, build_con
                            jacobi_reference, master_trajectory, max_differences, record,
                            sequential_reference)
 
+pytestmark = pytest.mark.slow  # third-party tool
+
 OUTPUTS = ["plant.phi", "plant.p", "controller.delta_a"]
 ROLES = ("command", "controller", "plant")
 

@@ -22,6 +22,8 @@ from tests.interop import (CSV_TOLERANCE, ECOS_LOOP, H, LINKS, N_STEPS, START_VA
                            TOLERANCE, ecos_run, jacobi_reference, master_trajectory,
                            max_differences, record, require_ecospy)
 
+pytestmark = pytest.mark.slow  # third-party tool
+
 ecospy = require_ecospy()
 EcosLib, EcosSimulation = ecospy.EcosLib, ecospy.EcosSimulation
 EcosSimulationStructure = ecospy.EcosSimulationStructure

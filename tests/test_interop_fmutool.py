@@ -14,6 +14,8 @@ import pytest
 
 from cosim.build import RECIPES
 
+pytestmark = pytest.mark.slow  # third-party tool
+
 FMUTOOL = Path(sys.executable).with_name("fmutool")
 
 

@@ -26,6 +26,8 @@ from fmu_controller.controller import build_controller
 from tests.interop import (H, LINKS, N_STEPS, SCENARIO, START_VALUES, TOLERANCE, jacobi_reference,
                            master_trajectory, max_differences, record)
 
+pytestmark = pytest.mark.slow  # third-party tool
+
 log_output_level(CosimLogLevel.WARNING)  # the default level prints ~60 debug lines per FMU
 
 

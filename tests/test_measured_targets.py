@@ -72,6 +72,7 @@ def test_measured_targets_feed_the_buffer_and_survive_a_state_round_trip():
     np.testing.assert_array_equal(a.buffer.x, b.buffer.x)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["dmrac", "sdmrac"])
 def test_training_makes_the_model_better_over_the_visited_states(mode):
     """The issue's measure on 40 s of the paper run: the final model's error over the visited

@@ -26,7 +26,8 @@ from fmu_common.scenarios import get_scenario
 from tests import native_hosts
 from tests.native_hosts import clean_env, read_csv, write_csv
 
-pytestmark = pytest.mark.skipif(loader_unavailable() is not None, reason=str(loader_unavailable()))
+pytestmark = [pytest.mark.slow,  # native hosts: builds and runs C hosts
+              pytest.mark.skipif(loader_unavailable() is not None, reason=str(loader_unavailable()))]
 
 H = 0.01
 ROLES = ("plant", "controller", "command")

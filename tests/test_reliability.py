@@ -266,6 +266,7 @@ def test_a_file_that_is_not_an_fmu_is_reported(tmp_path):
 
 
 # ---------------------------------------------------------------- interrupts
+@pytest.mark.slow
 def test_ctrl_c_during_a_run_keeps_the_results_so_far(fmus, tmp_path):
     out = tmp_path / "int"
     proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", "--mode", "mrac",

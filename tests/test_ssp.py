@@ -119,6 +119,7 @@ def sdmrac(*args, cwd=None):
                           cwd=cwd, env=env, timeout=600)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_cli_run_of_an_exported_ssp_reproduces_the_direct_run(fmus, tmp_path, algorithm):
     build = str(fmus["plant"].parent)

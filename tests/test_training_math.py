@@ -104,6 +104,7 @@ def test_adam_state_round_trips_and_copies_are_independent():
         Adam(11, 0.1).load_state_arrays(adam.state_arrays())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", DEEP_MODES)
 def test_a_whole_float64_round_equals_torch_training_with_the_same_draws(mode):
     """train_round's minibatches and noise come from the round's rng in a fixed order;
