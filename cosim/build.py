@@ -24,7 +24,7 @@ from typing import Any
 import pythonfmu
 from pythonfmu.builder import FmuBuilder
 
-from fmu_common.provenance import BUNDLE_FILE, write_bundle
+from fmu_common.provenance import BUNDLE_FILE, package_digest, write_bundle
 
 from . import native_loader
 
@@ -163,3 +163,12 @@ def build_all(build_dir: Path = DEFAULT_BUILD_DIR, force: bool = False,
     """Build every FMU of the project for one FMI version; returns ``{role: path}``."""
     return {role: build_fmu(recipe, build_dir, force)[0]
             for role, recipe in recipes(fmi_version).items()}
+
+
+def sources_digest(roles: tuple[str, ...] = ("plant", "controller")) -> str:
+    """The first 12 hex digits of a SHA-256 over the packages the FMUs of ``roles`` bundle
+    (:func:`fmu_common.provenance.package_digest` of each): what a committed result computed by
+    those FMUs records, so a test can tell when the sources have changed since."""
+    packages = sorted({p for role in roles for p in RECIPES[role].packages}, key=lambda p: p.name)
+    text = "".join(f"{p.name} {package_digest(p)}\n" for p in packages)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]

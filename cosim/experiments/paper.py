@@ -29,6 +29,7 @@ from typing import Any, Mapping
 
 from fmu_controller.modes import MODES, mode_info, mode_label
 
+from ..build import sources_digest
 from ..results import atomic_write_text
 from .aggregate import QUANTITIES, csv_number, markdown_table, mean_pm_std, summarize, write_csv_rows
 from .divergence import Divergence, outcome_lines
@@ -129,6 +130,14 @@ def _mode_runs(store: RunStore, design: PaperDesign, mode: str, color: str) -> R
     return Runs(MODE_LABELS[mode], color, seeds, data, metrics, notes[0] if notes and not data else "")
 
 
+def stamp() -> str:
+    """The first line of the Markdown outputs: which command wrote them, from which FMU sources
+    (:func:`cosim.build.sources_digest`; ``tests/test_docs_current.py`` compares it with the
+    sources of the committed copy in ``docs/paper/``)."""
+    return (f"<!-- written by `sdmrac paper` with the FMUs of sources {sources_digest()}; "
+            f"regenerate, do not edit -->")
+
+
 def write_outputs(design: PaperDesign, store: RunStore,
                   out: Path) -> tuple[list[Path], list[Verdict], list[str], list[str]]:
     """Figures, tables and verdicts from the stored runs; returns
@@ -160,7 +169,7 @@ def write_outputs(design: PaperDesign, store: RunStore,
     header = ["quantity [unit]", *(f"{MODE_LABELS[m]} (n = {summaries[m].n_ok})" for m in design.modes)]
     table = [[f"{q.name} [{q.unit}]", *(mean_pm_std(summaries[m].mean[q.name], summaries[m].std[q.name])
                                         for m in design.modes)] for q in QUANTITIES]
-    text = [f"# Paper experiment: {c_label} vs {r_label}", "",
+    text = [stamp(), "", f"# Paper experiment: {c_label} vs {r_label}", "",
             f"Scenario '{design.scenario}', h = {design.step_size:g} s, horizon {horizon:g} s, "
             f"Gauss-Seidel. Mean ± sample std (ddof = 1) over seeds of the successful runs.", "",
             f"Seeds: {design.seeds_note()}.", "", markdown_table(header, table),
@@ -174,7 +183,7 @@ def write_outputs(design: PaperDesign, store: RunStore,
     written.append(atomic_write_text(out / "metrics.md", "\n".join(text) + "\n"))
 
     verdicts = paper_verdicts(by_mode[design.candidate], by_mode[design.reference], c_label, r_label)
-    written.append(atomic_write_text(out / "verdicts.md", verdicts_markdown(verdicts)))
+    written.append(atomic_write_text(out / "verdicts.md", stamp() + "\n\n" + verdicts_markdown(verdicts)))
     written.append(atomic_write_text(out / "verdicts.json", json.dumps(
         [v.as_dict() for v in verdicts], indent=1) + "\n"))
     return written, verdicts, failures, diverged
