@@ -21,7 +21,7 @@ same clock is the independent variable ``time``.
 ``r`` depends on time only (no inputs, no direct feedthrough), so its value
 at a communication point does not depend on where the FMU is in a master's
 stepping order -- as long as the master reads it after the FMU has stepped to
-that point (see the README for stepping orders that advance the FMU before
+that point (see docs/fmu-reference.md for stepping orders that advance the FMU before
 its consumer within one step).
 
 The FMU scripts combine :class:`ScenarioCommandBehaviour` with an FMI
@@ -52,7 +52,7 @@ class ScenarioCommandBehaviour(SlaveCore):
     """Piecewise-constant reference command r(t) of a named scenario."""
 
     author = "S-DMRAC project"
-    description = "Reference command r(t) of a named S-DMRAC scenario (paper, steps, regulation)"
+    description = f"Reference command r(t) of a named S-DMRAC scenario ({', '.join(SCENARIOS)})"
     VARIABLES = VARIABLES
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.01)
 
