@@ -126,6 +126,7 @@ def test_wrong_value_references_are_errors_every_time_and_change_nothing_in_fmpy
     clean.close()
 
 
+@pytest.mark.slow  # a native host
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("role", ROLES)
 def test_wrong_value_references_are_errors_every_time_and_change_nothing_in_a_native_host(
@@ -195,6 +196,7 @@ def test_every_refusal_is_an_error_status_and_the_instance_carries_on_in_fmpy(fm
     reference.close()
 
 
+@pytest.mark.slow  # a native host
 @pytest.mark.parametrize("version", [2, 3])
 def test_every_refusal_is_an_error_status_and_the_instance_carries_on_in_a_native_host(
         probe, fmus, fmus3, version, tmp_path):
@@ -288,6 +290,7 @@ def test_calls_out_of_order_are_errors_and_reset_starts_again_in_fmpy(fmus, fmus
     f.close()
 
 
+@pytest.mark.slow  # a native host
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("role", ROLES)
 def test_the_hosts_clock_and_fmis_state_machine_in_a_native_host(probe, fmus, fmus3, version, role):
@@ -330,6 +333,7 @@ def shifted_equals_unshifted(unshifted: np.ndarray, shifted: np.ndarray) -> None
         np.flatnonzero(np.diff(shifted["controller.train_loss"])), rounds)
 
 
+@pytest.mark.slow  # long co-simulations
 @pytest.mark.parametrize("version,stop", [(2, 100.0), (3, 25.0)])
 def test_the_paper_scenario_shifted_by_100_s_gives_the_same_run(fmus, fmus3, version, stop):
     """Start time and command moved by 100 s: the same outputs, training at the same times after
@@ -348,6 +352,7 @@ def test_the_paper_scenario_shifted_by_100_s_gives_the_same_run(fmus, fmus3, ver
     assert events[0].startswith("training round 1 at t = 105 s")
 
 
+@pytest.mark.slow  # a native host
 @pytest.mark.parametrize("version", [2, 3])
 def test_the_shifted_paper_scenario_in_a_native_host(fmus, fmus3, version, tmp_path):
     from cosim.system import closed_loop
