@@ -246,9 +246,10 @@ def out_of_order(f: Driven, version: int) -> dict[str, str]:
     """The statuses of the calls a host should not make, in an order that makes each one wrong."""
     fmu = f.fmu
     enter = (lambda: fmu.enterInitializationMode(startTime=0.0)) if version == 3 else fmu.enterInitializationMode
+    enter_later = (lambda: fmu.enterInitializationMode(startTime=5.0)) if version == 3 else enter
     got = {"doStep before initialization": f.status_of(f.step, 0.0, H)}
     fmu_calls = [("first enterInitializationMode", enter),
-                 ("second enterInitializationMode", enter)]
+                 ("second enterInitializationMode", enter_later)]  # its start time is not taken
     if version == 2:
         fmu_calls.append(("setupExperiment in initialization mode", lambda: fmu.setupExperiment(startTime=1.0)))
     fmu_calls += [("first exitInitializationMode", fmu.exitInitializationMode),
@@ -281,6 +282,8 @@ def test_calls_out_of_order_are_errors_and_reset_starts_again_in_fmpy(fmus, fmus
     name = next(iter(SETUP[role]))
     assert f.try_set(**{name: SETUP[role][name]}) == "error"  # nothing is set after terminate
     assert "refused: the FMU is terminated" in f.messages[-1][2]
+    if version == 3:
+        assert f.get("time") == [H]  # one step from the start time 0: the refused 5 s was not taken
     assert f.status_of(f.fmu.reset) == "ok"  # a fresh instance
     if version == 2:
         f.fmu.setupExperiment(startTime=0.0)

@@ -121,12 +121,13 @@ EXPORT fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean logging
 /* pythonfmu3 0.3.4 drops the start time; it is passed on here, after the FMU entered
  * initialization mode, by setting the reserved value reference START_TIME_VR (see
  * fmu_common/host_protocol.py), as fmi2SetupExperiment gives it in FMI 2.0. */
-static fmi3Status enter_initialization3(fmi3Instance instance, fmi3Boolean toleranceDefined,
-                                        fmi3Float64 tolerance, fmi3Float64 startTime,
-                                        fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
+static fmi3Status enter_initialization3(const Tracked *t, fmi3Instance instance,
+                                        fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
+                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined,
+                                        fmi3Float64 stopTime) {
     fmi3Status status = real_fmi3EnterInitializationMode(instance, toleranceDefined, tolerance,
                                                          startTime, stopTimeDefined, stopTime);
-    if (status > fmi3Warning) return status;
+    if (status > fmi3Warning || t->errors) return status;  /* refused: the start time stays */
     const fmi3ValueReference vr = START_TIME_VR;
     fmi3Status passed = real_fmi3SetFloat64(instance, &vr, 1, &startTime, 1);
     return passed > status ? passed : status;
@@ -135,7 +136,7 @@ static fmi3Status enter_initialization3(fmi3Instance instance, fmi3Boolean toler
 EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
                                               fmi3Float64 tolerance, fmi3Float64 startTime,
                                               fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
-    SERVED(fmi3Status, instance, , enter_initialization3(instance, toleranceDefined, tolerance,
+    SERVED(fmi3Status, instance, , enter_initialization3(t, instance, toleranceDefined, tolerance,
                                                          startTime, stopTimeDefined, stopTime))
 }
 
