@@ -408,12 +408,15 @@ static int load(Message *m, Message *skipped) {
         say(m, "cannot load %s (%s)", path, dlerror());
         return -1;
     }
+    const char *missing = NULL;  /* the first function the wrapped binary lacks */
 #define FILL(name)                                                                           \
-    if (!(real_##name = (name##TYPE *)dlsym(handle, #name))) {                               \
-        say(m, "%s lacks the function " #name, path);                                        \
-        return -1;                                                                           \
-    }
+    if (!missing && !(real_##name = (name##TYPE *)dlsym(handle, #name))) missing = #name;
     WRAPPED_FUNCTIONS(FILL)
+#undef FILL
+    if (missing) {
+        say(m, "%s lacks the function %s", path, missing);
+        return -1;
+    }
     finalize_wrapped = (void (*)(void))dlsym(handle, "finalizePythonInterpreter");
     atexit(release_python_state);  /* registered after the binary's static destructors: runs first */
     wrapped = handle;
