@@ -52,6 +52,21 @@ static void log_message2(fmi2ComponentEnvironment environment, fmi2String instan
     t->host.logger(t->host.componentEnvironment, instanceName, status, category, escaped);
 }
 
+/* The host's arguments of fmi2Instantiate that go on to the wrapped binary unchanged. */
+typedef struct {
+    fmi2String instanceName;
+    fmi2Type fmuType;
+    fmi2String fmuGUID, fmuResourceLocation;
+    fmi2Boolean visible;
+} Request2;
+
+/* The wrapped binary logs everything (loggingOn); log_message2 filters for the host. */
+static void *make_instance2(Tracked *t, const void *request) {
+    const Request2 *r = request;
+    return real_fmi2Instantiate(r->instanceName, r->fmuType, r->fmuGUID, r->fmuResourceLocation,
+                                &t->ours, r->visible, fmi2True);
+}
+
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                                      fmi2String fmuResourceLocation,
                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
@@ -71,15 +86,16 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
         t->logging_on = loggingOn;
         t->name = strdup(instanceName ? instanceName : "");
     }
-    /* The wrapped binary logs everything (loggingOn); log_message2 filters for the host. */
-    INSTANTIATE(fmi2Component, emit2, &logger, loggingOn, t,
-                real_fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, &t->ours,
-                                     visible, fmi2True))
+    const Request2 request = {instanceName, fmuType, fmuGUID, fmuResourceLocation, visible};
+    return instantiate(t, make_instance2, &request, emit2, &logger, loggingOn);
 }
 
-EXPORT void fmi2FreeInstance(fmi2Component c) {
-    FREE_INSTANCE(fmi2FreeInstance, real_fmi2FreeFMUstate, c)
+static void free_wrapped2(Tracked *t) {
+    for (size_t i = 0; i < t->n_states; i++) real_fmi2FreeFMUstate(t->instance, &t->states[i]);
+    real_fmi2FreeInstance(t->instance);
 }
+
+EXPORT void fmi2FreeInstance(fmi2Component c) { free_instance(c, free_wrapped2); }
 
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                       const fmi2String categories[]) {

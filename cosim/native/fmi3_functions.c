@@ -47,6 +47,23 @@ static void update3(fmi3InstanceEnvironment environment, fmi3Float64 intermediat
                           earlyReturnRequested, earlyReturnTime);
 }
 
+/* The host's arguments of fmi3InstantiateCoSimulation that go on to the wrapped binary unchanged. */
+typedef struct {
+    fmi3String instanceName, instantiationToken, resourcePath;
+    fmi3Boolean visible, eventModeUsed, earlyReturnAllowed;
+    const fmi3ValueReference *requiredIntermediateVariables;
+    size_t nRequiredIntermediateVariables;
+} Request3;
+
+/* The wrapped binary logs everything (loggingOn); log_message3 filters for the host. */
+static void *make_instance3(Tracked *t, const void *request) {
+    const Request3 *r = request;
+    return real_fmi3InstantiateCoSimulation(
+        r->instanceName, r->instantiationToken, r->resourcePath, r->visible, fmi3True,
+        r->eventModeUsed, r->earlyReturnAllowed, r->requiredIntermediateVariables,
+        r->nRequiredIntermediateVariables, t, log_message3, t->intermediateUpdate ? update3 : NULL);
+}
+
 EXPORT fmi3Instance fmi3InstantiateCoSimulation(
     fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
     fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
@@ -67,13 +84,10 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(
         t->logging_on = loggingOn;
         t->name = strdup(instanceName ? instanceName : "");
     }
-    /* The wrapped binary logs everything (loggingOn); log_message3 filters for the host. */
-    INSTANTIATE(fmi3Instance, emit3, &logger, loggingOn, t,
-                real_fmi3InstantiateCoSimulation(
-                    instanceName, instantiationToken, resourcePath, visible, fmi3True,
-                    eventModeUsed, earlyReturnAllowed, requiredIntermediateVariables,
-                    nRequiredIntermediateVariables, t, log_message3,
-                    intermediateUpdate ? update3 : NULL))
+    const Request3 request = {instanceName, instantiationToken, resourcePath, visible, eventModeUsed,
+                              earlyReturnAllowed, requiredIntermediateVariables,
+                              nRequiredIntermediateVariables};
+    return instantiate(t, make_instance3, &request, emit3, &logger, loggingOn);
 }
 
 EXPORT fmi3Instance fmi3InstantiateModelExchange(
@@ -100,9 +114,12 @@ EXPORT fmi3Instance fmi3InstantiateScheduledExecution(
     return NULL;
 }
 
-EXPORT void fmi3FreeInstance(fmi3Instance instance) {
-    FREE_INSTANCE(fmi3FreeInstance, real_fmi3FreeFMUState, instance)
+static void free_wrapped3(Tracked *t) {
+    for (size_t i = 0; i < t->n_states; i++) real_fmi3FreeFMUState(t->instance, &t->states[i]);
+    real_fmi3FreeInstance(t->instance);
 }
+
+EXPORT void fmi3FreeInstance(fmi3Instance instance) { free_instance(instance, free_wrapped3); }
 
 EXPORT fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
                                       const fmi3String categories[]) {

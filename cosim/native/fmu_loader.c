@@ -552,45 +552,54 @@ static void report(Emit *emit, void *context, int created, int loggingOn, const 
     }
 }
 
-/* Load Python and the wrapped binary, then run `call` (the wrapped instantiate function, with
- * `t`'s callbacks) and count the instance it makes.  `t` is kept while the instance lives. */
-#define INSTANTIATE(Instance, emit, context, loggingOn, t, call)                             \
-    char error_text[MESSAGE_SIZE] = "", skipped_text[MESSAGE_SIZE] = "";                     \
-    Message error = {error_text, sizeof error_text, 0};                                      \
-    Message skipped = {skipped_text, sizeof skipped_text, 0};                                \
-    Instance instance = NULL;                                                                \
-    pthread_mutex_lock(&lock);                                                               \
-    if (!t) say(&error, "out of memory");                                                    \
-    else if (load(&error, &skipped) == 0) {                                                  \
-        instance = call;                                                                     \
-        if (instance) {                                                                      \
-            live_instances++;                                                                \
-            t->instance = instance;                                                          \
-            t->next = tracked;                                                               \
-            tracked = t;                                                                     \
-        }                                                                                    \
-    }                                                                                        \
-    if (!instance && t) forget(t);                                                           \
-    pthread_mutex_unlock(&lock);                                                             \
-    report(emit, context, instance != NULL, loggingOn, &error, &skipped);                    \
+/* The wrapped binary's instantiate function, called with `t`'s callbacks and the rest of the
+ * host's arguments in `request`: the instance it makes, or NULL. */
+typedef void *MakeInstance(Tracked *t, const void *request);
+
+/* Load Python and the wrapped binary, then make the instance with `make` and count it; tell the
+ * host's logger (`emit`) how that went.  `t` is kept while the instance lives, else freed. */
+static void *instantiate(Tracked *t, MakeInstance *make, const void *request, Emit *emit,
+                         void *context, int loggingOn) {
+    char error_text[MESSAGE_SIZE] = "", skipped_text[MESSAGE_SIZE] = "";
+    Message error = {error_text, sizeof error_text, 0};
+    Message skipped = {skipped_text, sizeof skipped_text, 0};
+    void *instance = NULL;
+    pthread_mutex_lock(&lock);
+    if (!t) say(&error, "out of memory");
+    else if (load(&error, &skipped) == 0) {
+        instance = make(t, request);
+        if (instance) {
+            live_instances++;
+            t->instance = instance;
+            t->next = tracked;
+            tracked = t;
+        }
+    }
+    if (!instance && t) forget(t);
+    pthread_mutex_unlock(&lock);
+    report(emit, context, instance != NULL, loggingOn, &error, &skipped);
     return instance;
+}
+
+/* The wrapped binary's free of `t`'s instance, and of the FMU states it still holds. */
+typedef void FreeWrapped(Tracked *t);
 
 /* Free an instance (and the FMU states it still holds, which die with it); after the last
- * one, release the wrapped binary's Python state. */
-#define FREE_INSTANCE(name, free_state, handle)                                              \
-    if (!handle) return;                                                                     \
-    pthread_mutex_lock(&lock);                                                               \
-    for (Tracked **t = &tracked; *t; t = &(*t)->next)                                        \
-        if ((*t)->instance == handle) {                                                      \
-            Tracked *gone = *t;                                                              \
-            *t = gone->next;                                                                 \
-            for (size_t i = 0; i < gone->n_states; i++) free_state(handle, &gone->states[i]); \
-            real_##name(handle);                                                             \
-            forget(gone);                                                                    \
-            if (--live_instances == 0) release_python_state();                               \
-            break;                                                                           \
-        }                                                                                    \
+ * one, release the wrapped binary's Python state.  Anything but a live instance is ignored. */
+static void free_instance(void *handle, FreeWrapped *free_wrapped) {
+    if (!handle) return;
+    pthread_mutex_lock(&lock);
+    for (Tracked **t = &tracked; *t; t = &(*t)->next)
+        if ((*t)->instance == handle) {
+            Tracked *gone = *t;
+            *t = gone->next;
+            free_wrapped(gone);
+            forget(gone);
+            if (--live_instances == 0) release_python_state();
+            break;
+        }
     pthread_mutex_unlock(&lock);
+}
 
 /* The body of a function served by the wrapped binary: ERROR for a handle that is not a live
  * instance; else `check` (a statement that may refuse the call), then `call`, whose OK,
