@@ -114,27 +114,43 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, si
 EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
                                       fmi2Real tolerance, fmi2Real startTime,
                                       fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-    SERVED(fmi2Status, c, , real_fmi2SetupExperiment(c, toleranceDefined, tolerance, startTime,
-                                                     stopTimeDefined, stopTime))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    return end_call(t, real_fmi2SetupExperiment(c, toleranceDefined, tolerance, startTime,
+                                                stopTimeDefined, stopTime));
 }
 
 EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    SERVED(fmi2Status, c, , real_fmi2EnterInitializationMode(c))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    return end_call(t, real_fmi2EnterInitializationMode(c));
 }
 
 EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    SERVED(fmi2Status, c, , real_fmi2ExitInitializationMode(c))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    return end_call(t, real_fmi2ExitInitializationMode(c));
 }
 
-EXPORT fmi2Status fmi2Terminate(fmi2Component c) { SERVED(fmi2Status, c, , real_fmi2Terminate(c)) }
+EXPORT fmi2Status fmi2Terminate(fmi2Component c) {
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    return end_call(t, real_fmi2Terminate(c));
+}
 
-EXPORT fmi2Status fmi2Reset(fmi2Component c) { SERVED(fmi2Status, c, , real_fmi2Reset(c)) }
+EXPORT fmi2Status fmi2Reset(fmi2Component c) {
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    return end_call(t, real_fmi2Reset(c));
+}
 
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                              fmi2Real communicationStepSize,
                              fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
-    SERVED(fmi2Status, c, , real_fmi2DoStep(c, currentCommunicationPoint, communicationStepSize,
-                                            noSetFMUStatePriorToCurrentPoint))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    return end_call(t, real_fmi2DoStep(c, currentCommunicationPoint, communicationStepSize,
+                                       noSetFMUStatePriorToCurrentPoint));
 }
 
 /* ---- values: value references and types are checked on the Python side ------------------ */
@@ -142,7 +158,10 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint
 #define GET_SET(name, Value)                                                                 \
     EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,       \
                            Value value[]) {                                                  \
-        SERVED(fmi2Status, c, ARRAYS_GIVEN(#name, vr, nvr, value), real_##name(c, vr, nvr, value)) \
+        Tracked *t = begin_call(c);                                                          \
+        if (!t) return fmi2Error;                                                            \
+        if (arrays_missing(t, #name, vr, nvr, value)) return fmi2Error;                      \
+        return end_call(t, real_##name(c, vr, nvr, value));                                  \
     }
 GET_SET(fmi2GetReal, fmi2Real)
 GET_SET(fmi2GetInteger, fmi2Integer)
@@ -152,19 +171,14 @@ GET_SET(fmi2SetReal, const fmi2Real)
 GET_SET(fmi2SetInteger, const fmi2Integer)
 GET_SET(fmi2SetBoolean, const fmi2Boolean)
 
-/* A null string cannot reach Python (it would arrive as None). */
-static int null_string(const fmi2String value[], size_t n) {
-    for (size_t i = 0; i < n; i++)
-        if (!value[i]) return 1;
-    return 0;
-}
-
 EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                 const fmi2String value[]) {
-    SERVED(fmi2Status, c,
-           ARRAYS_GIVEN("fmi2SetString", vr, nvr, value);
-           if (null_string(value, nvr)) return refuse(t, "fmi2SetString", "a value is a NULL string"),
-           real_fmi2SetString(c, vr, nvr, value))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    if (arrays_missing(t, "fmi2SetString", vr, nvr, value)
+        || string_missing(t, "fmi2SetString", value, nvr))
+        return fmi2Error;
+    return end_call(t, real_fmi2SetString(c, vr, nvr, value));
 }
 
 /* ---- FMU states ------------------------------------------------------------------------- */
@@ -186,19 +200,17 @@ static fmi2Status get_state2(Tracked *t, fmi2Component c, fmi2FMUstate *state) {
 }
 
 EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    SERVED(fmi2Status, c, GIVEN("fmi2GetFMUstate", FMUstate, "the FMUstate pointer"),
-           get_state2(t, c, FMUstate))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    if (pointer_missing(t, "fmi2GetFMUstate", FMUstate, "the FMUstate pointer")) return fmi2Error;
+    return end_call(t, get_state2(t, c, FMUstate));
 }
 
-/* The state must be one this instance made and has not freed. */
-#define LIVE_STATE2(function, state)                                                         \
-    GIVEN(function, state, "the FMU state");                                                 \
-    if (!has_state(t, state))                                                                \
-        return refuse(t, function, "the FMU state %p is not a live state of this instance "   \
-                      "(freed, or made by another)", (void *)(state))
-
 EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    SERVED(fmi2Status, c, LIVE_STATE2("fmi2SetFMUstate", FMUstate), real_fmi2SetFMUstate(c, FMUstate))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    if (state_not_live(t, "fmi2SetFMUstate", FMUstate)) return fmi2Error;
+    return end_call(t, real_fmi2SetFMUstate(c, FMUstate));
 }
 
 /* A null pointer or state is ignored, as the standard says, and the freed state becomes NULL.
@@ -224,14 +236,19 @@ static fmi2Status free_state2(Tracked *t, fmi2Component c, fmi2FMUstate *state) 
 }
 
 EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    SERVED(fmi2Status, c, if (!FMUstate) return fmi2OK, free_state2(t, c, FMUstate))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    if (!FMUstate) return fmi2OK;
+    return end_call(t, free_state2(t, c, FMUstate));
 }
 
 EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
-    SERVED(fmi2Status, c,
-           LIVE_STATE2("fmi2SerializedFMUstateSize", FMUstate);
-           GIVEN("fmi2SerializedFMUstateSize", size, "the size pointer"),
-           real_fmi2SerializedFMUstateSize(c, FMUstate, size))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    if (state_not_live(t, "fmi2SerializedFMUstateSize", FMUstate)
+        || pointer_missing(t, "fmi2SerializedFMUstateSize", size, "the size pointer"))
+        return fmi2Error;
+    return end_call(t, real_fmi2SerializedFMUstateSize(c, FMUstate, size));
 }
 
 /* pythonfmu copies `size` bytes whatever the state's length: the loader asks for the length
@@ -249,10 +266,12 @@ static fmi2Status serialize2(Tracked *t, fmi2Component c, fmi2FMUstate state, fm
 
 EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
                                         fmi2Byte serializedState[], size_t size) {
-    SERVED(fmi2Status, c,
-           LIVE_STATE2("fmi2SerializeFMUstate", FMUstate);
-           GIVEN("fmi2SerializeFMUstate", serializedState, "the byte array"),
-           serialize2(t, c, FMUstate, serializedState, size))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    if (state_not_live(t, "fmi2SerializeFMUstate", FMUstate)
+        || pointer_missing(t, "fmi2SerializeFMUstate", serializedState, "the byte array"))
+        return fmi2Error;
+    return end_call(t, serialize2(t, c, FMUstate, serializedState, size));
 }
 
 /* Bytes that are not a state of this FMU are refused here, not at fmi2SetFMUstate: the
@@ -276,10 +295,13 @@ static fmi2Status deserialize2(Tracked *t, fmi2Component c, const fmi2Byte bytes
 
 EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
                                           size_t size, fmi2FMUstate *FMUstate) {
-    SERVED(fmi2Status, c,
-           if (size > 0) GIVEN("fmi2DeSerializeFMUstate", serializedState, "the byte array");
-           GIVEN("fmi2DeSerializeFMUstate", FMUstate, "the FMUstate pointer"),
-           deserialize2(t, c, serializedState ? serializedState : (const fmi2Byte *)"", size, FMUstate))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    if ((size > 0 && pointer_missing(t, "fmi2DeSerializeFMUstate", serializedState, "the byte array"))
+        || pointer_missing(t, "fmi2DeSerializeFMUstate", FMUstate, "the FMUstate pointer"))
+        return fmi2Error;
+    return end_call(t, deserialize2(t, c, serializedState ? serializedState : (const fmi2Byte *)"",
+                                    size, FMUstate));
 }
 
 /* ---- what pythonfmu answers itself (Error or Discard with a message, where not supported) -- */
@@ -288,27 +310,40 @@ EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueR
                                                size_t nUnknown, const fmi2ValueReference vKnown_ref[],
                                                size_t nKnown, const fmi2Real dvKnown[],
                                                fmi2Real dvUnknown[]) {
-    SERVED(fmi2Status, c, , real_fmi2GetDirectionalDerivative(c, vUnknown_ref, nUnknown, vKnown_ref,
-                                                              nKnown, dvKnown, dvUnknown))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    return end_call(t, real_fmi2GetDirectionalDerivative(c, vUnknown_ref, nUnknown, vKnown_ref,
+                                                         nKnown, dvKnown, dvUnknown));
 }
 
 EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                               size_t nvr, const fmi2Integer order[],
                                               const fmi2Real value[]) {
-    SERVED(fmi2Status, c, , real_fmi2SetRealInputDerivatives(c, vr, nvr, order, value))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    return end_call(t, real_fmi2SetRealInputDerivatives(c, vr, nvr, order, value));
 }
 
 EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                                size_t nvr, const fmi2Integer order[],
                                                fmi2Real value[]) {
-    SERVED(fmi2Status, c, , real_fmi2GetRealOutputDerivatives(c, vr, nvr, order, value))
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    return end_call(t, real_fmi2GetRealOutputDerivatives(c, vr, nvr, order, value));
 }
 
-EXPORT fmi2Status fmi2CancelStep(fmi2Component c) { SERVED(fmi2Status, c, , real_fmi2CancelStep(c)) }
+EXPORT fmi2Status fmi2CancelStep(fmi2Component c) {
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    return end_call(t, real_fmi2CancelStep(c));
+}
 
 #define STATUS_INQUIRY(name, Value)                                                          \
     EXPORT fmi2Status name(fmi2Component c, const fmi2StatusKind s, Value *value) {          \
-        SERVED(fmi2Status, c, GIVEN(#name, value, "the value pointer"), real_##name(c, s, value)) \
+        Tracked *t = begin_call(c);                                                          \
+        if (!t) return fmi2Error;                                                            \
+        if (pointer_missing(t, #name, value, "the value pointer")) return fmi2Error;         \
+        return end_call(t, real_##name(c, s, value));                                        \
     }
 STATUS_INQUIRY(fmi2GetStatus, fmi2Status)
 STATUS_INQUIRY(fmi2GetRealStatus, fmi2Real)

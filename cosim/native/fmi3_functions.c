@@ -153,19 +153,29 @@ static fmi3Status enter_initialization3(const Tracked *t, fmi3Instance instance,
 EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
                                               fmi3Float64 tolerance, fmi3Float64 startTime,
                                               fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
-    SERVED(fmi3Status, instance, , enter_initialization3(t, instance, toleranceDefined, tolerance,
-                                                         startTime, stopTimeDefined, stopTime))
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    return end_call(t, enter_initialization3(t, instance, toleranceDefined, tolerance, startTime,
+                                             stopTimeDefined, stopTime));
 }
 
 EXPORT fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    SERVED(fmi3Status, instance, , real_fmi3ExitInitializationMode(instance))
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    return end_call(t, real_fmi3ExitInitializationMode(instance));
 }
 
 EXPORT fmi3Status fmi3Terminate(fmi3Instance instance) {
-    SERVED(fmi3Status, instance, , real_fmi3Terminate(instance))
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    return end_call(t, real_fmi3Terminate(instance));
 }
 
-EXPORT fmi3Status fmi3Reset(fmi3Instance instance) { SERVED(fmi3Status, instance, , real_fmi3Reset(instance)) }
+EXPORT fmi3Status fmi3Reset(fmi3Instance instance) {
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    return end_call(t, real_fmi3Reset(instance));
+}
 
 /* pythonfmu3 sets only lastSuccessfulTime (and terminateSimulation if asked): the other outputs
  * are set here, as this FMU never needs event handling and never returns early. */
@@ -184,31 +194,38 @@ EXPORT fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunica
                              fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                              fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
                              fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
-    SERVED(fmi3Status, instance,
-           GIVEN("fmi3DoStep", eventHandlingNeeded, "eventHandlingNeeded");
-           GIVEN("fmi3DoStep", terminateSimulation, "terminateSimulation");
-           GIVEN("fmi3DoStep", earlyReturn, "earlyReturn");
-           GIVEN("fmi3DoStep", lastSuccessfulTime, "lastSuccessfulTime"),
-           do_step3(instance, currentCommunicationPoint, communicationStepSize,
-                    noSetFMUStatePriorToCurrentPoint, eventHandlingNeeded, terminateSimulation,
-                    earlyReturn, lastSuccessfulTime))
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    if (pointer_missing(t, "fmi3DoStep", eventHandlingNeeded, "eventHandlingNeeded")
+        || pointer_missing(t, "fmi3DoStep", terminateSimulation, "terminateSimulation")
+        || pointer_missing(t, "fmi3DoStep", earlyReturn, "earlyReturn")
+        || pointer_missing(t, "fmi3DoStep", lastSuccessfulTime, "lastSuccessfulTime"))
+        return fmi3Error;
+    return end_call(t, do_step3(instance, currentCommunicationPoint, communicationStepSize,
+                                noSetFMUStatePriorToCurrentPoint, eventHandlingNeeded,
+                                terminateSimulation, earlyReturn, lastSuccessfulTime));
 }
 
 /* ---- values: value references and types are checked on the Python side ------------------ */
 
 /* Every variable is a scalar: one value per value reference. */
-#define SCALARS(function, nvr, nValues)                                                      \
-    if ((nvr) != (nValues))                                                                  \
-        return refuse(t, function, "nValues = %zu for %zu value references: every variable of " \
-                      "this FMU is a scalar (one value each)", (size_t)(nValues), (size_t)(nvr))
+static int not_scalars(const Tracked *t, const char *function, size_t nvr, size_t nValues) {
+    if (nvr == nValues) return 0;
+    refuse(t, function, "nValues = %zu for %zu value references: every variable of this FMU is a "
+           "scalar (one value each)", nValues, nvr);
+    return 1;
+}
 
 #define GET_SET(name, Value)                                                                 \
     EXPORT fmi3Status name(fmi3Instance instance, const fmi3ValueReference valueReferences[], \
                            size_t nValueReferences, Value values[], size_t nValues) {        \
-        SERVED(fmi3Status, instance,                                                         \
-               ARRAYS_GIVEN(#name, valueReferences, nValueReferences, values);               \
-               SCALARS(#name, nValueReferences, nValues),                                    \
-               real_##name(instance, valueReferences, nValueReferences, values, nValues))    \
+        Tracked *t = begin_call(instance);                                                   \
+        if (!t) return fmi3Error;                                                            \
+        if (arrays_missing(t, #name, valueReferences, nValueReferences, values)              \
+            || not_scalars(t, #name, nValueReferences, nValues))                             \
+            return fmi3Error;                                                                \
+        return end_call(t, real_##name(instance, valueReferences, nValueReferences, values,  \
+                                       nValues));                                            \
     }
 GET_SET(fmi3GetFloat64, fmi3Float64)
 GET_SET(fmi3GetInt32, fmi3Int32)
@@ -218,19 +235,16 @@ GET_SET(fmi3SetFloat64, const fmi3Float64)
 GET_SET(fmi3SetInt32, const fmi3Int32)
 GET_SET(fmi3SetBoolean, const fmi3Boolean)
 
-static int null_string(const fmi3String values[], size_t n) {
-    for (size_t i = 0; i < n; i++)
-        if (!values[i]) return 1;
-    return 0;
-}
-
 EXPORT fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                                 size_t nValueReferences, const fmi3String values[], size_t nValues) {
-    SERVED(fmi3Status, instance,
-           ARRAYS_GIVEN("fmi3SetString", valueReferences, nValueReferences, values);
-           SCALARS("fmi3SetString", nValueReferences, nValues);
-           if (null_string(values, nValues)) return refuse(t, "fmi3SetString", "a value is a NULL string"),
-           real_fmi3SetString(instance, valueReferences, nValueReferences, values, nValues))
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    if (arrays_missing(t, "fmi3SetString", valueReferences, nValueReferences, values)
+        || not_scalars(t, "fmi3SetString", nValueReferences, nValues)
+        || string_missing(t, "fmi3SetString", values, nValues))
+        return fmi3Error;
+    return end_call(t, real_fmi3SetString(instance, valueReferences, nValueReferences, values,
+                                          nValues));
 }
 
 /* A type this FMU has no variable of: every value reference is wrong (none: nothing to do). */
@@ -310,20 +324,17 @@ static fmi3Status get_state3(Tracked *t, fmi3Instance instance, fmi3FMUState *st
 }
 
 EXPORT fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    SERVED(fmi3Status, instance, GIVEN("fmi3GetFMUState", FMUState, "the FMUState pointer"),
-           get_state3(t, instance, FMUState))
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    if (pointer_missing(t, "fmi3GetFMUState", FMUState, "the FMUState pointer")) return fmi3Error;
+    return end_call(t, get_state3(t, instance, FMUState));
 }
 
-/* The state must be one this instance made and has not freed. */
-#define LIVE_STATE3(function, state)                                                         \
-    GIVEN(function, state, "the FMU state");                                                 \
-    if (!has_state(t, state))                                                                \
-        return refuse(t, function, "the FMU state %p is not a live state of this instance "   \
-                      "(freed, or made by another)", (void *)(state))
-
 EXPORT fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
-    SERVED(fmi3Status, instance, LIVE_STATE3("fmi3SetFMUState", FMUState),
-           real_fmi3SetFMUState(instance, FMUState))
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    if (state_not_live(t, "fmi3SetFMUState", FMUState)) return fmi3Error;
+    return end_call(t, real_fmi3SetFMUState(instance, FMUState));
 }
 
 /* A null pointer or state is ignored, as the standard says, and the freed state becomes NULL.
@@ -349,14 +360,19 @@ static fmi3Status free_state3(Tracked *t, fmi3Instance instance, fmi3FMUState *s
 }
 
 EXPORT fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    SERVED(fmi3Status, instance, if (!FMUState) return fmi3OK, free_state3(t, instance, FMUState))
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    if (!FMUState) return fmi3OK;
+    return end_call(t, free_state3(t, instance, FMUState));
 }
 
 EXPORT fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
-    SERVED(fmi3Status, instance,
-           LIVE_STATE3("fmi3SerializedFMUStateSize", FMUState);
-           GIVEN("fmi3SerializedFMUStateSize", size, "the size pointer"),
-           real_fmi3SerializedFMUStateSize(instance, FMUState, size))
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    if (state_not_live(t, "fmi3SerializedFMUStateSize", FMUState)
+        || pointer_missing(t, "fmi3SerializedFMUStateSize", size, "the size pointer"))
+        return fmi3Error;
+    return end_call(t, real_fmi3SerializedFMUStateSize(instance, FMUState, size));
 }
 
 /* pythonfmu3 copies `size` bytes whatever the state's length: the loader asks for the length
@@ -374,10 +390,12 @@ static fmi3Status serialize3(Tracked *t, fmi3Instance instance, fmi3FMUState sta
 
 EXPORT fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
                                         fmi3Byte serializedState[], size_t size) {
-    SERVED(fmi3Status, instance,
-           LIVE_STATE3("fmi3SerializeFMUState", FMUState);
-           GIVEN("fmi3SerializeFMUState", serializedState, "the byte array"),
-           serialize3(t, instance, FMUState, serializedState, size))
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    if (state_not_live(t, "fmi3SerializeFMUState", FMUState)
+        || pointer_missing(t, "fmi3SerializeFMUState", serializedState, "the byte array"))
+        return fmi3Error;
+    return end_call(t, serialize3(t, instance, FMUState, serializedState, size));
 }
 
 /* Bytes that are not a state of this FMU are refused here, not at fmi3SetFMUState: the
@@ -401,11 +419,13 @@ static fmi3Status deserialize3(Tracked *t, fmi3Instance instance, const fmi3Byte
 
 EXPORT fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
                                           size_t size, fmi3FMUState *FMUState) {
-    SERVED(fmi3Status, instance,
-           if (size > 0) GIVEN("fmi3DeserializeFMUState", serializedState, "the byte array");
-           GIVEN("fmi3DeserializeFMUState", FMUState, "the FMUState pointer"),
-           deserialize3(t, instance, serializedState ? serializedState : (const fmi3Byte *)"", size,
-                        FMUState))
+    Tracked *t = begin_call(instance);
+    if (!t) return fmi3Error;
+    if ((size > 0 && pointer_missing(t, "fmi3DeserializeFMUState", serializedState, "the byte array"))
+        || pointer_missing(t, "fmi3DeserializeFMUState", FMUState, "the FMUState pointer"))
+        return fmi3Error;
+    return end_call(t, deserialize3(t, instance, serializedState ? serializedState : (const fmi3Byte *)"",
+                                    size, FMUState));
 }
 
 /* ---- what this FMU does not have -------------------------------------------------------- */

@@ -601,18 +601,26 @@ static void free_instance(void *handle, FreeWrapped *free_wrapped) {
     pthread_mutex_unlock(&lock);
 }
 
-/* The body of a function served by the wrapped binary: ERROR for a handle that is not a live
- * instance; else `check` (a statement that may refuse the call), then `call`, whose OK,
- * Warning or Discard becomes Error if the FMU logged an error meanwhile.  `t` (the instance)
- * is in scope in `check` and `call`. */
-#define SERVED(Status, handle, check, call)                                                  \
-    Tracked *t = find(handle);                                                               \
-    if (!t) return (Status)ERROR;                                                            \
-    check;                                                                                   \
-    t->errors = 0;                                                                           \
-    Status status = call;                                                                    \
-    if (t->errors && status < (Status)ERROR) status = (Status)ERROR;                         \
-    return status;
+/* A call served by the wrapped binary is
+ *
+ *     Tracked *t = begin_call(handle);
+ *     if (!t) return Error;                          (not a live instance)
+ *     if (<a check refuses the call>) return Error;  (the check logged why)
+ *     return end_call(t, real_<function>(handle, ...));
+ *
+ * begin_call finds the instance and clears its count of the errors the FMU logs; the checks
+ * only read the arguments, so no error is logged through the wrapped binary before the call. */
+static inline Tracked *begin_call(void *handle) {
+    Tracked *t = find(handle);
+    if (t) t->errors = 0;
+    return t;
+}
+
+/* The status of a served call: its OK, Warning or Discard becomes Error if the FMU logged an
+ * error meanwhile (the Python side refuses a call by logging an error and returning). */
+static inline int end_call(const Tracked *t, int status) {
+    return t->errors && status < ERROR ? ERROR : status;
+}
 
 static void emit_for(const Tracked *t, int status, const char *text);
 
@@ -632,17 +640,46 @@ static int refuse(const Tracked *t, const char *function, const char *format, ..
     return ERROR;
 }
 
-/* A value-reference array and a value array of `n` entries, as the FMI functions take them:
- * NULL is allowed only for n = 0. */
-#define ARRAYS_GIVEN(function, vr, n, values)                                                \
-    if ((n) > 0 && (!(vr) || !(values)))                                                     \
-        return refuse(t, function, "%s is NULL for %zu value references", !(vr) ?            \
-                      "the value reference array" : "the value array", (size_t)(n))
+/* The checks of a call's arguments: each returns 1 after refusing the call (the caller then
+ * returns Error), 0 if the arguments pass. */
 
 /* A pointer argument the function writes through or reads from. */
-#define GIVEN(function, pointer, what)                                                       \
-    if (!(pointer)) return refuse(t, function, "%s is NULL", what)
+static int pointer_missing(const Tracked *t, const char *function, const void *pointer,
+                           const char *what) {
+    if (pointer) return 0;
+    refuse(t, function, "%s is NULL", what);
+    return 1;
+}
 
+/* A value-reference array and a value array of `n` entries, as the FMI functions take them:
+ * NULL is allowed only for n = 0. */
+static int arrays_missing(const Tracked *t, const char *function, const void *vr, size_t n,
+                          const void *values) {
+    if (n == 0 || (vr && values)) return 0;
+    refuse(t, function, "%s is NULL for %zu value references",
+           !vr ? "the value reference array" : "the value array", n);
+    return 1;
+}
+
+/* A null string cannot reach Python (it would arrive as None). */
+static int string_missing(const Tracked *t, const char *function, const char *const values[],
+                          size_t n) {
+    for (size_t i = 0; i < n; i++)
+        if (!values[i]) {
+            refuse(t, function, "a value is a NULL string");
+            return 1;
+        }
+    return 0;
+}
+
+/* The state must be one this instance made and has not freed. */
+static int state_not_live(const Tracked *t, const char *function, const void *state) {
+    if (pointer_missing(t, function, state, "the FMU state")) return 1;
+    if (has_state(t, state)) return 0;
+    refuse(t, function, "the FMU state %p is not a live state of this instance (freed, or made "
+           "by another)", state);
+    return 1;
+}
 
 #if FMI_MAJOR == 2
 #include "fmi2_functions.c"
