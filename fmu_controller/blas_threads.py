@@ -1,6 +1,6 @@
 """One BLAS thread while the controller FMU computes, the host's setting restored on return.
 
-Why: the controller's matrices are small (a ``(5, 100) @ (100, 200)`` product
+Why: the controller's matrices are small (a ``(10, 100) @ (100, 200)`` product
 per step, minibatches of 100 in a training round), so a second BLAS thread
 gains nothing, and on a busy machine OpenBLAS's spinning worker threads fight
 the host's own work: a 30 s ``sdmrac`` run through a plain fmpy script took
@@ -18,9 +18,11 @@ sets, the last exit restores.
 
 Cost: ``threadpoolctl.threadpool_limits(1)`` re-scans the loaded libraries
 at every use (about 1 ms here, 20 doSteps' worth); the libraries are found
-once per process instead, and entering and leaving costs a few microseconds
-(a ``get``/``set_num_threads`` call per library; see
-``benchmarks/blas_limit.py``).
+once per process instead, together with each OpenBLAS library's C functions
+that read and set its thread count, so entering and leaving costs 0.3 us with
+the host at one thread (the ``sdmrac`` tools) and 2 us at two threads,
+against 6 us through threadpoolctl's properties (``benchmarks/blas_threads.py``).
+Other BLAS libraries (MKL, BLIS, OpenBLAS on OpenMP) go through threadpoolctl.
 
 Without ``threadpoolctl`` installed the callbacks run with the host's threads
 and :func:`limiting_available` says so (the FMU logs a warning).
@@ -36,7 +38,9 @@ F = TypeVar("F", bound=Callable[..., Any])
 _lock = threading.Lock()
 _depth = 0  # callbacks currently inside the limit, over all threads and instances
 _libraries: list[Any] | None = None  # threadpoolctl's controllers of the BLAS libraries
-_saved: list[tuple[Any, int]] = []  # (library, the host's thread count) to restore
+#: (read the thread count, set it) of each library, C functions where they can be cached.
+_counters: list[tuple[Callable[[], int], Callable[[int], Any]]] = []
+_saved: list[tuple[Callable[[int], Any], int]] = []  # (set the count, the host's count) to restore
 _missing = False  # threadpoolctl cannot be imported
 
 
@@ -50,7 +54,20 @@ def _blas_libraries() -> list[Any]:
             _libraries = []
         else:
             _libraries = list(ThreadpoolController().select(user_api="blas").lib_controllers)
+            _counters.extend(_thread_counter(lib) for lib in _libraries)
     return _libraries
+
+
+def _thread_counter(lib: Any) -> tuple[Callable[[], int], Callable[[int], Any]]:
+    """``(get, set)`` of ``lib``'s thread count: OpenBLAS's own C functions (pthreads
+    builds, whose count is process-wide), else threadpoolctl's property and setter."""
+    symbol = getattr(lib, "_get_symbol", None)
+    if (type(lib).__name__ == "OpenBLASController" and symbol is not None
+            and getattr(lib, "threading_layer", None) != "openmp"):
+        get, set_ = symbol("openblas_get_num_threads"), symbol("openblas_set_num_threads")
+        if get is not None and set_ is not None:
+            return get, set_
+    return (lambda: lib.num_threads), lib.set_num_threads
 
 
 def limiting_available() -> bool:
@@ -64,11 +81,13 @@ def enter() -> None:
     global _depth
     with _lock:
         if _depth == 0:
-            for lib in _blas_libraries():
-                n = lib.num_threads
+            if _libraries is None:
+                _blas_libraries()
+            for get, set_ in _counters:
+                n = get()
                 if n != 1:
-                    lib.set_num_threads(1)
-                    _saved.append((lib, n))
+                    set_(1)
+                    _saved.append((set_, n))
         _depth += 1
 
 
@@ -79,8 +98,8 @@ def leave() -> None:
         _depth -= 1
         if _depth == 0:
             while _saved:
-                lib, n = _saved.pop()
-                lib.set_num_threads(n)
+                set_, n = _saved.pop()
+                set_(n)
 
 
 def one_blas_thread(method: F) -> F:

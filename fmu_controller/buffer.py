@@ -87,6 +87,8 @@ class KernelBuffer:
         self._xd = np.zeros((p_max + 1, dim))  # where each point's target applies
         self._n = np.zeros(p_max + 1)  # samples merged into each point
         self._kinv = np.zeros((p_max + 1, p_max + 1))
+        self._diff = np.zeros((p_max + 1, dim))  # work arrays of the kernel vector
+        self._kx_work = np.zeros(p_max + 1)
 
     # ------------------------------------------------------------------ views
     @property
@@ -168,14 +170,25 @@ class KernelBuffer:
 
     def _merge(self, j: int, x: np.ndarray, y: float) -> None:
         """Fold the sample ``(x, y)`` into point ``j``'s data (module docstring)."""
-        if self.merge == "mean":
-            self._n[j] += 1.0
-            self._xd[j] += (x - self._xd[j]) / self._n[j]
-            self._y[j] += (y - self._y[j]) / self._n[j]
+        if self.merge == "mean":  # in Python floats: the same IEEE arithmetic as numpy's
+            n = float(self._n[j]) + 1.0
+            self._n[j] = n
+            xd = self._xd[j]
+            for i in range(xd.shape[0]):
+                old = float(xd[i])
+                xd[i] = old + (float(x[i]) - old) / n
+            old = float(self._y[j])
+            self._y[j] = old + (y - old) / n
 
     def _kx(self, x: np.ndarray) -> np.ndarray:
-        d = self.x - x
-        return np.exp(-(d * d).sum(axis=1) * self._inv_2w2)
+        """``k(x_m, x)`` of the stored points, ``(M,)`` (a work array, overwritten by the next
+        call): ``exp(-|x_m - x|^2 / (2 w^2))``."""
+        m = self.size
+        d = np.subtract(self._x[:m], x, out=self._diff[:m])
+        np.multiply(d, d, out=d)
+        kx = np.sum(d, axis=1, out=self._kx_work[:m])
+        kx *= -self._inv_2w2
+        return np.exp(kx, out=kx)
 
     def _remove(self, j: int) -> None:
         """Delete point ``j``: move the last point into its slot, then drop the last row."""

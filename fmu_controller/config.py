@@ -102,8 +102,9 @@ class ControllerConfig:
     noise_sigma: float = _param(0.3, "sdmrac: standard deviation of the Gaussian likelihood "
                                 "(in units of u_ad)", unit="rad/s2", min=1e-9, max=1e6)
     training_precision: str = _param(
-        "float32", "Floating-point format of the training rounds (the control step always "
-        "runs in float64)", choices=PRECISIONS)
+        "float32", "Floating-point format of the feature network, in the training rounds and "
+        "in the control step's feature evaluation (the adaptive law runs in float64)",
+        choices=PRECISIONS)
     trainer: str = _param(
         "sync", "Where training runs: sync (inside doStep) or async (a worker process, or a "
         "thread where Python has no executable; the result is swapped in train_lag of "

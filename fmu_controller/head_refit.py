@@ -92,11 +92,16 @@ REFIT_RIDGE = 0.3
 
 def feature_draws(net: NumpyFeatures, x: np.ndarray, noises: list[np.ndarray]) -> np.ndarray:
     """``[h_i(x_j), 1]`` for the noise rows ``noises[l]`` ``(N, n_l)`` at every row of ``x``
-    ``(M, 2)``: ``(M, N, k + 1)``.  Without noise layers (``dmrac``) ``N = 1``, deterministic."""
+    ``(M, 2)``: ``(M, N, k + 1)``, in float64.  Without noise layers (``dmrac``) ``N = 1``,
+    deterministic.  All ``M N`` rows go through the network at once, so in float32 they
+    round differently from the controller's evaluation of one state (by about 1e-7), which
+    matters for the constraint at the current state only: :func:`refit_head` evaluates that
+    state as the controller does."""
     m = x.shape[0]
     if noises:
         n = noises[0].shape[0]
-        h = net(np.repeat(x, n, axis=0), [np.tile(e, (m, 1)) for e in noises]).reshape(m, n, -1)
+        h = net(np.repeat(x, n, axis=0), [np.tile(e, (m, 1)) for e in noises])
+        h = h.reshape(m, n, h.shape[-1])
     else:
         h = net(x, [])[:, None, :]
     return np.concatenate([h, np.ones(h.shape[:2] + (1,))], axis=2)
@@ -127,6 +132,7 @@ def refit_head(old: NumpyFeatures, new: NumpyFeatures, noises: list[np.ndarray],
     """``W'`` for the features ``new`` that fits the targets ``y_data`` ``(M,)`` at the buffer
     points ``x_data`` ``(M, 2)`` and keeps ``W^T Phibar_old`` at the current state ``x_now``
     ``(2,)`` (module docstring)."""
-    new_draws = feature_draws(new, np.vstack([x_data, np.reshape(x_now, (1, 2))]), noises)
-    old_now = feature_draws(old, np.reshape(x_now, (1, 2)), noises)[0].mean(axis=0)
-    return refit_weights(y_data, new_draws[:-1], old_now, new_draws[-1].mean(axis=0), W)
+    x_now = np.reshape(np.asarray(x_now, dtype=float), (1, 2))
+    old_now = old.basis_draws(x_now, noises).mean(axis=0)  # what the controller evaluates
+    new_now = new.basis_draws(x_now, noises).mean(axis=0)
+    return refit_weights(y_data, feature_draws(new, x_data, noises), old_now, new_now, W)

@@ -122,7 +122,7 @@ CLOSE_TIMEOUT = 5.0
 STATE_TIMEOUT = 120.0
 #: Relative tolerance on the simulated time when a training round falls due.
 _TIME_TOL = 1e-9
-STATE_VERSION = 5
+STATE_VERSION = 6
 
 
 def check_save_target(path: str) -> None:
@@ -143,12 +143,13 @@ class DeepFeatures:
         self.draws = draws
         self._net = net
         self._rng = rng
-        self._noise = np.empty(draws * sum(noise_widths))
+        self._noise = np.empty(draws * sum(noise_widths), dtype=net.dtype)
         self.noises: list[np.ndarray] = []  # views into _noise, (draws, n_l) per layer
         offset = 0
         for width in noise_widths:
             self.noises.append(self._noise[offset:offset + draws * width].reshape(draws, width))
             offset += draws * width
+        self._x = np.empty((1, 2))
         self.resample()
 
     @property
@@ -159,28 +160,30 @@ class DeepFeatures:
         self._net = net
 
     def features(self, phi: float, p: float) -> np.ndarray:
-        """``[Phi_i(x), 1]`` for the current noise; a pure function of it and ``(phi, p)``."""
-        h = self._net(np.array([[phi, p]]), self.noises)
-        out = np.empty((self.draws, self.size))
-        out[:, :-1] = h
-        out[:, -1] = 1.0
-        return out
+        """``[Phi_i(x), 1]`` for the current noise, in float64; a pure function of it and
+        ``(phi, p)``."""
+        x = self._x
+        x[0, 0], x[0, 1] = phi, p
+        return self._net.basis_draws(x, self.noises)
 
     def resample(self) -> None:
         """Draw the noise of the next step: ``eps ~ N(0, I)`` in antithetic pairs.
 
         Draw ``N/2 + i`` uses ``-eps`` of draw ``i`` (an odd ``N`` keeps its last draw
-        independent).  Every draw is still a draw of the posterior (``-eps`` has the
-        distribution of ``eps``), so ``u_ad`` (draw 1) and the mean are unchanged in
-        expectation, but the odd part of the features' response to the noise cancels in the
-        mean: on the paper run (seed 0) the largest step change of ``u_ad_mean`` falls from
-        0.075 to 0.032 rad/s^2 with the default training and from 0.34 to 0.22 with 1000
-        training steps.
+        independent), so only ``ceil(N/2)`` rows are drawn.  Every draw is still a draw of
+        the posterior (``-eps`` has the distribution of ``eps``), so ``u_ad`` (draw 1) and
+        the mean are unchanged in expectation, but the odd part of the features' response to
+        the noise cancels in the mean: on the paper run (seed 0) the largest step change of
+        ``u_ad_mean`` falls from 0.075 to 0.032 rad/s^2 with the default training and from
+        0.34 to 0.22 with 1000 training steps.
         """
-        self._rng.standard_normal(out=self._noise)
         half = self.draws // 2
+        rng = self._rng
         for eps in self.noises:
-            eps[half:2 * half] = -eps[:half]
+            rng.standard_normal(out=eps[:half], dtype=eps.dtype)
+            np.negative(eps[:half], out=eps[half:2 * half])
+            if self.draws % 2:
+                rng.standard_normal(out=eps[-1], dtype=eps.dtype)
 
     def get_state(self) -> dict[str, Any]:
         return {"rng": copy.deepcopy(self._rng.bit_generator.state), "noise": self._noise.copy()}
@@ -232,7 +235,8 @@ class DeepLearner:
         self._train_rejected = 0
         self._train_loss = 0.0
         self._bad_data_reported = False
-        self._window: list[tuple[np.ndarray, float, float]] = []  # (x, u, h) of the recent steps
+        #: (phi, p, u, h) of the recent steps, plain floats (the sums of the window are short)
+        self._window: list[tuple[float, float, float, float]] = []
         self._closed = False
 
     # ------------------------------------------------------------------ controller interface
@@ -346,7 +350,7 @@ class DeepLearner:
             "train_rejected": self._train_rejected,
             "train_loss": self._train_loss,
             "bad_data_reported": self._bad_data_reported,
-            "window": [[step[0].copy(), step[1], step[2]] for step in self._window],
+            "window": [[np.array(step[:2]), step[2], step[3]] for step in self._window],
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -369,7 +373,8 @@ class DeepLearner:
         self._train_rejected = int(state["train_rejected"])
         self._train_loss = float(state["train_loss"])
         self._bad_data_reported = bool(state["bad_data_reported"])
-        self._window = [(np.array(x, dtype=float), float(u), float(h)) for x, u, h in state["window"]]
+        self._window = [(float(x[0]), float(x[1]), float(u), float(h))
+                        for x, u, h in state["window"]]
 
     # ------------------------------------------------------------------ rounds
     def _start_round(self, t: float, x: np.ndarray, new_w: np.ndarray | None) -> np.ndarray | None:
@@ -428,14 +433,22 @@ class DeepLearner:
         ``s sqrt(2) / T`` to it.
         """
         window = self._window
-        window.append((np.array(x, dtype=float), float(command), float(h)))
-        span = sum(step[2] for step in window[:-1])
+        window.append((float(x[0]), float(x[1]), float(command), float(h)))
+        span = impulse = 0.0
+        for step in window[:-1]:
+            span += step[3]
         if span < self.config.target_window * (1.0 - _TIME_TOL):
             return None
-        states = np.array([step[0] for step in window])
-        impulse = sum(step[1] * step[2] for step in window[:-1])
+        for step in window[:-1]:
+            impulse += step[2] * step[3]
+        phi = p = 0.0
+        for step in window:
+            phi += step[0]
+            p += step[1]
+        n = len(window)
+        y = (window[-1][1] - window[0][1] - impulse) / span
         del window[0]
-        return states.mean(axis=0), (float(states[-1, 1] - states[0, 1]) - impulse) / span
+        return np.array([phi / n, p / n]), y
 
     def _into_ball(self, W: np.ndarray) -> np.ndarray:
         """``W`` scaled onto ``|W| = W_max`` if it lies outside the projection ball."""

@@ -20,15 +20,20 @@ whole network in a few vector operations; the layers are views into it.
 :meth:`FeatureNetwork.loss_and_gradient` is the training objective and its
 hand-written gradient (checked against torch autograd in the tests).
 
-Training runs in the network's ``dtype``: float32 by default
-(``training_precision``), float64 on request.  float32 shortens a round
-(figures in the README and ``sdmrac bench``) and
-is what the authors' PyTorch code trains in; its rounding (1e-7 relative) is
-far below the minibatch and Monte-Carlo noise of the gradient (1e-2).  The
-control step evaluates the features in float64 with :class:`NumpyFeatures`,
-a frozen copy of the layers (with ``sigma^2`` precomputed) taken after every
-training round; it calls the same
-:func:`~fmu_controller.bayes_layers.local_reparameterisation` as training.
+The network computes in its ``dtype``, in training rounds and in the control
+step alike: float32 by default (``training_precision``), float64 on request.
+float32 is what the authors' PyTorch code trains in; its rounding (1e-7
+relative) is far below the minibatch and Monte-Carlo noise of the gradient
+(1e-2) and below the spread of the feature draws (the ``N`` draws of a step
+differ by 1e-3 and more).  It halves the matrix products and makes the
+activation several times cheaper (numpy's float32 ``tanh`` is vectorised,
+its float64 one is not on AVX2 machines): a control step's forward pass
+takes less than half the float64 time (figures in ``docs/performance.md``).
+The control step evaluates the features with :class:`NumpyFeatures`, a
+frozen copy of the layers (with ``sigma^2`` precomputed) taken after every
+training round, in the same operations as
+:func:`~fmu_controller.bayes_layers.local_reparameterisation`; the MRAC law
+itself (``W``, ``u_ad``, the reference model) runs in float64.
 
 Trained networks are written to and read from files by
 :mod:`fmu_controller.weights_file`, the only module that needs torch.
@@ -186,12 +191,14 @@ class FeatureNetwork:
 
     # ------------------------------------------------------------------ inference
     def inference(self) -> "NumpyFeatures":
-        """A frozen float64 copy of the feature layers for the control step."""
+        """A frozen copy of the feature layers for the control step, in the network's precision
+        (``sigma^2`` computed in float64 and rounded once)."""
         layers = []
-        means = self.means.astype(np.float64)
-        variance = softplus(self.rho.astype(np.float64)) ** 2 if self.arch.bayesian else None
+        variance = None
+        if self.arch.bayesian:
+            variance = (softplus(self.rho.astype(np.float64)) ** 2).astype(self.dtype)
         for layer in self._layers:
-            w, b = layer.weight_of(means).copy(), layer.bias_of(means).copy()
+            w, b = layer.weight_of(self.means).copy(), layer.bias_of(self.means).copy()
             if variance is None:
                 layers.append((w, b, None, None))
             else:
@@ -344,23 +351,79 @@ class FeatureNetwork:
 
 
 class NumpyFeatures:
-    """Feature layers as float64 numpy arrays: ``(mu^T, mu_b, (sigma^2)^T, sigma_b^2)`` per layer.
+    """Feature layers as numpy arrays of one precision: ``(mu^T, mu_b, (sigma^2)^T, sigma_b^2)``
+    per layer (deterministic layers have no variance entries and compute ``x W + b``).
 
-    Deterministic layers have no variance entries and compute ``x W + b``.
+    Evaluated in the network's own precision (see the module docstring), with
+    the work arrays of the last input shape kept between calls: the control
+    step evaluates ``N`` draws at one state every step and allocates nothing.
     """
 
     def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, np.ndarray | None,
                                           np.ndarray | None]], activation: str) -> None:
         self.layers = layers
+        self.dtype = layers[0][0].dtype
         self.activation = _ACTIVATIONS[activation]
+        self._shape: tuple[int, int] | None = None  # (input rows, noise rows) of the work arrays
+        self._input = np.empty((0, 0), self.dtype)
+        self._work: list[tuple[Any, ...]] = []  # (x^2, s, a, a + s eps) per layer
 
-    def __call__(self, x: np.ndarray, noises: list[np.ndarray]) -> np.ndarray:
-        """``h_{L+1}`` for ``x`` of shape ``(1, 2)``: ``(N, k)`` with ``N`` noise rows, else ``(1, k)``."""
-        h = x
+    def __call__(self, x: np.ndarray, noises: list[np.ndarray],
+                 out: np.ndarray | None = None) -> np.ndarray:
+        """``h_{L+1}`` for inputs ``x`` ``(B, 2)`` and noise rows ``noises[l]`` ``(N, n_l)``
+        (``N = B``, or ``B = 1`` broadcast against ``N`` rows): ``(max(B, N), k)`` in the
+        network's precision, or written into ``out`` (a float array of that shape).
+
+        A Bayesian layer computes ``a = (x mu^T + mu_b) + s eps`` with
+        ``s = sqrt(x^2 (sigma^2)^T + sigma_b^2)``, the operations of
+        :func:`~fmu_controller.bayes_layers.local_reparameterisation` in its order (the same
+        numbers), a deterministic one ``a = x W + b``; then ``h = act(a)``.
+        """
+        rows = x.shape[0]
+        shape = (rows, noises[0].shape[0] if noises else rows)
+        if self._shape != shape:
+            self._allocate(*shape)
+        h = self._input
+        h[...] = x
         for i, (w_t, b, var_t, var_b) in enumerate(self.layers):
+            sq, s, a, z = self._work[i]
+            np.matmul(h, w_t, out=a)
+            a += b
+            if var_t is not None:
+                np.multiply(h, h, out=sq)
+                np.matmul(sq, var_t, out=s)
+                s += var_b
+                np.sqrt(s, out=s)
+                np.multiply(s, noises[i], out=z)
+                a = np.add(a, z, out=z)
+            h = self.activation(a, out=a)
+        if out is None:
+            return h.copy()
+        out[...] = h
+        return out
+
+    def basis_draws(self, x: np.ndarray, noises: list[np.ndarray]) -> np.ndarray:
+        """The basis ``[h_{L+1}, 1]`` of the MRAC law at one input ``x`` ``(1, 2)`` for the
+        noise rows ``noises[l]`` ``(N, n_l)``: ``(N, k + 1)`` in float64 (one row for
+        deterministic layers).  The control step and the refit at a swap both evaluate the
+        current state through here, so they see the same numbers: float32 matrix products of
+        a different number of rows round differently."""
+        out = np.empty((noises[0].shape[0] if noises else 1, self.layers[-1][0].shape[1] + 1))
+        self(x, noises, out=out[:, :-1])
+        out[:, -1] = 1.0
+        return out
+
+    def _allocate(self, rows: int, draws: int) -> None:
+        dt = self.dtype
+        self._input = np.empty((rows, self.layers[0][0].shape[0]), dt)
+        self._work = []
+        n = max(rows, draws)
+        for w_t, _, var_t, _ in self.layers:
+            n_in, n_out = w_t.shape
             if var_t is None:
-                a = h @ w_t + b
-            else:
-                a, _ = local_reparameterisation(h, w_t, var_t, b, var_b, noises[i])
-            h = self.activation(a)
-        return h
+                self._work.append((None, None, np.empty((rows, n_out), dt), None))
+            else:  # a layer's input has `rows` rows, its output `n` (broadcast over the noise)
+                self._work.append((np.empty((rows, n_in), dt), np.empty((rows, n_out), dt),
+                                   np.empty((rows, n_out), dt), np.empty((n, n_out), dt)))
+                rows = n
+        self._shape = (self._input.shape[0], draws)

@@ -75,14 +75,18 @@ def test_refit_that_reproduces_already_is_the_old_weights():
 
 
 @pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
-def test_feature_draws_are_the_controllers_draws(mode):
-    learner = DeepLearner(ControllerConfig.from_values({**SMALL, "mode": mode}))
+@pytest.mark.parametrize("precision, atol", [("float64", 1e-14), ("float32", 1e-6)])
+def test_feature_draws_are_the_controllers_draws(mode, precision, atol):
+    """To rounding: float32 products of many rows round differently from those of one state."""
+    learner = DeepLearner(ControllerConfig.from_values({**SMALL, "mode": mode,
+                                                        "training_precision": precision}))
     f = learner.features
     xs = np.array([[0.3, -0.4], [-1.0, 2.0], [0.0, 0.0]])
     got = feature_draws(f.network, xs, f.noises)
-    assert got.shape == (3, f.draws, f.size)
+    assert got.shape == (3, f.draws, f.size) and got.dtype == np.float64
     for row, (phi, p) in zip(got, xs):
-        np.testing.assert_allclose(row, f.features(phi, p), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(row, f.features(phi, p), rtol=0, atol=atol)
+    assert feature_draws(f.network, xs[:0], f.noises).shape == (0, f.draws, f.size)
 
 
 @pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
@@ -101,7 +105,7 @@ def test_swap_keeps_u_ad_mean_at_the_current_state_and_fits_the_stored_targets(m
     new_w = learner.observe(1.0, x_now, 0.0, W)  # the round due at t = 1 s
     assert new_w is not None and learner.stats()["train_count"] == 1
     after_now = f.features(*x_now).mean(axis=0)  # same draws, new network
-    after_draws = np.array([f.features(*x) for x in learner.buffer.data_x])
+    after_draws = feature_draws(f.network, learner.buffer.data_x, f.noises)  # the fitted rows
     after_data = after_draws.mean(axis=1)
     assert not np.allclose(after_data, before_data)  # the features did change
     assert abs(float(after_now @ new_w) - float(before_now @ W)) < 1e-12

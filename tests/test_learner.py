@@ -45,7 +45,9 @@ def _feed(learner: DeepLearner, n: int, h: float = 0.01) -> np.ndarray:
 @pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
 @pytest.mark.parametrize("activation", ["tanh", "relu"])
 @pytest.mark.parametrize("precision", ["float32", "float64"])
-def test_inference_copy_agrees_with_the_torch_reference_to_1e_12(mode, activation, precision):
+def test_inference_copy_agrees_with_the_torch_reference_to_its_precision(mode, activation,
+                                                                         precision):
+    """1e-12 in float64; in float32 (the control step's default) a few float32 roundings."""
     config = ControllerConfig(mode=mode, activation=activation)
     net = FeatureNetwork(Architecture.from_config(config), 1.0, np.random.default_rng(1),
                          dtype=precision)
@@ -58,9 +60,9 @@ def test_inference_copy_agrees_with_the_torch_reference_to_1e_12(mode, activatio
         x = np.array([[phi, p]])
         ref = torch_reference.features(net, params, np.repeat(x, n, 0), noises).detach().numpy()
         got = fast(x, noises)
-        assert got.dtype == np.float64
+        assert got.dtype == np.dtype(precision)
         assert got.shape == (n, 10)
-        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 if precision == "float64" else 3e-6)
 
 
 def test_features_are_fixed_between_resamples_and_change_after():
