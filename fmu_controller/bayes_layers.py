@@ -49,6 +49,7 @@ Units: the layers are dimensionless maps; the network's inputs are
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -57,24 +58,45 @@ import numpy as np
 #: initial pre-activation noise is a fixed fraction of its signal in every layer.
 INIT_SIGMA_RATIO = 0.1
 
-#: Above this ``rho``, ``log1p(exp(rho))`` is replaced by the overflow-free form.
+#: Above this ``rho`` the softplus is computed in the overflow-free form (``exp`` would
+#: overflow float32 beyond 88).
 _SOFTPLUS_FAST_LIMIT = 30.0
 
 
 def softplus(rho: np.ndarray) -> np.ndarray:
-    """``sigma = log(1 + exp(rho))``, accurate and overflow-free for every ``rho``."""
-    if rho.size and float(rho.max()) > _SOFTPLUS_FAST_LIMIT:
-        return np.logaddexp(0.0, rho)
-    return np.log1p(np.exp(rho))
+    """``sigma = log(1 + exp(rho))``, accurate and overflow-free for every ``rho``
+    (:func:`softplus_and_slope`)."""
+    return softplus_and_slope(rho)[0]
 
 
 def softplus_and_slope(rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(sigma, dsigma/drho) = (softplus(rho), sigmoid(rho))``, the slope as ``-expm1(-sigma)``
-    (exact: ``exp(-softplus(rho)) = 1 / (1 + exp(rho)) = 1 - sigmoid(rho)``)."""
-    sigma = softplus(rho)
-    slope = np.expm1(-sigma)
-    np.negative(slope, out=slope)
-    return sigma, slope
+    """``(sigma, dsigma/drho) = (softplus(rho), sigmoid(rho))``, in the precision of ``rho``.
+
+    With ``e = exp(rho)`` and ``u = 1 + e`` as rounded::
+
+        sigma = log(u) - ((u - 1) - e) / u,    sigmoid(rho) = e / u
+
+    ``(u - 1) - e`` is the rounding error of ``1 + e`` (exact for ``u <= 2``,
+    Sterbenz), and subtracting it over ``u`` corrects ``log(u)`` to first
+    order, so ``sigma`` is within a few ulp of ``log1p(e)`` for every ``rho``,
+    also where ``1 + e`` rounds to 1 (then ``sigma = e``).  numpy vectorises
+    ``exp`` and ``log`` for float32 but not ``log1p`` and ``expm1``: this takes
+    a quarter of the time of ``log1p(exp(rho))`` with the slope as
+    ``-expm1(-sigma)``, at every training step.  Above ``rho = 30`` the
+    overflow-free ``logaddexp(0, rho)`` and ``-expm1(-sigma)`` are used.
+    """
+    if rho.size and float(rho.max()) > _SOFTPLUS_FAST_LIMIT:
+        sigma = np.logaddexp(0.0, rho)
+        slope = np.expm1(-sigma)
+        return sigma, np.negative(slope, out=slope)
+    e = np.exp(rho)
+    u = e + 1.0
+    sigma = np.log(u)
+    rounding = u - 1.0
+    rounding -= e
+    rounding /= u
+    sigma -= rounding
+    return sigma, np.divide(e, u, out=e)
 
 
 def inverse_softplus(sigma: float) -> float:
@@ -82,53 +104,82 @@ def inverse_softplus(sigma: float) -> float:
     return math.log(math.expm1(sigma))
 
 
+class LayerWork:
+    """The arrays of one Bayesian layer for one input shape, reused from call to call.
+
+    ``x`` (the input, not copied), ``sq = x^2``, ``sd = s`` and ``out = a`` are
+    what :func:`local_reparameterisation` computes and
+    :func:`local_reparameterisation_backward` needs; ``g_v``, ``g_x`` and
+    ``g_x2`` are the backward pass's (allocated only with ``backward``).
+    Shapes: ``x`` ``(B, in)``, ``noise`` and ``out`` ``(N, out)`` with ``N = B``
+    or ``B = 1``.
+    """
+
+    __slots__ = ("x", "noise", "sq", "sd", "mean", "out", "g_v", "g_x", "g_x2")
+
+    def __init__(self, rows: int, draws: int, n_in: int, n_out: int, dtype: Any,
+                 backward: bool = False) -> None:
+        self.x: np.ndarray | None = None
+        self.noise: np.ndarray | None = None
+        self.sq = np.empty((rows, n_in), dtype)
+        self.sd = np.empty((rows, n_out), dtype)
+        self.mean = np.empty((rows, n_out), dtype)
+        self.out = np.empty((draws, n_out), dtype)
+        self.g_v = np.empty((draws, n_out), dtype) if backward else None
+        self.g_x = np.empty((draws, n_in), dtype) if backward else None
+        self.g_x2 = np.empty((draws, n_in), dtype) if backward else None
+
+
 def local_reparameterisation(x: np.ndarray, weight_mu_t: np.ndarray, weight_var_t: np.ndarray,
-                             bias_mu: np.ndarray, bias_var: np.ndarray,
-                             noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sampled pre-activations ``a = x mu^T + mu_b + s * eps`` and their standard deviation
+                             bias_mu: np.ndarray, bias_var: np.ndarray, noise: np.ndarray,
+                             work: LayerWork | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Sampled pre-activations ``a = (x mu^T + mu_b) + s * eps`` and their standard deviation
     ``s = sqrt(x^2 (sigma^2)^T + sigma_b^2)``.
 
     ``x`` is ``(B, in)``, ``weight_*_t`` are ``(in, out)`` (transposed),
     ``bias_*`` are ``(out,)`` and ``noise`` is ``(B, out)`` or ``(N, out)``
-    with ``B = 1`` (broadcast: ``N`` draws at one input).  Training keeps
-    ``s`` for :func:`local_reparameterisation_backward`.
+    with ``B = 1`` (broadcast: ``N`` draws at one input).  The results are
+    ``work.out`` and ``work.sd`` (a new :class:`LayerWork` without ``work``),
+    which keeps what :func:`local_reparameterisation_backward` needs.
     """
-    sd = np.sqrt((x * x) @ weight_var_t + bias_var)
-    return x @ weight_mu_t + bias_mu + sd * noise, sd
+    if work is None:
+        work = LayerWork(x.shape[0], noise.shape[0], x.shape[1], weight_mu_t.shape[1],
+                         np.result_type(x, weight_mu_t))
+    work.x, work.noise = x, noise
+    sd = np.matmul(np.multiply(x, x, out=work.sq), weight_var_t, out=work.sd)
+    sd += bias_var
+    np.sqrt(sd, out=sd)
+    mean = np.matmul(x, weight_mu_t, out=work.mean)
+    mean += bias_mu
+    a = np.multiply(sd, noise, out=work.out)
+    a += mean
+    return a, sd
 
 
-class LayerCache:
-    """What the backward pass of one Bayesian layer needs from its forward pass."""
-
-    __slots__ = ("x", "sd", "noise")
-
-    def __init__(self, x: np.ndarray, sd: np.ndarray, noise: np.ndarray) -> None:
-        self.x, self.sd, self.noise = x, sd, noise
-
-
-def local_reparameterisation_backward(g_a: np.ndarray, cache: LayerCache, weight_mu_t: np.ndarray,
+def local_reparameterisation_backward(g_a: np.ndarray, work: LayerWork, weight_mu_t: np.ndarray,
                                       weight_var_t: np.ndarray, g_weight_mu_t: np.ndarray,
                                       g_bias_mu: np.ndarray, g_weight_var_t: np.ndarray,
                                       g_bias_var: np.ndarray,
                                       need_input_grad: bool) -> np.ndarray | None:
-    """Gradients of one layer (module docstring) from ``g_a = dL/da``, ``(B, out)``.
+    """Gradients of one layer (module docstring) from ``g_a = dL/da``, ``(B, out)``, and the
+    ``work`` of its forward pass (made with ``backward``).
 
     Writes ``dL/dmu^T, dL/dmu_b, dL/d(sigma^2)^T, dL/dsigma_b^2`` into the
-    given arrays and returns ``dL/dx`` (``None`` unless ``need_input_grad``).
+    given arrays and returns ``dL/dx`` (``work.g_x``; ``None`` unless ``need_input_grad``).
     """
-    g_v = g_a * cache.noise
-    g_v /= cache.sd
+    g_v = np.multiply(g_a, work.noise, out=work.g_v)
+    g_v /= work.sd
     g_v *= 0.5
-    np.matmul(cache.x.T, g_a, out=g_weight_mu_t)
+    np.matmul(work.x.T, g_a, out=g_weight_mu_t)
     np.sum(g_a, axis=0, out=g_bias_mu)
-    np.matmul((cache.x * cache.x).T, g_v, out=g_weight_var_t)
+    np.matmul(work.sq.T, g_v, out=g_weight_var_t)
     np.sum(g_v, axis=0, out=g_bias_var)
     if not need_input_grad:
         return None
-    g_x = g_v @ weight_var_t.T
-    g_x *= cache.x
+    g_x = np.matmul(g_v, weight_var_t.T, out=work.g_x)
+    g_x *= work.x
     g_x *= 2.0
-    g_x += g_a @ weight_mu_t.T
+    g_x += np.matmul(g_a, weight_mu_t.T, out=work.g_x2)
     return g_x
 
 

@@ -46,7 +46,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .bayes_layers import (INIT_SIGMA_RATIO, LayerCache, gaussian_kl, inverse_softplus,
+from .bayes_layers import (INIT_SIGMA_RATIO, LayerWork, gaussian_kl, inverse_softplus,
                            local_reparameterisation, local_reparameterisation_backward,
                            softplus, softplus_and_slope)
 from .config import ControllerConfig
@@ -155,6 +155,7 @@ class FeatureNetwork:
         self.dtype = np.dtype(dtype)
         self.theta = np.array(theta, dtype=self.dtype)
         self.grad = np.zeros(self.size, dtype=self.dtype)
+        self._training_work: _TrainingWork | None = None
         self._bind_views()
 
     def _bind_views(self) -> None:
@@ -222,75 +223,79 @@ class FeatureNetwork:
         ``(B, n_l)`` noise of layer ``l`` (ignored by deterministic layers),
         one feature draw per row.  The KL term (``sdmrac``) covers the feature
         layers, not the deterministic head; the L2 term covers all of ``theta``.
+        The work arrays are kept for the batch size (a round calls this
+        ``train_steps`` times with the same shapes).
         """
         bayesian = self.arch.bayesian
+        work = self._work_for(x.shape[0])
         if bayesian:
             sigma, slope = softplus_and_slope(self.rho)
-            variance = sigma * sigma
-        caches: list[Any] = []
-        outputs: list[np.ndarray] = []
+            variance = np.multiply(sigma, sigma, out=work.variance)
         h = x
         for i, layer in enumerate(self._layers):
+            lw = work.layers[i]
             if bayesian:
-                a, sd = local_reparameterisation(
+                a, _ = local_reparameterisation(
                     h, layer.weight_of(self.means), layer.weight_of(variance),
-                    layer.bias_of(self.means), layer.bias_of(variance), noises[i])
-                cache = LayerCache(h, sd, noises[i])
+                    layer.bias_of(self.means), layer.bias_of(variance), noises[i], lw)
             else:
-                a = h @ layer.weight_of(self.means)
+                lw.x = h
+                a = np.matmul(h, layer.weight_of(self.means), out=lw.out)
                 a += layer.bias_of(self.means)
-                cache = h
             h = self._activation(a, out=a)
-            caches.append(cache)
-            outputs.append(h)
         k = self.arch.features
         w = self.head[:k]
-        residual = h @ w
-        residual += self.head[k] - y
+        residual = np.matmul(h, w, out=work.residual)
+        residual += np.subtract(self.head[k], y, out=work.g_f)
         batch = y.shape[0]
         loss = objective.nll_scale * float(residual @ residual) / batch
-        g_f = residual * (2.0 * objective.nll_scale / batch)
+        g_f = np.multiply(residual, 2.0 * objective.nll_scale / batch, out=work.g_f)
         np.matmul(g_f, h, out=self._grad_head[:k])
         self._grad_head[k] = g_f.sum()
-        g_h = np.multiply.outer(g_f, w)
+        g_h = np.multiply.outer(g_f, w, out=work.g_h)
         for i in range(len(self._layers) - 1, -1, -1):
-            layer, out = self._layers[i], outputs[i]
-            g_a = self._activation_slope(out)
+            layer, lw = self._layers[i], work.layers[i]
+            g_a = self._activation_slope(lw.out, out=lw.mean)  # act(a) is in lw.out
             g_a *= g_h
             if bayesian:
                 g_h = local_reparameterisation_backward(
-                    g_a, caches[i], layer.weight_of(self.means), layer.weight_of(variance),
+                    g_a, lw, layer.weight_of(self.means), layer.weight_of(variance),
                     layer.weight_of(self._grad_means), layer.bias_of(self._grad_means),
                     layer.weight_of(self._grad_rho), layer.bias_of(self._grad_rho), i > 0)
             else:
-                np.matmul(caches[i].T, g_a, out=layer.weight_of(self._grad_means))
+                np.matmul(lw.x.T, g_a, out=layer.weight_of(self._grad_means))
                 np.sum(g_a, axis=0, out=layer.bias_of(self._grad_means))
                 if i > 0:
-                    g_h = g_a @ layer.weight_of(self.means).T
+                    g_h = np.matmul(g_a, layer.weight_of(self.means).T, out=lw.g_x)
         if bayesian:
             # _grad_rho holds dL/dsigma^2; add the KL term and chain through sigma(rho).
             kl_scale = objective.kl_scale
             loss += kl_scale * gaussian_kl(self.means, sigma, self.prior_sigma)
             c = kl_scale / self.prior_sigma ** 2
-            self._grad_means += c * self.means
+            self._grad_means += np.multiply(c, self.means, out=work.means_tmp)
             g = self._grad_rho
             g *= sigma
             g *= 2.0
-            g += c * sigma
-            g -= kl_scale / sigma
+            g += np.multiply(c, sigma, out=work.means_tmp)
+            g -= np.divide(kl_scale, sigma, out=work.means_tmp)
             g *= slope
         if objective.l2_weight:
             loss += objective.l2_weight * float(self.theta @ self.theta)
-            self.grad += (2.0 * objective.l2_weight) * self.theta
+            self.grad += np.multiply(2.0 * objective.l2_weight, self.theta, out=work.theta_tmp)
         return loss
 
-    def _activation_slope(self, out: np.ndarray) -> np.ndarray:
-        """``act'(a)`` from the activation's output ``out = act(a)``, as a new array."""
+    def _work_for(self, batch: int) -> "_TrainingWork":
+        work = self._training_work
+        if work is None or work.batch != batch:
+            work = self._training_work = _TrainingWork(self, batch)
+        return work
+
+    def _activation_slope(self, h: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``act'(a)`` from the activation's output ``h = act(a)``, into ``out``."""
         if self.arch.activation == "tanh":
-            slope = out * out
-            np.subtract(1.0, slope, out=slope)
-            return slope
-        return (out > 0.0).astype(out.dtype)
+            np.multiply(h, h, out=out)
+            return np.subtract(1.0, out, out=out)
+        return np.greater(h, 0.0, out=out)
 
     # ------------------------------------------------------------------ parameters
     def head_weights(self) -> np.ndarray:
@@ -350,6 +355,23 @@ class FeatureNetwork:
         self.head[k:] = np.asarray(arrays["head.bias"], dtype=self.dtype)
 
 
+class _TrainingWork:
+    """Work arrays of :meth:`FeatureNetwork.loss_and_gradient` for one batch size: a
+    :class:`~fmu_controller.bayes_layers.LayerWork` per layer (deterministic layers use its
+    ``x``, ``out``, ``mean`` and ``g_x``), and the head's and the KL term's."""
+
+    def __init__(self, net: FeatureNetwork, batch: int) -> None:
+        dt = net.dtype
+        self.batch = batch
+        self.layers = [LayerWork(batch, batch, layer.n_in, layer.n_out, dt, backward=True)
+                       for layer in net._layers]
+        self.residual, self.g_f = np.empty(batch, dt), np.empty(batch, dt)
+        self.g_h = np.empty((batch, net.arch.features), dt)
+        self.variance = np.empty(net.means.size, dt) if net.arch.bayesian else None
+        self.means_tmp = np.empty(net.means.size, dt)
+        self.theta_tmp = np.empty(net.size, dt)
+
+
 class NumpyFeatures:
     """Feature layers as numpy arrays of one precision: ``(mu^T, mu_b, (sigma^2)^T, sigma_b^2)``
     per layer (deterministic layers have no variance entries and compute ``x W + b``).
@@ -366,36 +388,26 @@ class NumpyFeatures:
         self.activation = _ACTIVATIONS[activation]
         self._shape: tuple[int, int] | None = None  # (input rows, noise rows) of the work arrays
         self._input = np.empty((0, 0), self.dtype)
-        self._work: list[tuple[Any, ...]] = []  # (x^2, s, a, a + s eps) per layer
+        self._work: list[LayerWork] = []
 
     def __call__(self, x: np.ndarray, noises: list[np.ndarray],
                  out: np.ndarray | None = None) -> np.ndarray:
         """``h_{L+1}`` for inputs ``x`` ``(B, 2)`` and noise rows ``noises[l]`` ``(N, n_l)``
         (``N = B``, or ``B = 1`` broadcast against ``N`` rows): ``(max(B, N), k)`` in the
-        network's precision, or written into ``out`` (a float array of that shape).
-
-        A Bayesian layer computes ``a = (x mu^T + mu_b) + s eps`` with
-        ``s = sqrt(x^2 (sigma^2)^T + sigma_b^2)``, the operations of
-        :func:`~fmu_controller.bayes_layers.local_reparameterisation` in its order (the same
-        numbers), a deterministic one ``a = x W + b``; then ``h = act(a)``.
-        """
-        rows = x.shape[0]
-        shape = (rows, noises[0].shape[0] if noises else rows)
+        network's precision, or written into ``out`` (a float array of that shape).  Bayesian
+        layers are :func:`~fmu_controller.bayes_layers.local_reparameterisation`."""
+        shape = (x.shape[0], noises[0].shape[0] if noises else x.shape[0])
         if self._shape != shape:
             self._allocate(*shape)
         h = self._input
         h[...] = x
         for i, (w_t, b, var_t, var_b) in enumerate(self.layers):
-            sq, s, a, z = self._work[i]
-            np.matmul(h, w_t, out=a)
-            a += b
-            if var_t is not None:
-                np.multiply(h, h, out=sq)
-                np.matmul(sq, var_t, out=s)
-                s += var_b
-                np.sqrt(s, out=s)
-                np.multiply(s, noises[i], out=z)
-                a = np.add(a, z, out=z)
+            work = self._work[i]
+            if var_t is None:
+                a = np.matmul(h, w_t, out=work.out)
+                a += b
+            else:
+                a, _ = local_reparameterisation(h, w_t, var_t, b, var_b, noises[i], work)
             h = self.activation(a, out=a)
         if out is None:
             return h.copy()
@@ -414,16 +426,13 @@ class NumpyFeatures:
         return out
 
     def _allocate(self, rows: int, draws: int) -> None:
-        dt = self.dtype
-        self._input = np.empty((rows, self.layers[0][0].shape[0]), dt)
+        self._input = np.empty((rows, self.layers[0][0].shape[0]), self.dtype)
         self._work = []
         n = max(rows, draws)
         for w_t, _, var_t, _ in self.layers:
             n_in, n_out = w_t.shape
-            if var_t is None:
-                self._work.append((None, None, np.empty((rows, n_out), dt), None))
-            else:  # a layer's input has `rows` rows, its output `n` (broadcast over the noise)
-                self._work.append((np.empty((rows, n_in), dt), np.empty((rows, n_out), dt),
-                                   np.empty((rows, n_out), dt), np.empty((n, n_out), dt)))
-                rows = n
+            # a Bayesian layer's input has `rows` rows, its output `n` (broadcast over the noise)
+            self._work.append(LayerWork(rows, n if var_t is not None else rows, n_in, n_out,
+                                        self.dtype))
+            rows = n if var_t is not None else rows
         self._shape = (self._input.shape[0], draws)

@@ -132,6 +132,7 @@ def train_round(net: FeatureNetwork, optimizer: Adam, x: np.ndarray, y: np.ndarr
     for width in widths:  # one (batch, n_l) view per layer into one buffer
         noises.append(noise[offset:offset + batch * width].reshape(batch, width))
         offset += batch * width
+    xb, yb = np.empty((batch, x.shape[1]), net.dtype), np.empty(batch, net.dtype)
     total = 0.0
     steps = 0
     for _ in range(config.train_steps):
@@ -140,7 +141,9 @@ def train_round(net: FeatureNetwork, optimizer: Adam, x: np.ndarray, y: np.ndarr
         idx = rng.integers(m, size=batch)
         if widths:
             rng.standard_normal(out=noise, dtype=net.dtype)
-        value = net.loss_and_gradient(x[idx], y[idx], noises, loss_weights)
+        np.take(x, idx, axis=0, out=xb)
+        np.take(y, idx, out=yb)
+        value = net.loss_and_gradient(xb, yb, noises, loss_weights)
         if not np.isfinite(value):
             return float("nan")
         optimizer.step(net.theta, net.grad)
