@@ -1,83 +1,123 @@
-"""``sdmrac bench``: where the time of one closed-loop run goes, FMI vs in-process.
+"""``sdmrac bench``: where the time of one closed-loop run goes, each figure against its floor.
 
-Both paths run the same scenario with the same controller settings, each in
-a fresh subprocess (so each reports its own peak resident memory):
+Two paths run the same scenario with the same controller settings, each in
+a fresh process (so each reports its own peak resident memory):
 
-* ``fmi``: the controller and plant FMUs stepped by the master.  Per step:
-  ``controller`` = the controller's ``doStep`` (adaptation, buffer, training),
-  ``exchange`` = the master's get/set calls, including the controller's lazy
-  evaluation of its outputs (the feature forward pass), ``plant`` = the
-  plant's ``doStep``.
+* ``fmi``: the command, controller and plant FMUs stepped by the master
+  (:mod:`cosim.bench_loop`, a process that imports no FMU package).  Per
+  step: ``exchange`` = the master's get/set calls; the controller step
+  through FMI = its inputs set, its outputs read (evaluated lazily at the
+  first read: the feature forward pass) and its ``doStep`` (adaptation,
+  buffer, training); the plant step likewise.
 * ``inprocess``: the same cores stepped by a plain loop
-  (:func:`cosim.inprocess.run_inprocess`); ``controller`` = evaluate + advance.
+  (:func:`cosim.inprocess.run_inprocess`); controller = evaluate + advance.
 
-A step "with training" is one in which a training round finished (the
-``train_count`` output increased); with the asynchronous trainer that is the
-step that swapped the new features in (the round itself ran in the worker
-process, whose peak memory is reported separately).  Times are wall-clock;
-the real-time factor is simulated seconds per wall second.
+Every per-step figure is a median over the run's steps (99th percentile
+beside it) and is divided by a floor measured in the same process right
+after the run (:mod:`cosim.bench_floor`): the controller step by the numpy
+floor (``N`` feature draws of the network at one state plus the law, in the
+network's precision; the float64 one is reported as well), a training round
+by its FLOP floor (the same matrix products alone, ``batch_size`` rows).
+A ratio moves much less with the machine's load than a time does.
 
-With ``repeat = N`` both paths run ``N`` times, alternating; the table shows
-the run of median wall time of each path, and the JSON keeps every run's
-wall time, so a noisy machine shows as a spread, not as one lucky number.
+A step "with training" is one in which ``train_count`` increased; with the
+asynchronous trainer that is the step that swapped the new features in
+(the round itself ran in the worker process, whose peak memory is reported
+separately).  The real-time factor is simulated seconds per wall second.
+
+With ``repeat = N`` both paths run ``N`` times, alternating; the table
+shows the run of median wall time of each path, and the JSON keeps every
+run's wall time, so a noisy machine shows as a spread.  Another revision's
+FMUs are timed against these by :mod:`cosim.bench_compare`.
 """
 from __future__ import annotations
 
+import json
 import multiprocessing
+import os
 import resource
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
 from fmu_common.scenarios import get_scenario
+from fmu_controller.config import ControllerConfig
+
+from .bench_floor import round_floor, step_floor
+from .bench_loop import stats_us
+from .system import CONNECTIONS, FMU_ORDER, loop_parameters
+
+#: The project's root: the ``PYTHONPATH`` of the benchmark processes.
+ROOT = Path(__file__).resolve().parent.parent
 
 
-def _stats(seconds: np.ndarray) -> dict[str, float]:
-    if seconds.size == 0:
-        return {"n": 0, "median_us": float("nan"), "p99_us": float("nan"), "total_s": 0.0}
-    return {"n": int(seconds.size), "median_us": float(np.median(seconds) * 1e6),
-            "p99_us": float(np.percentile(seconds, 99) * 1e6), "total_s": float(seconds.sum())}
+def network_spec(controller: Mapping[str, Any]) -> dict[str, Any] | None:
+    """What the floors need to know of the controller's network (``None`` without one)."""
+    config = ControllerConfig.from_values(dict(controller))
+    if not config.deep:
+        return None
+    bayesian = config.mode == "sdmrac"
+    return {"widths": [2, *config.hidden_layers(), config.features], "bayesian": bayesian,
+            "draws": config.mc_samples if bayesian else 1, "precision": config.training_precision,
+            "batch_size": config.batch_size, "train_steps": config.train_steps}
 
 
-def _peak_rss_mb(who: int = resource.RUSAGE_SELF) -> float:
-    return resource.getrusage(who).ru_maxrss / 1024.0  # Linux: kB
-
-
-def _memory() -> dict[str, float]:
-    """Peak resident memory of this process and of the largest of its ended child processes
-    (with ``trainer=async``, the training worker)."""
-    return {"peak_rss_mb": _peak_rss_mb(),
-            "children_peak_rss_mb": _peak_rss_mb(resource.RUSAGE_CHILDREN)}
-
-
-def _fmi_path(fmus: dict[str, str], scenario: str, step: float, controller: dict[str, Any]) -> dict:
-    from .system import closed_loop
-
+def loop_spec(fmus: Mapping[str, Path], scenario: str, step: float,
+              controller: Mapping[str, Any]) -> dict[str, Any]:
+    """The :mod:`cosim.bench_loop` run of the three-FMU loop (``cosim.system``, with the command
+    FMU) as plain data."""
     sc = get_scenario(scenario)
-    result = closed_loop({k: Path(v) for k, v in fmus.items()}, sc, controller).run(sc.stop_time, step)
-    t = result.timings
-    trained = np.diff(result["controller.train_count"]) > 0
-    ctrl = t["doStep.controller"]
-    return {"wall_s": result.metadata["wall_time_s"], "sim_s": sc.stop_time,
-            "controller": _stats(ctrl[~trained]), "controller_training": _stats(ctrl[trained]),
-            "exchange": _stats(t["exchange"]), "plant": _stats(t["doStep.plant"]),
-            "train_rounds": int(result["controller.train_count"][-1]),
-            "train_s": float(ctrl[trained].sum()), **_memory()}
+    return {"fmus": {role: str(Path(fmus[role]).resolve()) for role in FMU_ORDER},
+            "connections": [list(c) for c in CONNECTIONS], "order": list(FMU_ORDER),
+            "parameters": loop_parameters(sc, controller), "stop_time": sc.stop_time,
+            "step_size": step, "network": network_spec(controller)}
+
+
+def run_loop(spec: Mapping[str, Any], root: Path = ROOT) -> dict[str, Any]:
+    """:mod:`cosim.bench_loop` on ``spec`` in a new process whose master comes from ``root``;
+    ``RuntimeError`` with its last line of output if it fails."""
+    with tempfile.TemporaryDirectory(prefix="sdmrac-bench-") as tmp:
+        spec_file, result_file = Path(tmp) / "spec.json", Path(tmp) / "result.json"
+        spec_file.write_text(json.dumps(spec))
+        env = {**os.environ, "PYTHONPATH": str(root)}
+        proc = subprocess.run([sys.executable, "-m", "cosim.bench_loop", str(spec_file),
+                               str(result_file)], cwd=tmp, env=env, capture_output=True, text=True)
+        if proc.returncode != 0 or not result_file.is_file():
+            lines = (proc.stderr or proc.stdout or "no output").strip().splitlines()
+            raise RuntimeError(f"the benchmark run failed (exit code {proc.returncode}): "
+                               f"{lines[-1] if lines else 'no output'}")
+        return json.loads(result_file.read_text())
+
+
+def _floors(network: dict[str, Any] | None) -> dict[str, Any] | None:
+    if network is None:
+        return None
+    widths, bayesian = network["widths"], network["bayesian"]
+    return {"step_us": {dt: step_floor(widths, network["draws"], dt, bayesian) * 1e6
+                        for dt in ("float32", "float64")},
+            "round_ms": round_floor(widths, network["batch_size"], network["train_steps"],
+                                    network["precision"], bayesian) * 1e3}
 
 
 def _inprocess_path(scenario: str, step: float, controller: dict[str, Any]) -> dict:
     from .inprocess import run_inprocess
 
     sc = get_scenario(scenario)
-    _, info = run_inprocess(sc, step, controller)
+    data, info = run_inprocess(sc, step, controller)
     t = info["timings"]
     trained = t["trained"]
     return {"wall_s": info["wall_time_s"], "sim_s": sc.stop_time,
-            "controller": _stats(t["controller"][~trained]),
-            "controller_training": _stats(t["controller"][trained]),
-            "plant": _stats(t["plant"]), "train_rounds": int(info["train_count"]),
-            "train_s": float(t["controller"][trained].sum()), **_memory()}
+            "controller": stats_us(t["controller"][~trained]),
+            "training": stats_us(t["controller"][trained]),
+            "plant": stats_us(t["plant"]), "train_rounds": int(info["train_count"]),
+            "rms_e_phi": float(np.sqrt(np.mean(data["controller.e_phi"] ** 2))),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            "children_peak_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0,
+            "floors": _floors(network_spec(controller))}
 
 
 def _in_subprocess(func, *args) -> dict:
@@ -86,47 +126,84 @@ def _in_subprocess(func, *args) -> dict:
         return pool.apply(func, args)
 
 
+def median_run(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run of median wall time (the lower middle one), with every run's wall time and
+    the real-time factor added."""
+    median = dict(sorted(results, key=lambda r: r["wall_s"])[(len(results) - 1) // 2])
+    median["real_time_factor"] = median["sim_s"] / median["wall_s"]
+    median["wall_s_all_runs"] = [r["wall_s"] for r in results]
+    return median
+
+
 def run_bench(fmus: dict[str, Path], controller: dict[str, Any], scenario: str = "paper",
               step: float = 0.01, repeat: int = 1) -> dict[str, Any]:
     """Both paths ``repeat`` times, alternating, each run in its own process; the figures
     of each path's median run (see the module docstring)."""
-    paths = {k: str(v) for k, v in fmus.items()}
+    spec = loop_spec(fmus, scenario, step, controller)
     runs: dict[str, list[dict]] = {"fmi": [], "inprocess": []}
     for _ in range(repeat):
-        runs["fmi"].append(_in_subprocess(_fmi_path, paths, scenario, step, controller))
+        runs["fmi"].append(run_loop(spec))
         runs["inprocess"].append(_in_subprocess(_inprocess_path, scenario, step, controller))
     report: dict[str, Any] = {"scenario": scenario, "step_size": step, "controller": controller,
                               "repeat": repeat}
     for name, results in runs.items():
-        median = sorted(results, key=lambda r: r["wall_s"])[(len(results) - 1) // 2]
-        median["real_time_factor"] = median["sim_s"] / median["wall_s"]
-        median["wall_s_all_runs"] = [r["wall_s"] for r in results]
-        report[name] = median
+        report[name] = median_run(results)
     report["fmi_over_inprocess"] = report["fmi"]["wall_s"] / report["inprocess"]["wall_s"]
     return report
+
+
+def per_step(d: dict[str, Any], key: str, floor_us: float | None = None) -> str:
+    """``median / p99 [us]``, with ``(= r x floor)`` when a floor is given."""
+    s = d.get(key)
+    if s is None or s["n"] == 0:
+        return "-"
+    text = f"{s['median_us']:.0f} / {s['p99_us']:.0f}"
+    if floor_us:
+        text += f" (= {s['median_us'] / floor_us:.2f}x floor)"
+    return text
+
+
+def step_floor_us(d: dict[str, Any], precision: str) -> float | None:
+    floors = d.get("floors")
+    return None if floors is None else floors["step_us"][precision]
+
+
+def round_figure(d: dict[str, Any]) -> str:
+    """Training rounds: median duration of a step with training and its ratio to the FLOP floor."""
+    s, floors = d.get("training"), d.get("floors")
+    if s is None or s["n"] == 0:
+        return "-"
+    text = f"{s['median_us'] / 1e3:.1f}"
+    if floors is not None:
+        text += f" (= {s['median_us'] / 1e3 / floors['round_ms']:.2f}x floor)"
+    return text
 
 
 def format_table(report: dict[str, Any]) -> str:
     """The figures of :func:`run_bench` as a Markdown table."""
     f, i = report["fmi"], report["inprocess"]
-
-    def us(d: dict, key: str) -> str:
-        return "-" if d.get(key) is None or d[key]["n"] == 0 else f"{d[key]['median_us']:.0f} / {d[key]['p99_us']:.0f}"
-
-    background = report["controller"].get("trainer") == "async"
+    config = ControllerConfig.from_values(dict(report["controller"]))
+    precision = config.training_precision
+    background = config.trainer == "async"
     rows = [
         ("wall time [s]", f"{f['wall_s']:.2f}", f"{i['wall_s']:.2f}"),
         ("real-time factor", f"{f['real_time_factor']:.1f}x", f"{i['real_time_factor']:.1f}x"),
-        ("controller step, no training: median / p99 [us]", us(f, "controller"), us(i, "controller")),
-        ("controller step, with training: median / p99 [us]", us(f, "controller_training"),
-         us(i, "controller_training")),
-        ("plant step: median / p99 [us]", us(f, "plant"), us(i, "plant")),
-        ("master exchange incl. output evaluation: median / p99 [us]", us(f, "exchange"), "-"),
-        ("training rounds / total training time [s]", *(
-            f"{d['train_rounds']} / {'in the worker' if background else format(d['train_s'], '.2f')}"
-            for d in (f, i))),
+        ("controller step, no training: median / p99 [us]",
+         per_step(f, "controller", step_floor_us(f, precision)),
+         per_step(i, "controller", step_floor_us(i, precision))),
+        ("step with training: median [ms]" + (" (the swap-in)" if background else ""),
+         round_figure(f) if not background else per_step(f, "training"),
+         round_figure(i) if not background else per_step(i, "training")),
+        ("plant step: median / p99 [us]", per_step(f, "plant"), per_step(i, "plant")),
+        ("master exchange (all get/set calls): median / p99 [us]", per_step(f, "exchange"), "-"),
+        ("training rounds", str(f["train_rounds"]), str(i["train_rounds"])),
         ("peak resident memory [MB]", f"{f['peak_rss_mb']:.0f}", f"{i['peak_rss_mb']:.0f}"),
     ]
+    if f.get("floors") is not None:
+        rows.append((f"floors: controller step, {precision} / float64 [us]; training round [ms]",
+                     *(f"{d['floors']['step_us'][precision]:.0f} / "
+                       f"{d['floors']['step_us']['float64']:.0f}; {d['floors']['round_ms']:.1f}"
+                       for d in (f, i))))
     if background:
         rows.append(("peak resident memory, training worker process [MB]",
                      f"{f['children_peak_rss_mb']:.0f}", f"{i['children_peak_rss_mb']:.0f}"))

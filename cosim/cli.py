@@ -99,16 +99,36 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import format_table, run_bench
-    from .results import write_json
+    from .results import atomic_write_text, write_json
 
     _scenario(args.scenario)
     values = parse_assignments(args.set)
     controller = {"mode": args.mode, **values["controller"]}
     _check_files(ControllerConfig.from_values(controller))  # report bad values before running anything
     _check_step(args.step)
-    report = run_bench(_build(args), controller, args.scenario, args.step, args.repeat)
-    print(format_table(report))
+    if args.compare_to is None:
+        if args.commands or args.markdown:
+            raise UsageError("--commands and --markdown go with --compare-to REV")
+        report = run_bench(_build(args), controller, args.scenario, args.step, args.repeat)
+        print(format_table(report))
+        print(f"wrote {write_json(args.json, report)}")
+        return 0
+    from .bench_compare import CompareError, compare, format_compare
+
+    if "trainer" in controller:
+        raise UsageError("--compare-to times both trainers; leave controller.trainer out")
+    fmus = _build(args)
+    try:
+        report = compare(args.compare_to, fmus, controller, args.scenario, args.step, args.repeat,
+                         args.commands, args.command_repeat)
+    except CompareError as exc:
+        raise UsageError(f"--compare-to {args.compare_to}: {exc}") from None
+    text = format_compare(report, "sdmrac " + " ".join(args.argv))
+    print(text)
     print(f"wrote {write_json(args.json, report)}")
+    if args.markdown:
+        atomic_write_text(args.markdown, text)
+        print(f"wrote {args.markdown}")
     return 0
 
 
@@ -277,6 +297,17 @@ def _scenario(name: str):
         raise UsageError(str(exc.args[0])) from None
 
 
+def _commands(text: str) -> tuple[str, ...]:
+    from .bench_compare import COMMANDS
+
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in COMMANDS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a comma-separated list of "
+                                         f"{', '.join(COMMANDS)}")
+    return names
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sdmrac", description="S-DMRAC as FMI co-simulation components")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -343,6 +374,15 @@ def make_parser() -> argparse.ArgumentParser:
                    help="run each path N times and report the median run (default 1)")
     p.add_argument("--json", type=Path, default=Path("results/bench.json"),
                    help="where to write the figures (default results/bench.json)")
+    p.add_argument("--compare-to", metavar="REV", default=None,
+                   help="time the FMUs of git revision REV (built in a temporary worktree) "
+                        "against these, both trainers, side by side; --repeat runs of each")
+    p.add_argument("--commands", type=_commands, default=(), metavar="paper,compare",
+                   help="with --compare-to: also time these sdmrac commands of both revisions")
+    p.add_argument("--command-repeat", type=positive_int, default=1, metavar="N",
+                   help="with --commands: run each command N times per revision (default 1)")
+    p.add_argument("--markdown", type=Path, default=None, metavar="FILE.md",
+                   help="with --compare-to: also write the tables to this Markdown file")
     p.set_defaults(func=cmd_bench)
 
     add_experiment_commands(sub)
@@ -351,7 +391,9 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     try:
+        argv = list(sys.argv[1:] if argv is None else argv)
         args = make_parser().parse_args(argv)
+        args.argv = argv
         return args.func(args)
     except (UsageError, MasterError, ConfigError, ArchiveError, SspError, FileNotFoundError) as exc:
         print(f"sdmrac: error: {exc}", file=sys.stderr)

@@ -86,7 +86,8 @@ class Result:
     data: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
     log: list[LogRecord] = field(default_factory=list)
-    #: Wall time [s] of each ``exchange`` and ``doStep.<instance>`` call of a completed run.
+    #: Wall time [s] of each ``exchange`` and ``doStep.<instance>`` call of a completed run, and
+    #: ``exchange.<instance>``: the part of each exchange spent in that instance's get/set calls.
     timings: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
@@ -373,7 +374,8 @@ class CoSimulation:
         steppers = [(name, *fmi_direct.stepper(instances[name].fmu)) for name in self.order]
         # Wall time of every exchange and doStep call (a few clock reads per step).
         timings = {"exchange": np.zeros(n_steps + 1),
-                   **{f"doStep.{name}": np.zeros(n_steps) for name in self.order}}
+                   **{f"doStep.{name}": np.zeros(n_steps) for name in self.order},
+                   **plan.time_calls(n_steps + 1)}
         exchange_timer = timings["exchange"]
         step_timers = [timings[f"doStep.{name}"] for name in self.order]
         clock = _time.perf_counter
@@ -387,7 +389,7 @@ class CoSimulation:
                 t = start_time + k * step_size
                 name = "exchange"
                 t0 = clock()
-                values = plan.exchange(t)
+                values = plan.exchange(t, k)
                 recorder.record(k, t, values)
                 t1 = clock()
                 exchange_timer[k] = t1 - t0
@@ -593,16 +595,18 @@ class _ExchangePlan:
         self.values = np.zeros(len(self.record_names))
         self.source_items = list(enumerate(sim.sources.values()))
         self.schedule = self._schedule()
+        self._timed: list[tuple[Callable[[np.ndarray], None], np.ndarray]] = []
 
-    def _schedule(self) -> list[Callable[[np.ndarray], None]]:
-        """The exchange's get/set calls in order (the same at every communication point)."""
-        ops: list[Callable[[np.ndarray], None]] = []
+    def _schedule(self) -> list[tuple[str, Callable[[np.ndarray], None]]]:
+        """The exchange's get/set calls in order, with the instance each one calls (the same
+        at every communication point)."""
+        ops: list[tuple[str, Callable[[np.ndarray], None]]] = []
 
         def read(name: str) -> None:
-            ops.extend(batch.get for batch in self.reads[name])
+            ops.extend((name, batch.get) for batch in self.reads[name])
 
         def write(name: str) -> None:
-            ops.extend(batch.set for batch in self.writes.get(name, ()))
+            ops.extend((name, batch.set) for batch in self.writes.get(name, ()))
 
         if self.sim.algorithm == "jacobi":
             for name in self.order:
@@ -625,10 +629,28 @@ class _ExchangePlan:
                 read(name)
         return ops
 
-    def exchange(self, t: float) -> np.ndarray:
+    def time_calls(self, points: int) -> dict[str, np.ndarray]:
+        """Arrays ``exchange.<instance>`` of ``points`` entries that :meth:`exchange` fills with
+        the wall time of each instance's calls when given the point's index."""
+        timers = {name: np.zeros(points) for name in dict.fromkeys(n for n, _ in self.schedule)}
+        self._timed = [(op, timers[name]) for name, op in self.schedule]
+        return {f"exchange.{name}": timer for name, timer in timers.items()}
+
+    def exchange(self, t: float, k: int | None = None) -> np.ndarray:
+        """Set the sources at ``t`` and make the calls of the schedule; with ``k`` (after
+        :meth:`time_calls`), each instance's share of the time goes to entry ``k``."""
         values = self.values
         for i, f in self.source_items:
             values[i] = f(t)
-        for op in self.schedule:
+        if k is None:
+            for _, op in self.schedule:
+                op(values)
+            return values
+        clock = _time.perf_counter
+        t0 = clock()
+        for op, timer in self._timed:
             op(values)
+            t1 = clock()
+            timer[k] += t1 - t0
+            t0 = t1
         return values

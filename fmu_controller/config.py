@@ -108,12 +108,14 @@ class ControllerConfig:
     trainer: str = _param(
         "sync", "Where training runs: sync (inside doStep) or async (a worker process, or a "
         "thread where Python has no executable; the result is swapped in train_lag of "
-        "simulated time after the round started, waiting for it if need be). Both are "
-        "deterministic: a seed gives the same numbers on every host", choices=TRAINERS)
+        "simulated time after the round started, computed by the step itself if the worker "
+        "is late). Both are deterministic: a seed gives the same numbers on every host",
+        choices=TRAINERS)
     train_lag: float = _param(
         5.0, "trainer=async: simulated time from the start of a round to its swap-in, at the "
-        "first communication point at or after it, where the step waits for the round if need "
-        "be (the refit of the output weights at the swap keeps the adaptation made "
+        "first communication point at or after it, where the step computes the round itself if "
+        "the worker has not answered (the refit of the output weights at the swap keeps the "
+        "adaptation made "
         "meanwhile). The default equals the default train_interval: each round is swapped in "
         "as the next starts; a lag above train_interval skips the rounds falling due "
         "meanwhile", unit="s", min=0.0, max=1e9)

@@ -85,6 +85,10 @@ class AdaptiveController:
         self.P = lyapunov_matrix(self.ref.a_m)
         self.PB = self.P[:, 1].copy()
         self.Kx = np.array([config.Kx_phi, config.Kx_p])
+        # The law's two-term products in plain floats: the same IEEE operations as numpy's
+        # dot of two 2-vectors (no fused multiply-add there), at a fraction of the call cost.
+        self._neg_kx = (-float(config.Kx_phi), -float(config.Kx_p))
+        self._pb = (float(self.PB[0]), float(self.PB[1]))
         self.learner = learner
         self.basis = learner.features if learner is not None else make_basis(config)
         self.W = np.zeros(self.basis.size) if self.basis is not None else np.zeros(0)
@@ -113,12 +117,13 @@ class AdaptiveController:
                 phi_mean = draws.sum(axis=0) / n
                 u_ad_mean = float(phi_mean @ self.W)  # = mean of the draws' values
                 dev = values - u_ad_mean
-                u_ad_std = float(np.sqrt((dev @ dev) / (n - 1)))
+                u_ad_std = math.sqrt(float(dev @ dev) / (n - 1))
             else:
                 phi_mean = draws[0]
                 u_ad_mean, u_ad_std = u_ad, 0.0
         e = x - x_m
-        delta_a = float(-self.Kx @ x + self.config.kr * r - u_ad)
+        nk = self._neg_kx
+        delta_a = nk[0] * phi + nk[1] * p + self.config.kr * r - u_ad
         self._last = Evaluation(x, r, phi_mean, u_ad, u_ad_mean, u_ad_std, e, delta_a, x_m)
         return self._last
 
@@ -133,10 +138,13 @@ class AdaptiveController:
         x_m = self.ref.x_m if self.started else ev.x
         W = self.W
         if self.basis is not None:
-            y = (c.Gamma * float(ev.e @ self.PB)) * ev.phi_mean
+            e, pb = ev.e, self._pb
+            y = (c.Gamma * (float(e[0]) * pb[0] + float(e[1]) * pb[1])) * ev.phi_mean
             W = integrate_projected(W, y, h, c.W_max, c.proj_eps)
         x_m = self.ref.propagate(x_m, r, h)
-        if not (np.isfinite(W).all() and np.isfinite(x_m).all()):
+        # |W| <= W_max after the projected law, so W @ W is finite exactly when W is.
+        if not (math.isfinite(float(W @ W)) and math.isfinite(float(x_m[0]))
+                and math.isfinite(float(x_m[1]))):
             return (f"the step from t = {self.time:g} s would make the adaptive weights or the "
                     f"reference model non-finite (inputs phi = {phi!r}, p = {p!r}, r = {r!r})")
         self.W, self.ref.x_m, self.started = W, x_m, True

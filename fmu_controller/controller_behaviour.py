@@ -131,16 +131,15 @@ class SDMRACControllerBehaviour(SlaveCore):
         v["u_ad"] = ev.u_ad
         v["u_ad_mean"] = ev.u_ad_mean
         v["u_ad_std"] = ev.u_ad_std
-        v["phi_m"] = float(ev.x_m[0])
-        v["p_m"] = float(ev.x_m[1])
-        v["e_phi"] = float(ev.e[0])
-        v["e_p"] = float(ev.e[1])
+        v["phi_m"], v["p_m"] = ev.x_m.tolist()
+        v["e_phi"], v["e_p"] = ev.e.tolist()
         w = core.W.tolist()
         v["W_norm"] = core.W_norm
         v["n_weights"] = len(w)
         v.update(zip(_W_NAMES, w))
         stats = core.learner_stats()
-        v.update((name, stats[name]) for name in _STAT_NAMES)
+        for name in _STAT_NAMES:
+            v[name] = stats[name]
 
     @one_blas_thread
     def do_step(self, current_time: float, step_size: float) -> bool:

@@ -72,10 +72,12 @@ rejects the round.
 
 When a round is swapped in: ``sync`` at the step that starts it (at
 ``t = n train_interval``).  ``async`` at the first communication point
-``t' >= t + train_lag`` (and ``t' > t``) in *simulated* time, waiting there
-for the worker if it is not done yet: so the controller's behaviour does not
-depend on the host's speed or load (a seed gives the same numbers on every
-host), and a fast host loses no round.  A round that falls due while
+``t' >= t + train_lag`` (and ``t' > t``) in *simulated* time; if the
+worker has not answered by then, the step computes the round itself (the
+same numbers, see :mod:`fmu_controller.training_schedule`): so the
+controller's behaviour does not depend on the host's speed or load (a seed
+gives the same numbers on every host), no round is lost, and a swap-in never
+costs more than the ``sync`` trainer's round.  A round that falls due while
 another is in flight (``train_lag > train_interval``) is skipped, which also
 depends on simulated time only.
 
@@ -143,12 +145,14 @@ class DeepFeatures:
         self.draws = draws
         self._net = net
         self._rng = rng
-        self._noise = np.empty(draws * sum(noise_widths), dtype=net.dtype)
+        # Row i holds draw i's noise of every layer, so the rows drawn (the first half, and
+        # the last of an odd N) and the negated ones are contiguous blocks.
+        self._noise = np.empty((draws, sum(noise_widths)), dtype=net.dtype)
         self.noises: list[np.ndarray] = []  # views into _noise, (draws, n_l) per layer
         offset = 0
         for width in noise_widths:
-            self.noises.append(self._noise[offset:offset + draws * width].reshape(draws, width))
-            offset += draws * width
+            self.noises.append(self._noise[:, offset:offset + width])
+            offset += width
         self._x = np.empty((1, 2))
         self.resample()
 
@@ -177,13 +181,13 @@ class DeepFeatures:
         ``u_ad_mean`` falls from 0.075 to 0.032 rad/s^2 with the default training and from
         0.34 to 0.22 with 1000 training steps.
         """
-        half = self.draws // 2
-        rng = self._rng
-        for eps in self.noises:
-            rng.standard_normal(out=eps[:half], dtype=eps.dtype)
-            np.negative(eps[:half], out=eps[half:2 * half])
-            if self.draws % 2:
-                rng.standard_normal(out=eps[-1], dtype=eps.dtype)
+        if not self.noises:
+            return
+        half, noise = self.draws // 2, self._noise
+        self._rng.standard_normal(out=noise[:half], dtype=noise.dtype)
+        np.negative(noise[:half], out=noise[half:2 * half])
+        if self.draws % 2:
+            self._rng.standard_normal(out=noise[-1], dtype=noise.dtype)
 
     def get_state(self) -> dict[str, Any]:
         return {"rng": copy.deepcopy(self._rng.bit_generator.state), "noise": self._noise.copy()}
@@ -270,7 +274,7 @@ class DeepLearner:
         t_tol = t + _TIME_TOL * max(1.0, abs(t))
         if self._apply_at is not None and t_tol >= self._apply_at:
             self._apply_at = None
-            new_w = self._finish(self.trainer.collect(), t, x)  # waits for the worker if need be
+            new_w = self._finish(self.trainer.collect(), t, x)  # computed here if still running
         interval = self.config.train_interval
         if t_tol >= self._next_round * interval:
             self._next_round = math.floor(t_tol / interval) + 1

@@ -2,10 +2,11 @@
 
 One round fits the network to a snapshot of the buffer ``{(x_i, y_i)}_{i=1..M}``
 with ``train_steps`` Adam steps (:class:`Adam`, learning rate
-``learning_rate``), each on a minibatch of ``batch_size`` indices drawn
-uniformly with replacement.  Loss per step (``f`` is the network output for
-one draw of the features per row, ``s`` the likelihood standard deviation
-``noise_sigma`` [rad/s^2])::
+``learning_rate``), each on a minibatch: the whole buffer, every point once,
+while ``M <= batch_size``; else ``batch_size`` indices drawn uniformly with
+replacement.  Loss per step (``f`` is the network output for one draw of the
+features per row, ``s`` the likelihood standard deviation ``noise_sigma``
+[rad/s^2])::
 
     sdmrac:  L = mean_b (y_b - f(x_b))^2 / (2 s^2) + kl_weight KL(q || p) / M
     dmrac:   L = mean_b (y_b - f(x_b))^2 + l2_weight ||theta||^2
@@ -14,6 +15,23 @@ The ``sdmrac`` loss is the negative ELBO per data point (Blundell et al. 2015)
 without the constant ``log(s sqrt(2 pi))`` of the Gaussian likelihood, so it is
 never negative; ``theta`` in ``dmrac`` is every network parameter, head included.
 The reported loss of a round is the mean of its step losses.
+
+Why the whole buffer when it is small: a kernel buffer holds few points (3 to
+30 in the paper run, the budget is ``p_max`` = 200), and ``batch_size`` rows
+drawn from it mostly repeat points.  For ``dmrac`` the repeats only add
+sampling noise to the exact gradient of the buffer; for ``sdmrac`` each point
+then gets one draw of the weight noise per step, the estimator of Blundell et
+al. 2015, instead of ``batch_size / M`` of them.  Both estimate the same
+loss, and a round costs ``M / batch_size`` of the matrix products.  Paper
+run, in-process, mean of seeds 0 and 1 (``benchmarks/learning_curves.py``;
+RMS ``e_phi`` [rad] / largest step change of ``u_ad_mean`` [rad/s^2] / final
+model error over the untrained one's), drawn with replacement -> whole buffer:
+S-DMRAC at 100 training steps 0.0226 / 0.032 / 0.15 -> 0.0226 / 0.032 / 0.15,
+at 300 0.0227 / 0.080 / 0.20 -> 0.0227 / 0.093 / 0.17, at 1000
+0.0225 / 0.29 / 0.27 -> 0.0226 / 0.33 / 0.24; DMRAC at 100
+0.0225 / 0.029 / 0.15 -> 0.0225 / 0.029 / 0.13, at 300
+0.0228 / 0.030 / 0.08 -> 0.0228 / 0.029 / 0.06, at 1000
+0.0234 / 0.037 / 0.05 -> 0.0236 / 0.032 / 0.04.
 
 The randomness of round ``n`` (minibatches and the noise of the local
 reparameterisation) comes from a numpy ``Generator`` seeded from
@@ -124,7 +142,9 @@ def train_round(net: FeatureNetwork, optimizer: Adam, x: np.ndarray, y: np.ndarr
     """
     x = np.ascontiguousarray(x, dtype=net.dtype)
     y = np.ascontiguousarray(y, dtype=net.dtype)
-    m, batch = y.shape[0], config.batch_size
+    m = y.shape[0]
+    whole = m <= config.batch_size  # the minibatch is the buffer (module docstring)
+    batch = m if whole else config.batch_size
     loss_weights = objective(config, m, net.arch.bayesian)
     widths = net.noise_widths()
     noise = np.empty(batch * sum(widths), dtype=net.dtype)
@@ -132,17 +152,20 @@ def train_round(net: FeatureNetwork, optimizer: Adam, x: np.ndarray, y: np.ndarr
     for width in widths:  # one (batch, n_l) view per layer into one buffer
         noises.append(noise[offset:offset + batch * width].reshape(batch, width))
         offset += batch * width
-    xb, yb = np.empty((batch, x.shape[1]), net.dtype), np.empty(batch, net.dtype)
+    xb, yb = (x, y) if whole else (np.empty((batch, x.shape[1]), net.dtype),
+                                   np.empty(batch, net.dtype))
     total = 0.0
     steps = 0
     for _ in range(config.train_steps):
         if stop is not None and stop.is_set():
             break
-        idx = rng.integers(m, size=batch)
+        if not whole:
+            idx = rng.integers(m, size=batch)
         if widths:
             rng.standard_normal(out=noise, dtype=net.dtype)
-        np.take(x, idx, axis=0, out=xb)
-        np.take(y, idx, out=yb)
+        if not whole:
+            np.take(x, idx, axis=0, out=xb)
+            np.take(y, idx, out=yb)
         value = net.loss_and_gradient(xb, yb, noises, loss_weights)
         if not np.isfinite(value):
             return float("nan")

@@ -5,25 +5,39 @@ network and of its Adam state, so the features in use never change under
 the controller's feet: the caller swaps the result in
 (:class:`~fmu_controller.learner.DeepLearner`) or discards it.  A round whose
 loss or parameters are not finite, or whose code raised, comes back with
-``error`` set.  A round's result depends only on its inputs
-(:mod:`fmu_controller.training_round`), whichever thread or process runs it.
+``error`` set.  A round's result depends only on its inputs, the
+configuration it started with included (:mod:`fmu_controller.training_round`),
+whichever thread or process runs it, bit for bit.
 
 ``async`` runs the round in the background while stepping continues; at most
-one round is in flight; :meth:`Trainer.collect` hands over its result,
-waiting for it if needed (the learner collects it at a fixed simulated time,
-``train_lag`` after the start, so results do not depend on the host's speed).
-The round runs in a worker process (:mod:`fmu_controller.training_worker`), so
-it takes the second core without contending for the stepping thread's
-interpreter lock; a daemon thread waits for the reply.  Where no Python
-executable can be found for the worker (Python embedded in a host program),
-the round runs on that thread itself, with a shorter interpreter switch
-interval (see :class:`_FastThreadSwitching`).  Both give the same result.
+one round is in flight; :meth:`Trainer.collect` hands over its result at a
+fixed simulated time (the learner collects it ``train_lag`` after the start,
+so results do not depend on the host's speed).  The round runs in a worker
+process (:mod:`fmu_controller.training_worker`), so it takes the second core
+without contending for the stepping thread's interpreter lock; a daemon
+thread waits for the reply.
+
+When the worker has not answered by then (a busy machine, a slow second
+core, a worker that died), :meth:`Trainer.collect` does not just wait: it
+computes the same round itself, checking between two Adam steps whether the
+worker's reply has come, and takes whichever is complete first.  The two are
+the same numbers, so the outcome is deterministic, and a swap-in never waits
+longer than computing the round takes, which is what the ``sync`` trainer
+spends at every round: ``async`` is never much slower than ``sync`` and
+usually waits not at all.  The worker then finishes the round nobody needs
+before it takes the next one (cheaper than restarting it).
+
+Where no Python executable can be found for the worker (Python embedded in a
+host program), the round runs on a daemon thread of this process, with a
+shorter interpreter switch interval (see :class:`_FastThreadSwitching`), and
+the swap-in waits for it (computing it a second time on the same
+interpreter would only slow both).  Both give the same result.
 """
 from __future__ import annotations
 
 import sys
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -85,15 +99,36 @@ class _FastThreadSwitching:
                 sys.setswitchinterval(cls._saved)
 
 
+@dataclass
+class _Round:
+    """One round in flight: its inputs (kept unchanged for a computation on this thread) and,
+    once the background is done with it, its result."""
+
+    index: int
+    started_at: float
+    config: ControllerConfig
+    net: FeatureNetwork
+    optimizer: Adam
+    x: np.ndarray
+    y: np.ndarray
+    result: RoundResult | None = None
+    worker_failed: bool = False  # the result is an error of the worker, not of the round
+    done: threading.Event = field(default_factory=threading.Event)
+    thread: threading.Thread | None = None
+
+
 class Trainer:
-    """Runs training rounds on copies of a network, in the caller's thread or a background one."""
+    """Runs training rounds on copies of a network, in the caller's thread or in the background."""
 
     def __init__(self, config: ControllerConfig) -> None:
         self.config = config
         self.asynchronous = config.trainer == "async"
         self.rounds_started = 0
-        self._thread: threading.Thread | None = None
-        self._result: RoundResult | None = None
+        #: Rounds that :meth:`collect` computed on its own thread (the worker had not answered
+        #: in time, or had died).
+        self.rounds_here = 0
+        self._round: _Round | None = None
+        self._abandoned: threading.Thread | None = None  # still reading a reply nobody needs
         self._stop = threading.Event()
         #: Interpreter of the worker process (async only; None: rounds run on the thread).
         self.worker_executable = training_worker.python_executable() if self.asynchronous else None
@@ -117,12 +152,12 @@ class Trainer:
     @property
     def busy(self) -> bool:
         """A background round is running."""
-        return self._thread is not None and self._thread.is_alive()
+        return self._round is not None and not self._round.done.is_set()
 
     @property
     def idle(self) -> bool:
-        """No round is running and no result waits to be collected: :meth:`start` may be called."""
-        return not self.busy and self._result is None
+        """No round is in flight or waits to be collected: :meth:`start` may be called."""
+        return self._round is None
 
     def start(self, net: FeatureNetwork, optimizer: Adam, W: np.ndarray,
               x: np.ndarray, y: np.ndarray, t: float) -> RoundResult | None:
@@ -137,33 +172,48 @@ class Trainer:
         self.rounds_started += 1
         net_copy, opt_copy = net.copy(), optimizer.copy()
         net_copy.set_head(W)
-        args = (self.rounds_started, t, net_copy, opt_copy, x.copy(), y.copy())
+        rnd = _Round(self.rounds_started, t, self.config, net_copy, opt_copy, x.copy(), y.copy())
         if not self.asynchronous:
-            return self._run(*args)
+            return self._run(rnd, net_copy, opt_copy)
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run_into_slot, args=args,
-                                        name="s-dmrac-trainer", daemon=True)
+        rnd.thread = threading.Thread(target=self._background, args=(rnd, self._abandoned),
+                                      name="s-dmrac-trainer", daemon=True)
+        self._abandoned = None
         self._enter_switching()
         try:
-            self._thread.start()
+            rnd.thread.start()
         except BaseException:
             self._leave_switching()
             raise
+        self._round = rnd
         return None
 
     def collect(self) -> RoundResult:
-        """The result of the background round, waiting for it as long as it runs."""
-        if self._thread is not None:
-            self._thread.join()
-        result, self._result, self._thread = self._result, None, None
-        if result is None:
+        """The result of the background round: the worker's if it has come, else computed on
+        this thread (module docstring)."""
+        rnd, self._round = self._round, None
+        if rnd is None:
             raise RuntimeError("no training round to collect")
-        return result
+        if not rnd.done.is_set() and self.worker_executable is not None:
+            self.rounds_here += 1
+            net, optimizer = rnd.net.copy(), rnd.optimizer.copy()
+            result = self._run(rnd, net, optimizer, here=True, stop=rnd.done)
+            if not rnd.done.is_set():  # complete before the worker's reply
+                self._abandoned = rnd.thread
+                return result
+            self.rounds_here -= 1  # the worker's reply came first after all
+        if rnd.thread is not None:
+            rnd.thread.join()
+        if rnd.worker_failed:  # the worker died: the round itself is fine, compute it here
+            self.rounds_here += 1
+            return self._run(rnd, rnd.net.copy(), rnd.optimizer.copy(), here=True)
+        return rnd.result
 
     def wait(self, timeout: float) -> bool:
         """Wait up to ``timeout`` seconds for the background round; True if none is running."""
-        if self._thread is not None:
-            self._thread.join(timeout)
+        rnd = self._round
+        if rnd is not None and rnd.thread is not None:
+            rnd.thread.join(timeout)
         return not self.busy
 
     def close(self, timeout: float) -> bool:
@@ -174,7 +224,10 @@ class Trainer:
             self._worker.stop()
             self._worker = None
         ended = self.wait(timeout)
-        self._result = None
+        if self._abandoned is not None:
+            self._abandoned.join(timeout)
+            self._abandoned = None
+        self._round = None
         return ended
 
     # ------------------------------------------------------------------ state
@@ -183,8 +236,12 @@ class Trainer:
         if self.busy:
             raise RuntimeError("cannot capture the trainer state while a round is running")
         pending = None
-        r = self._result
-        if r is not None:
+        rnd = self._round
+        if rnd is not None:
+            if rnd.worker_failed:  # what collect() would swap in: the round computed here
+                rnd.result = self._run(rnd, rnd.net.copy(), rnd.optimizer.copy(), here=True)
+                rnd.worker_failed = False
+            r = rnd.result
             pending = {"index": r.index, "started_at": r.started_at, "points": r.points,
                        "loss": r.loss, "error": r.error, "warning": r.warning,
                        "net": None if r.net is None else r.net.state_arrays(),
@@ -196,7 +253,7 @@ class Trainer:
         if self.busy:
             raise RuntimeError("cannot restore the trainer state while a round is running")
         p = state["pending"]
-        result = None
+        rnd = None
         if p is not None:
             net = optimizer = None
             if p["net"] is not None:
@@ -207,50 +264,64 @@ class Trainer:
                 optimizer.load_state_arrays(p["optimizer"])
             result = RoundResult(int(p["index"]), float(p["started_at"]), int(p["points"]), net,
                                  optimizer, float(p["loss"]), p["error"], p.get("warning"))
+            rnd = _Round(result.index, result.started_at, self.config, net, optimizer,
+                         np.zeros((0, 2)), np.zeros(0), result=result)
+            rnd.done.set()
         self.rounds_started = int(state["rounds_started"])
-        self._result = result
-        self._thread = None
+        self._round = rnd
 
     # ------------------------------------------------------------------ rounds
-    def _run(self, index: int, t: float, net: FeatureNetwork, optimizer: Adam,
-             x: np.ndarray, y: np.ndarray) -> RoundResult:
+    def _run(self, rnd: _Round, net: FeatureNetwork, optimizer: Adam, here: bool = False,
+             stop: threading.Event | None = None) -> RoundResult:
+        """Round ``rnd`` trained into ``net``/``optimizer``: on this thread (``here``, or the
+        sync trainer) or as the trainer's background runs it (worker or thread)."""
+        x, y = rnd.x, rnd.y
         try:
-            loss, warning = self._train(index, net, optimizer, x, y)
+            if here or not self.asynchronous:
+                loss, warning = self._train_here(rnd, net, optimizer, stop), None
+            else:
+                loss, warning = self._train(rnd, net, optimizer)
             error = None
             if not np.isfinite(loss):
                 error = "non-finite loss"
             elif not net.all_finite():
                 error = "non-finite network parameters"
         except _RoundFailed as exc:
-            return RoundResult(index, t, len(y), None, None, float("nan"), str(exc))
+            return RoundResult(rnd.index, rnd.started_at, len(y), None, None, float("nan"),
+                               str(exc))
         except Exception as exc:  # reported as a rejected round, never raised into the step
-            return RoundResult(index, t, len(y), None, None, float("nan"),
+            return RoundResult(rnd.index, rnd.started_at, len(y), None, None, float("nan"),
                                f"training raised {type(exc).__name__}: {exc}")
-        return RoundResult(index, t, len(y), net, optimizer, loss, error, warning)
+        return RoundResult(rnd.index, rnd.started_at, len(x), net, optimizer, loss, error, warning)
 
-    def _train(self, index: int, net: FeatureNetwork, optimizer: Adam, x: np.ndarray,
-               y: np.ndarray) -> tuple[float, str | None]:
-        """:func:`train_round` here or in the worker process (``net``/``optimizer`` are
-        updated); returns the loss and a warning if the round had to leave the worker."""
+    def _train(self, rnd: _Round, net: FeatureNetwork,
+               optimizer: Adam) -> tuple[float, str | None]:
+        """:func:`train_round` in the worker process, or on this (background) thread without
+        one (``net``/``optimizer`` are updated); returns the loss and a warning if the round
+        had to leave the worker."""
         if self.worker_executable is None:
-            return self._train_here(index, net, optimizer, x, y), None
+            return self._train_here(rnd, net, optimizer, self._stop), None
         try:
             if self._worker is None:  # the previous one ended during a round
                 self._worker = training_worker.WorkerProcess(self.worker_executable)
                 if self._stop.is_set():
                     raise training_worker.WorkerError("training stopped")
             reply = self._worker.train(training_worker.Request(
-                self.config.as_dict(), index, net.theta, optimizer.state_arrays(), x, y))
+                rnd.config.as_dict(), rnd.index, net.theta, optimizer.state_arrays(), rnd.x,
+                rnd.y))
         except training_worker.WorkerError as exc:
             never_worked = (self._worker is not None and self._worker.served == 0
                             and not exc.killed)
             self._worker = None  # a new one is started for the next round
-            if not never_worked or self._stop.is_set():
+            if self._stop.is_set():
+                raise _RoundFailed(str(exc)) from None
+            if not never_worked:
+                rnd.worker_failed = True  # collect() computes the round on its thread
                 raise _RoundFailed(str(exc)) from None
             # A worker that never answered will not start to: train on this thread from now
             # on, this round too, so nothing is lost.
             self.worker_executable, self._worker_problem = None, str(exc)
-            return self._train_here(index, net, optimizer, x, y), (
+            return self._train_here(rnd, net, optimizer, self._stop), (
                 f"the training worker process failed before its first round ({exc}); "
                 f"training rounds run on a background thread from now on")
         if reply.error is not None or reply.theta is None or reply.optimizer is None:
@@ -259,10 +330,20 @@ class Trainer:
         optimizer.load_state_arrays(reply.optimizer)
         return reply.loss, None
 
-    def _train_here(self, index: int, net: FeatureNetwork, optimizer: Adam, x: np.ndarray,
-                    y: np.ndarray) -> float:
-        return train_round(net, optimizer, x, y, self.config,
-                           training_rng(self.config.seed, index), self._stop)
+    @staticmethod
+    def _train_here(rnd: _Round, net: FeatureNetwork, optimizer: Adam,
+                    stop: threading.Event | None) -> float:
+        return train_round(net, optimizer, rnd.x, rnd.y, rnd.config,
+                           training_rng(rnd.config.seed, rnd.index), stop)
+
+    def _background(self, rnd: _Round, abandoned: threading.Thread | None) -> None:
+        try:
+            if abandoned is not None:  # the worker first answers the round nobody needs
+                abandoned.join()
+            rnd.result = self._run(rnd, rnd.net.copy(), rnd.optimizer.copy())
+        finally:
+            rnd.done.set()
+            self._leave_switching()
 
     def _enter_switching(self) -> None:
         # Only a training thread needs the interpreter often; a thread waiting for the worker
@@ -275,12 +356,6 @@ class Trainer:
         if self._switched:
             self._switched = False
             _FastThreadSwitching.leave()
-
-    def _run_into_slot(self, *args: Any) -> None:
-        try:
-            self._result = self._run(*args)
-        finally:
-            self._leave_switching()
 
 
 class _RoundFailed(Exception):

@@ -1,9 +1,11 @@
-"""`sdmrac bench`: both paths run, the median run is reported, the table shows it."""
+"""`sdmrac bench`: both paths run, the median run is reported with its floors, the table shows it."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from cosim.bench import format_table, run_bench
+from cosim.bench_floor import round_floor, step_floor
 
 
 def test_bench_reports_the_median_of_repeated_runs_of_both_paths(fmus):
@@ -15,13 +17,31 @@ def test_bench_reports_the_median_of_repeated_runs_of_both_paths(fmus):
         walls = r["wall_s_all_runs"]
         assert len(walls) == 3 and r["wall_s"] == sorted(walls)[1]
         assert r["real_time_factor"] == pytest.approx(30.0 / r["wall_s"])
-        assert r["controller"]["n"] + r["controller_training"]["n"] == 600  # 30 s / 0.05 s
+        assert r["controller"]["n"] + r["training"]["n"] == 600  # 30 s / 0.05 s
         assert r["train_rounds"] == 3  # at t = 10, 20, 30 s
-        assert r["controller_training"]["n"] == 3 and r["train_s"] > 0
+        assert r["training"]["n"] == 3 and r["training"]["total_s"] > 0
         assert r["peak_rss_mb"] > 10
-    assert report["fmi"]["exchange"]["n"] == 601  # one exchange per communication point
+        floors = r["floors"]
+        assert 0 < floors["step_us"]["float32"] and 0 < floors["step_us"]["float64"]
+        assert floors["round_ms"] > 0
+    assert report["fmi"]["exchange"]["n"] == 597  # the points of the steps without training
+    assert report["fmi"]["buffer_at_rounds"] == sorted(report["fmi"]["buffer_at_rounds"])
     assert report["fmi_over_inprocess"] == pytest.approx(
         report["fmi"]["wall_s"] / report["inprocess"]["wall_s"])
     table = format_table(report)
     assert "wall time of all 3 runs" in table and "training worker" not in table
     assert f"| wall time [s] | {report['fmi']['wall_s']:.2f} | {report['inprocess']['wall_s']:.2f} |" in table
+    assert "x floor)" in table
+
+
+def test_the_floors_grow_with_the_work_they_stand_for():
+    """Bigger networks and more rows cost more; timing noise aside, by wide margins."""
+    small = step_floor((2, 10, 10, 4), 2, "float64", repeats=300)
+    large = step_floor((2, 200, 400, 10), 20, "float64", repeats=300)
+    assert 0 < small < large
+    few = round_floor((2, 100, 200, 10), 4, 20, "float32", repeats=50)
+    many = round_floor((2, 100, 200, 10), 400, 20, "float32", repeats=50)
+    assert 0 < few < many
+    assert round_floor((2, 100, 200, 10), 100, 40, repeats=50) == pytest.approx(
+        2 * round_floor((2, 100, 200, 10), 100, 20, repeats=50), rel=0.5)
+    assert np.isfinite(step_floor((2, 100, 200, 10), 1, "float32", bayesian=False, repeats=100))

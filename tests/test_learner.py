@@ -536,26 +536,50 @@ def test_an_error_in_the_worker_is_a_rejected_round_naming_it():
         worker.stop()
 
 
-def test_a_killed_worker_rejects_its_round_and_the_next_round_gets_a_new_one():
-    learner = _learner(mode="sdmrac", trainer="async", train_interval=0.5, train_lag=0.06,
-                       train_steps=100_000)
+def test_a_killed_workers_round_is_computed_at_the_swap_and_the_next_round_gets_a_new_one():
+    """The round is the same numbers wherever it runs, so a worker that dies costs time only."""
+    settings = dict(mode="sdmrac", train_interval=0.5, train_lag=0.06, train_steps=3000)
+    learner = _learner(trainer="async", **settings)
     _feed(learner, 55)  # a long round is running in the worker
     assert learner.trainer.busy
     learner.trainer._worker._process.kill()
     assert learner.trainer.wait(10.0)
-    learner.trainer.config = learner.config = ControllerConfig.from_values(
-        {**learner.config.as_dict(), "train_steps": 5})
-    assert learner.observe(0.56, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is None
-    stats = learner.stats()
-    assert stats["train_rejected"] == 1
-    warnings = [text for level, text in learner.drain_messages() if level == "warning"]
-    assert len(warnings) == 1 and "training process was stopped" in warnings[0]
-    new_w = learner.observe(1.0, np.array([0.0, 0.0]), 1.0, np.zeros(7))  # round due at t = 1 s
-    assert new_w is None and learner.trainer.wait(30.0)
-    assert learner.observe(1.05, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is None  # not yet due
+    assert learner.observe(0.56, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is not None
+    assert learner.stats()["train_count"] == 1 and learner.stats()["train_rejected"] == 0
+    reference = _learner(trainer="sync", **settings)
+    _feed(reference, 55)  # the same round, at t = 0.5 s
+    assert reference.stats()["train_count"] == 1
+    np.testing.assert_array_equal(learner.net.theta, reference.net.theta)
+    assert learner.trainer.rounds_here == 1
+    assert learner.observe(1.0, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is None  # round 2 starts
+    assert learner.trainer.wait(30.0) and learner.trainer._worker is not None  # a new worker
     assert learner.observe(1.06, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is not None
-    assert learner.stats()["train_count"] == 1
+    assert learner.stats()["train_count"] == 2 and learner.trainer.rounds_here == 1
     learner.close()
+    reference.close()
+
+
+def test_a_late_worker_is_overtaken_by_the_step_with_the_same_numbers(monkeypatch):
+    """At the swap-in the step computes the round itself rather than waiting for a slow worker."""
+    settings = dict(mode="sdmrac", train_interval=0.5, train_lag=0.06)
+    original = training_worker.WorkerProcess.train
+
+    def stuck_train(self, request):
+        time.sleep(3.0)
+        return original(self, request)
+
+    monkeypatch.setattr(training_worker.WorkerProcess, "train", stuck_train)
+    learner = _learner(trainer="async", **settings)
+    _feed(learner, 55)
+    started = time.perf_counter()
+    assert learner.observe(0.56, np.array([0.0, 0.0]), 1.0, np.zeros(7)) is not None
+    assert time.perf_counter() - started < 2.5  # did not wait for the worker's 3 s
+    assert learner.trainer.rounds_here == 1
+    reference = _learner(trainer="sync", **settings)
+    _feed(reference, 55)
+    np.testing.assert_array_equal(learner.net.theta, reference.net.theta)
+    learner.close()
+    reference.close()
 
 
 def test_dropping_an_async_learner_ends_its_worker_process():

@@ -104,15 +104,18 @@ def test_adam_state_round_trips_and_copies_are_independent():
 
 
 @pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
-def test_a_whole_float64_round_equals_torch_training_with_the_same_draws(mode):
-    """train_round's minibatches and noise come from the round's rng in a fixed order;
-    replaying them through the torch reference and torch.optim.Adam gives the same network."""
+@pytest.mark.parametrize("points", [12, 40])
+def test_a_whole_float64_round_equals_torch_training_with_the_same_draws(mode, points):
+    """train_round's minibatches and noise come from the round's rng in a fixed order (the
+    whole buffer while it has at most batch_size = 16 points, else 16 indices drawn with
+    replacement, then the noise); replaying them through the torch reference and
+    torch.optim.Adam gives the same network."""
     config = ControllerConfig.from_values({**SMALL, "mode": mode, "training_precision": "float64",
                                            "train_steps": 30, "batch_size": 16,
                                            "learning_rate": 0.01, "prior_sigma": 0.7})
     net = _net(mode)
     start = net.copy()
-    x, y, _ = _batch(net, batch=12)
+    x, y, _ = _batch(net, batch=points)
     mean_loss = train_round(net, Adam(net.size, 0.01), x, y, config, np.random.default_rng(9))
 
     params = torch_reference.parameters(start)
@@ -120,11 +123,12 @@ def test_a_whole_float64_round_equals_torch_training_with_the_same_draws(mode):
     rng = np.random.default_rng(9)
     weights = objective(config, len(y), start.arch.bayesian)
     widths, losses = start.noise_widths(), []
+    rows = min(points, 16)
     for _ in range(30):
-        idx = rng.integers(len(y), size=16)
-        flat = rng.standard_normal(16 * sum(widths)) if widths else np.empty(0)
-        noises = np.split(flat, np.cumsum([16 * w for w in widths])[:-1]) if widths else []
-        noises = [e.reshape(16, w) for e, w in zip(noises, widths)]
+        idx = np.arange(points) if points <= 16 else rng.integers(len(y), size=16)
+        flat = rng.standard_normal(rows * sum(widths)) if widths else np.empty(0)
+        noises = np.split(flat, np.cumsum([rows * w for w in widths])[:-1]) if widths else []
+        noises = [e.reshape(rows, w) for e, w in zip(noises, widths)]
         opt.zero_grad()
         value = torch_reference.loss(start, params, x[idx], y[idx], noises, weights)
         value.backward()

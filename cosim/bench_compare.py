@@ -1,0 +1,235 @@
+"""``sdmrac bench --compare-to REV``: another revision's FMUs and commands timed beside this tree's.
+
+The revision is checked out into a temporary ``git worktree`` and its FMUs
+are built there by its own ``sdmrac build``.  Then, alternating the order
+from round to round so that a drift in the machine's load hits both alike:
+
+* the closed loop through FMI, once with ``trainer = sync`` and once with
+  ``trainer = async``, each run in a fresh process by this tree's master
+  (:mod:`cosim.bench_loop`, which imports no FMU package, so each revision's
+  FMUs run the code they bundle): the per-step parts (exchange, controller
+  step, plant step), the training rounds and the wall time, with the floors
+  of :mod:`cosim.bench_floor` measured in each process;
+* optionally whole commands (``paper``, ``compare``), each revision's own
+  ``sdmrac`` in its own tree with its own FMUs and default settings.
+
+A run's wall time is the best of the ``repeat`` runs (the least disturbed
+by other work on the machine); per-step figures are medians over the steps
+of the run with the median wall time.  The tables give both revisions side
+by side and the speed-up, ``before / after``.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Iterator, Mapping, Sequence
+
+from .bench import ROOT, loop_spec, median_run, run_loop
+
+#: Whole commands that can be timed, with the options each revision's ``sdmrac`` gets.
+COMMANDS: dict[str, tuple[str, ...]] = {"paper": ("paper",), "compare": ("compare",)}
+TRAINERS = ("sync", "async")
+
+
+class CompareError(RuntimeError):
+    """The revision cannot be checked out, built or run."""
+
+
+def git(*args: str, cwd: Path = ROOT) -> str:
+    proc = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise CompareError(f"git {' '.join(args)}: {proc.stderr.strip() or proc.stdout.strip()}")
+    return proc.stdout.strip()
+
+
+def describe(tree: Path = ROOT) -> str:
+    """``<short hash>`` of ``tree``'s HEAD, with ``+changes`` if its tracked files differ."""
+    head = git("rev-parse", "--short", "HEAD", cwd=tree)
+    dirty = git("status", "--porcelain", "--untracked-files=no", cwd=tree)
+    return head + ("+changes" if dirty else "")
+
+
+@contextlib.contextmanager
+def checkout(rev: str, folder: Path) -> Iterator[Path]:
+    """A detached worktree of ``rev`` in ``folder``, removed afterwards."""
+    git("rev-parse", "--verify", f"{rev}^{{commit}}")
+    tree = folder / "tree"
+    git("worktree", "add", "--detach", str(tree), rev)
+    try:
+        yield tree
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT,
+                       capture_output=True)
+        subprocess.run(["git", "worktree", "prune"], cwd=ROOT, capture_output=True)
+
+
+def _sdmrac(tree: Path, *args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``sdmrac ARGS`` of the project in ``tree`` (its own sources first on ``sys.path``)."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=cwd or tree, env=env,
+                          capture_output=True, text=True)
+
+
+def build(tree: Path, build_dir: Path) -> dict[str, Path]:
+    """The FMUs of the project in ``tree``, built by its own ``sdmrac build``."""
+    proc = _sdmrac(tree, "build", "--build-dir", str(build_dir))
+    if proc.returncode != 0:
+        raise CompareError(f"building the FMUs of {tree} failed: "
+                           f"{(proc.stderr or proc.stdout).strip().splitlines()[-1:]}")
+    names = {"plant": "WingRockPlant.fmu", "controller": "SDMRACController.fmu",
+             "command": "ScenarioCommand.fmu"}
+    fmus = {role: build_dir / name for role, name in names.items()}
+    missing = [str(p) for p in fmus.values() if not p.is_file()]
+    if missing:
+        raise CompareError(f"the build of {tree} made no {', '.join(missing)}")
+    return fmus
+
+
+def time_command(tree: Path, build_dir: Path, command: str, out: Path) -> float:
+    """Wall time [s] of ``sdmrac COMMAND --out OUT --build-dir BUILD_DIR`` in ``tree``."""
+    started = time.perf_counter()
+    proc = _sdmrac(tree, *COMMANDS[command], "--out", str(out), "--build-dir", str(build_dir))
+    wall = time.perf_counter() - started
+    if proc.returncode != 0:
+        raise CompareError(f"sdmrac {command} of {tree} failed: "
+                           f"{(proc.stderr or proc.stdout).strip().splitlines()[-1:]}")
+    return wall
+
+
+def _orders(repeat: int) -> Iterator[tuple[int, tuple[str, str]]]:
+    for r in range(repeat):
+        yield r, (("before", "after") if r % 2 == 0 else ("after", "before"))
+
+
+def compare(rev: str, fmus: Mapping[str, Path], controller: Mapping[str, Any],
+            scenario: str = "paper", step: float = 0.01, repeat: int = 3,
+            commands: Sequence[str] = (), command_repeat: int = 1,
+            progress=print) -> dict[str, Any]:
+    """Time ``rev`` ("before") against this tree with ``fmus`` ("after"); see the module
+    docstring.  ``controller`` holds the settings besides ``trainer``."""
+    unknown = sorted(set(commands) - set(COMMANDS))
+    if unknown:
+        raise CompareError(f"unknown command(s) {', '.join(unknown)}; known: {', '.join(COMMANDS)}")
+    report: dict[str, Any] = {
+        "before": {"revision": git("rev-parse", "--short", rev)}, "after": {"revision": describe()},
+        "scenario": scenario, "step_size": step, "controller": dict(controller), "repeat": repeat,
+        "machine": {"cpu": _cpu(), "cores": os.cpu_count(), "python": platform.python_version(),
+                    "load_before": os.getloadavg()}}
+    with tempfile.TemporaryDirectory(prefix="sdmrac-compare-") as tmp_name:
+        tmp = Path(tmp_name)
+        with checkout(rev, tmp) as tree:
+            trees = {"before": tree, "after": ROOT}
+            progress(f"building the FMUs of {report['before']['revision']} in a worktree")
+            built = {"before": build(tree, tmp / "fmus-before"), "after": dict(fmus)}
+            build_dirs = {"before": tmp / "fmus-before", "after": Path(fmus["controller"]).parent}
+            runs: dict[str, dict[str, list]] = {side: {t: [] for t in TRAINERS}
+                                                for side in ("before", "after")}
+            for r, order in _orders(repeat):
+                for trainer in TRAINERS:
+                    for side in order:
+                        spec = loop_spec(built[side], scenario, step,
+                                         {**controller, "trainer": trainer})
+                        progress(f"run {r + 1}/{repeat}, trainer {trainer}: {side}")
+                        runs[side][trainer].append(run_loop(spec))
+            for side in runs:
+                report[side]["loop"] = {t: median_run(rs) for t, rs in runs[side].items()}
+                for t, rs in runs[side].items():
+                    report[side]["loop"][t]["best_wall_s"] = min(r["wall_s"] for r in rs)
+            for command in commands:
+                walls: dict[str, list[float]] = {"before": [], "after": []}
+                for r, order in _orders(command_repeat):
+                    for side in order:
+                        progress(f"sdmrac {command}, run {r + 1}/{command_repeat}: {side}")
+                        out = tmp / f"{command}-{side}-{r}"
+                        walls[side].append(time_command(trees[side], build_dirs[side], command,
+                                                        out))
+                        shutil.rmtree(out, ignore_errors=True)
+                for side in walls:
+                    report[side].setdefault("commands", {})[command] = walls[side]
+    report["machine"]["load_after"] = os.getloadavg()
+    return report
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _speedup(before: float, after: float) -> str:
+    return f"{before / after:.2f}x" if after > 0 else "-"
+
+
+def format_compare(report: dict[str, Any], command_line: str = "") -> str:
+    """The report of :func:`compare` as Markdown: one table of parts, one of whole runs."""
+    b, a = report["before"], report["after"]
+    rev_b, rev_a = b["revision"], a["revision"]
+    lines = []
+    if command_line:
+        lines += [f"Written by `{command_line}`.", ""]
+    m = report["machine"]
+    lines += [f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}; load average "
+              f"{m['load_before'][0]:.1f} before, {m['load_after'][0]:.1f} after. Scenario "
+              f"{report['scenario']}, h = {report['step_size']:g} s, controller "
+              f"{report['controller'] or 'defaults'}; {report['repeat']} runs of each revision "
+              f"and trainer, alternating.", ""]
+    lines += [f"| part (per step: median over the steps of the median run) | {rev_b} | {rev_a} "
+              f"| speed-up |", "|---|---|---|---|"]
+
+    def part(label: str, key: str, trainer: str = "sync", scale: float = 1.0,
+             unit: str = "us") -> None:
+        sb, sa = b["loop"][trainer].get(key), a["loop"][trainer].get(key)
+        if not sb or not sa or not sb["n"] or not sa["n"]:
+            return
+        vb, va = sb["median_us"] * scale, sa["median_us"] * scale
+        lines.append(f"| {label} [{unit}] | {vb:.1f} | {va:.1f} | {_speedup(vb, va)} |")
+
+    part("master exchange: every get/set call", "exchange")
+    part("controller step through FMI: inputs set, doStep, outputs read", "controller")
+    part("plant step through FMI", "plant")
+    part("training round: a step with training, sync", "training", scale=1e-3, unit="ms")
+    for label, key in (("numpy floor of a controller step, float32", "float32"),
+                       ("numpy floor of a controller step, float64", "float64")):
+        fb, fa = (s["loop"]["sync"].get("floors") for s in (b, a))
+        if fb and fa:
+            lines.append(f"| {label} (measured in each run) [us] | {fb['step_us'][key]:.1f} | "
+                         f"{fa['step_us'][key]:.1f} | - |")
+    fb, fa = (s["loop"]["sync"].get("floors") for s in (b, a))
+    if fb and fa:
+        lines.append(f"| FLOP floor of a training round, batch rows (measured in each run) [ms] | "
+                     f"{fb['round_ms']:.1f} | {fa['round_ms']:.1f} | - |")
+        cb, ca = (s["loop"]["sync"]["controller"]["median_us"] for s in (b, a))
+        key = "float32"
+        lines.append(f"| controller step / its run's float32 floor | {cb / fb['step_us'][key]:.2f}x "
+                     f"| {ca / fa['step_us'][key]:.2f}x | - |")
+    lines += ["", f"| whole run [s] | {rev_b} | {rev_a} | speed-up |", "|---|---|---|---|"]
+    for trainer in TRAINERS:
+        lb, la = b["loop"][trainer], a["loop"][trainer]
+        lines.append(f"| 100 s co-simulation through FMI, trainer = {trainer}: best of "
+                     f"{report['repeat']} (all runs) | {lb['best_wall_s']:.2f} "
+                     f"({', '.join(f'{w:.2f}' for w in lb['wall_s_all_runs'])}) | "
+                     f"{la['best_wall_s']:.2f} ({', '.join(f'{w:.2f}' for w in la['wall_s_all_runs'])}) "
+                     f"| {_speedup(lb['best_wall_s'], la['best_wall_s'])} |")
+    for command in b.get("commands", {}):
+        wb, wa = b["commands"][command], a["commands"][command]
+        lines.append(f"| `sdmrac {command}`: best of {len(wb)} (all runs) | {min(wb):.1f} "
+                     f"({', '.join(f'{w:.1f}' for w in wb)}) | {min(wa):.1f} "
+                     f"({', '.join(f'{w:.1f}' for w in wa)}) | {_speedup(min(wb), min(wa))} |")
+    lines += ["", f"Training rounds: {rev_b} {b['loop']['sync']['train_rounds']} (sync) / "
+              f"{b['loop']['async']['train_rounds']} (async), {rev_a} "
+              f"{a['loop']['sync']['train_rounds']} / {a['loop']['async']['train_rounds']}. "
+              f"RMS e_phi of the median runs: {rev_b} {b['loop']['sync']['rms_e_phi']:.4f} (sync) / "
+              f"{b['loop']['async']['rms_e_phi']:.4f} (async), {rev_a} "
+              f"{a['loop']['sync']['rms_e_phi']:.4f} / {a['loop']['async']['rms_e_phi']:.4f} rad."]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,90 @@
+"""One timed run of the closed loop through FMI, in a process of its own (``sdmrac bench``).
+
+    python -m cosim.bench_loop SPEC.json RESULT.json
+
+``SPEC.json`` names the FMUs, the connections, the parameters and the
+stepping order, the horizon and step size, and the network for the floors
+(written by :mod:`cosim.bench`).  This module imports the master and the
+floors only, never the project's FMU packages: FMUs built from another
+revision then run the code they bundle (a package already imported by the
+host would be used instead, see :mod:`fmu_common.provenance`), so two
+revisions are timed by the same master.
+
+Per step (medians and 99th percentiles over the steps without training, in
+microseconds): the ``exchange`` (every get/set call of the master), the
+controller step through FMI (its inputs set, ``doStep``, its outputs read:
+``exchange.controller + doStep.controller``; the outputs are evaluated
+lazily when first read), the plant step likewise.  A step "with training"
+is one after which ``train_count`` rose (with the asynchronous trainer the
+step of the swap-in).  After the run the floors of :mod:`cosim.bench_floor`
+are measured in the same process.
+"""
+from __future__ import annotations
+
+import json
+import resource
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .bench_floor import round_floor, step_floor
+from .master import CoSimulation
+
+
+def stats_us(seconds: np.ndarray) -> dict[str, float]:
+    """Count, median and 99th percentile [us] and total [s] of per-step times [s]."""
+    if seconds.size == 0:
+        return {"n": 0, "median_us": float("nan"), "p99_us": float("nan"), "total_s": 0.0}
+    return {"n": int(seconds.size), "median_us": float(np.median(seconds) * 1e6),
+            "p99_us": float(np.percentile(seconds, 99) * 1e6), "total_s": float(seconds.sum())}
+
+
+def run(spec: dict[str, Any]) -> dict[str, Any]:
+    """The run of ``spec`` (module docstring) and the floors, as plain data."""
+    sim = CoSimulation({k: Path(v) for k, v in spec["fmus"].items()},
+                       connections=[tuple(c) for c in spec["connections"]],
+                       parameters=spec["parameters"], order=spec["order"])
+    result = sim.run(spec["stop_time"], spec["step_size"])
+    t = result.timings
+    n = len(t["doStep.controller"])
+    count = result["controller.train_count"]
+    trained = np.diff(count) > 0
+    quiet = ~trained
+    ctrl = t["exchange.controller"][:n] + t["doStep.controller"]
+    plant = t["exchange.plant"][:n] + t["doStep.plant"]
+    e_phi = result["controller.e_phi"]
+    net = spec["network"]
+    report = {
+        "wall_s": result.metadata["wall_time_s"], "sim_s": spec["stop_time"] - 0.0,
+        "exchange": stats_us(t["exchange"][:n][quiet]),
+        "controller": stats_us(ctrl[quiet]),
+        "controller_doStep": stats_us(t["doStep.controller"][quiet]),
+        "plant": stats_us(plant[quiet]),
+        "training": stats_us(t["doStep.controller"][trained]),
+        "train_rounds": int(count[-1]),
+        "buffer_at_rounds": [int(b) for b in result["controller.buffer_size"][1:][trained]],
+        "rms_e_phi": float(np.sqrt(np.mean(e_phi ** 2))),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "children_peak_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0,
+    }
+    if net is not None:
+        widths, bayesian = net["widths"], net["bayesian"]
+        report["floors"] = {
+            "step_us": {dt: step_floor(widths, net["draws"], dt, bayesian) * 1e6
+                        for dt in ("float32", "float64")},
+            "round_ms": round_floor(widths, net["batch_size"], net["train_steps"],
+                                    net["precision"], bayesian) * 1e3,
+        }
+    return report
+
+
+def main(argv: list[str] | None = None) -> None:
+    spec_path, result_path = argv if argv is not None else sys.argv[1:]
+    spec = json.loads(Path(spec_path).read_text())
+    Path(result_path).write_text(json.dumps(run(spec)))
+
+
+if __name__ == "__main__":
+    main()
