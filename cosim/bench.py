@@ -3,8 +3,8 @@
 Two paths run the same scenario with the same controller settings, each in
 a fresh process (so each reports its own peak resident memory):
 
-* ``fmi``: the command, controller and plant FMUs stepped by the master
-  (:mod:`cosim.bench_loop`, a process that imports no FMU package).  Per
+* ``fmi``: the controller and plant FMUs stepped by the master, the command
+  fed by it (:mod:`cosim.bench_loop`, a process that imports no FMU package).  Per
   step: ``exchange`` = the master's get/set calls; the controller step
   through FMI = its inputs set, its outputs read (evaluated lazily at the
   first read: the feature forward pass) and its ``doStep`` (adaptation,
@@ -49,10 +49,12 @@ from fmu_controller.config import ControllerConfig
 
 from .bench_floor import round_floor, step_floor
 from .bench_loop import stats_us
-from .system import CONNECTIONS, FMU_ORDER, loop_parameters
+from .system import CONNECTIONS, loop_parameters
 
 #: The project's root: the ``PYTHONPATH`` of the benchmark processes.
 ROOT = Path(__file__).resolve().parent.parent
+#: Stepping order of the loop (Gauss-Seidel: the plant gets the command of the same instant).
+ORDER = ("controller", "plant")
 
 
 def network_spec(controller: Mapping[str, Any]) -> dict[str, Any] | None:
@@ -68,12 +70,14 @@ def network_spec(controller: Mapping[str, Any]) -> dict[str, Any] | None:
 
 def loop_spec(fmus: Mapping[str, Path], scenario: str, step: float,
               controller: Mapping[str, Any]) -> dict[str, Any]:
-    """The :mod:`cosim.bench_loop` run of the three-FMU loop (``cosim.system``, with the command
-    FMU) as plain data."""
+    """The :mod:`cosim.bench_loop` run of the loop of ``sdmrac run`` (controller and plant FMU,
+    the command from the master, see :func:`cosim.system.closed_loop`) as plain data."""
     sc = get_scenario(scenario)
-    return {"fmus": {role: str(Path(fmus[role]).resolve()) for role in FMU_ORDER},
-            "connections": [list(c) for c in CONNECTIONS], "order": list(FMU_ORDER),
-            "parameters": loop_parameters(sc, controller), "stop_time": sc.stop_time,
+    parameters = loop_parameters(sc, controller)
+    del parameters["command"]
+    return {"fmus": {role: str(Path(fmus[role]).resolve()) for role in ORDER},
+            "connections": [list(c) for c in CONNECTIONS], "order": list(ORDER),
+            "parameters": parameters, "scenario": scenario, "stop_time": sc.stop_time,
             "step_size": step, "network": network_spec(controller)}
 
 

@@ -3,12 +3,15 @@
     python -m cosim.bench_loop SPEC.json RESULT.json
 
 ``SPEC.json`` names the FMUs, the connections, the parameters and the
-stepping order, the horizon and step size, and the network for the floors
-(written by :mod:`cosim.bench`).  This module imports the master and the
-floors only, never the project's FMU packages: FMUs built from another
+stepping order, the scenario whose command the master feeds as a source (as
+``sdmrac run`` does), the horizon and step size, and the network for the
+floors (written by :mod:`cosim.bench`).  This module imports the master and
+the floors only, never the project's FMU packages: FMUs built from another
 revision then run the code they bundle (a package already imported by the
 host would be used instead, see :mod:`fmu_common.provenance`), so two
-revisions are timed by the same master.
+revisions are timed by the same master.  The scenarios module has no
+imports of the project, and is loaded from its file under a name of its
+own, which leaves the package ``fmu_common`` unimported.
 
 Per step (medians and 99th percentiles over the steps without training, in
 microseconds): the ``exchange`` (every get/set call of the master), the
@@ -21,6 +24,7 @@ are measured in the same process.
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import resource
 import sys
@@ -41,11 +45,21 @@ def stats_us(seconds: np.ndarray) -> dict[str, float]:
             "p99_us": float(np.percentile(seconds, 99) * 1e6), "total_s": float(seconds.sum())}
 
 
+def _scenario(name: str):
+    path = Path(__file__).resolve().parent.parent / "fmu_common" / "scenarios.py"
+    module_spec = importlib.util.spec_from_file_location("cosim._bench_scenarios", path)
+    module = importlib.util.module_from_spec(module_spec)
+    sys.modules[module_spec.name] = module  # dataclasses look their module up
+    module_spec.loader.exec_module(module)
+    return module.get_scenario(name)
+
+
 def run(spec: dict[str, Any]) -> dict[str, Any]:
     """The run of ``spec`` (module docstring) and the floors, as plain data."""
+    sources = {"command.r": _scenario(spec["scenario"]).command}
     sim = CoSimulation({k: Path(v) for k, v in spec["fmus"].items()},
                        connections=[tuple(c) for c in spec["connections"]],
-                       parameters=spec["parameters"], order=spec["order"])
+                       parameters=spec["parameters"], sources=sources, order=spec["order"])
     result = sim.run(spec["stop_time"], spec["step_size"])
     t = result.timings
     n = len(t["doStep.controller"])

@@ -79,6 +79,10 @@ class Variable:
 
     def check(self, value: Any) -> str | None:
         """Return a one-line problem description if ``value`` is not valid, else ``None``."""
+        if type(value) is float and self.type == "Real" and value - value == 0.0:
+            # The per-step path (every input at every step): a finite float within range.
+            if (self.min is None or value >= self.min) and (self.max is None or value <= self.max):
+                return None
         if self.type == "String":
             if not isinstance(value, str):
                 return f"{self.name} = {value!r} is not a string"

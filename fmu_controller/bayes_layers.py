@@ -171,9 +171,9 @@ def local_reparameterisation_backward(g_a: np.ndarray, work: LayerWork, weight_m
     g_v /= work.sd
     g_v *= 0.5
     np.matmul(work.x.T, g_a, out=g_weight_mu_t)
-    np.sum(g_a, axis=0, out=g_bias_mu)
+    np.add.reduce(g_a, axis=0, out=g_bias_mu)  # np.sum without its Python wrapper
     np.matmul(work.sq.T, g_v, out=g_weight_var_t)
-    np.sum(g_v, axis=0, out=g_bias_var)
+    np.add.reduce(g_v, axis=0, out=g_bias_var)
     if not need_input_grad:
         return None
     g_x = np.matmul(g_v, weight_var_t.T, out=work.g_x)

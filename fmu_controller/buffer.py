@@ -186,7 +186,11 @@ class KernelBuffer:
         m = self.size
         d = np.subtract(self._x[:m], x, out=self._diff[:m])
         np.multiply(d, d, out=d)
-        kx = np.sum(d, axis=1, out=self._kx_work[:m])
+        kx = self._kx_work[:m]
+        if d.shape[1] == 2:  # the sum of two columns (exactly what the axis-1 sum adds)
+            np.add(d[:, 0], d[:, 1], out=kx)
+        else:
+            np.add.reduce(d, axis=1, out=kx)
         kx *= -self._inv_2w2
         return np.exp(kx, out=kx)
 

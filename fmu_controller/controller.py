@@ -114,7 +114,7 @@ class AdaptiveController:
             u_ad = float(values[0])
             n = draws.shape[0]
             if n > 1:
-                phi_mean = draws.sum(axis=0) / n
+                phi_mean = np.add.reduce(draws, axis=0) / n  # draws.sum(axis=0), faster
                 u_ad_mean = float(phi_mean @ self.W)  # = mean of the draws' values
                 dev = values - u_ad_mean
                 u_ad_std = math.sqrt(float(dev @ dev) / (n - 1))

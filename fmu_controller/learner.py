@@ -263,7 +263,7 @@ class DeepLearner:
             x, target)
         if point is None:
             pass  # the measurement window is not full yet
-        elif math.isfinite(point[1]) and bool(np.isfinite(point[0]).all()):
+        elif math.isfinite(point[1]) and all(math.isfinite(v) for v in point[0].tolist()):
             self.buffer.offer(*point)
         elif not self._bad_data_reported:
             x, target = point

@@ -264,7 +264,7 @@ class FeatureNetwork:
                     layer.weight_of(self._grad_rho), layer.bias_of(self._grad_rho), i > 0)
             else:
                 np.matmul(lw.x.T, g_a, out=layer.weight_of(self._grad_means))
-                np.sum(g_a, axis=0, out=layer.bias_of(self._grad_means))
+                np.add.reduce(g_a, axis=0, out=layer.bias_of(self._grad_means))
                 if i > 0:
                     g_h = np.matmul(g_a, layer.weight_of(self.means).T, out=lw.g_x)
         if bayesian:

@@ -176,8 +176,10 @@ def _kill(process: subprocess.Popen, stderr: Any) -> None:
 
 
 def main() -> None:
-    # The worker runs at the host's priority: the control step waits for a round at its
-    # swap-in time (t + train_lag), so a lower-priority worker would only delay the loop.
+    # The worker runs at the host's priority.  At a lower one (nice 19 or SCHED_IDLE, tried)
+    # it got no CPU time at all on a 2-core machine where one other process ran: every round
+    # was then computed by the step at its swap-in (training_schedule), and async took as
+    # long as sync, where at the host's priority the worker's rounds were ready in time.
     requests = sys.stdin.buffer
     replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints cannot corrupt the replies
