@@ -4,7 +4,8 @@ Why a process: the control step and the master are Python, and so is the
 glue between the numpy operations of a training round.  On a thread the two
 contend for the interpreter lock, which slows the stepping thread while a
 round runs (figures in the README); in its own process a round runs on the second core
-untouched, and the thread that waits for it sleeps in a pipe read.
+untouched, and the thread that waits for it sleeps in a pipe read.  The worker
+runs on spare CPU time only (:func:`lower_priority`).
 
 Protocol (:class:`WorkerProcess`): the parent writes one pickled
 :class:`Request` to the worker's stdin and reads one pickled reply (a
@@ -30,11 +31,39 @@ import weakref
 from dataclasses import dataclass
 from typing import Any, BinaryIO
 
-import numpy as np
 
-from .config import ControllerConfig
-from .network import Architecture, FeatureNetwork
-from .training_round import Adam, train_round, training_rng
+def lower_priority() -> str:
+    """Run this process on spare CPU time only: ``SCHED_IDLE`` on Linux, else ``nice 19``;
+    returns which one (``"none"`` if neither could be set).
+
+    A round that the worker has not finished by its swap-in is computed by the step itself
+    (:mod:`fmu_controller.training_schedule`), so the worker need not compete for the CPU;
+    at the host's priority it did, and on a busy 2-core machine the steps then lost more
+    time than the training saved: the 100 s paper run took 7.2 s with the trainer in a
+    worker at the host's priority, 6.6-6.8 s with ``SCHED_IDLE`` and 6.0-6.2 s with the
+    ``sync`` trainer (load 6; with no round at all the worker's start alone cost 0.4 s).
+    On a machine with a free core the worker runs as fast at any priority.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        return "SCHED_IDLE"
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.nice(19)
+        return "nice 19"
+    except (AttributeError, OSError):
+        return "none"
+
+
+if __name__ == "__main__":  # the worker process: before anything else, as importing numpy
+    lower_priority()  # takes 0.2 s of CPU time
+
+import numpy as np  # noqa: E402
+
+from .config import ControllerConfig  # noqa: E402
+from .network import Architecture, FeatureNetwork  # noqa: E402
+from .training_round import Adam, train_round, training_rng  # noqa: E402
 
 
 @dataclass
@@ -176,10 +205,6 @@ def _kill(process: subprocess.Popen, stderr: Any) -> None:
 
 
 def main() -> None:
-    # The worker runs at the host's priority.  At a lower one (nice 19 or SCHED_IDLE, tried)
-    # it got no CPU time at all on a 2-core machine where one other process ran: every round
-    # was then computed by the step at its swap-in (training_schedule), and async took as
-    # long as sync, where at the host's priority the worker's rounds were ready in time.
     requests = sys.stdin.buffer
     replies = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints cannot corrupt the replies

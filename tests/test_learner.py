@@ -1,6 +1,7 @@
 """DeepLearner: features, file round trip, determinism, state, rejected rounds, async trainer."""
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -580,6 +581,19 @@ def test_a_late_worker_is_overtaken_by_the_step_with_the_same_numbers(monkeypatc
     np.testing.assert_array_equal(learner.net.theta, reference.net.theta)
     learner.close()
     reference.close()
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux-only")
+def test_the_worker_runs_on_spare_cpu_time_only():
+    worker = training_worker.WorkerProcess(training_worker.python_executable())
+    try:
+        deadline = time.monotonic() + 30.0
+        while (os.sched_getscheduler(worker._process.pid) != os.SCHED_IDLE
+               and time.monotonic() < deadline):
+            time.sleep(0.01)  # set by the worker itself, first thing
+        assert os.sched_getscheduler(worker._process.pid) == os.SCHED_IDLE
+    finally:
+        worker.stop()
 
 
 def test_dropping_an_async_learner_ends_its_worker_process():
