@@ -6,6 +6,10 @@ Gauss-Seidel data flow as the master: at ``t_k`` the controller sees
 ``u_k`` held.  Columns are named like the master's (``plant.phi``,
 ``controller.delta_a``, ...), so results of both paths compare directly.
 
+It computes with one BLAS thread, as the FMU does (:mod:`fmu_controller.blas_threads`):
+OpenBLAS rounds a float32 product differently with two threads, and a busy machine makes
+its threads many times slower.
+
 A step the controller refuses (:meth:`~fmu_controller.controller.AdaptiveController.advance`
 returns a message; the FMU returns ``Discard`` with it) stops the run with
 :class:`StepRefused`, which carries the message and the rows computed so far.
@@ -18,6 +22,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from fmu_common.scenarios import Scenario
+from fmu_controller import blas_threads
 from fmu_controller.config import ControllerConfig
 from fmu_controller.controller import AdaptiveController, build_controller
 from fmu_plant import wing_rock
@@ -59,6 +64,7 @@ def run_inprocess(scenario: Scenario, step_size: float, controller: Mapping[str,
     trained = np.zeros(n, dtype=bool)  # a training round finished in this step
     clock = time.perf_counter
     started = clock()
+    blas_threads.enter()  # one BLAS thread, as in the FMU: the same numbers, whatever the host set
     try:
         for k in range(n + 1):
             t = k * step_size
@@ -83,6 +89,7 @@ def run_inprocess(scenario: Scenario, step_size: float, controller: Mapping[str,
             trained[k] = core.learner_stats()["train_count"] > count
         probed = probe(core, _table(out)) if probe is not None else None
     finally:
+        blas_threads.leave()
         core.close()
     info = {"wall_time_s": clock() - started, "W": core.W.copy(), **core.learner_stats(),
             "timings": {"controller": controller_s, "plant": plant_s, "trained": trained},
