@@ -1,4 +1,5 @@
-"""What the ``sdmrac`` commands share: the user-mistake error and the argparse value types.
+"""What the ``sdmrac`` commands share: the user-mistake error, the argparse value types, and the
+``--build-dir`` option with the FMUs it holds.
 
 Commands (:mod:`cosim.cli`, :mod:`cosim.experiments.commands`) raise
 :class:`UsageError` for a user mistake; the command line prints its message
@@ -8,15 +9,24 @@ with a message naming the value, which argparse reports the same way.
 from __future__ import annotations
 
 import argparse
-from typing import Callable
+from pathlib import Path
+from typing import Callable, Iterable
+
+from fmu_common.errors import SdmracError
+
+from .build import DEFAULT_BUILD_DIR, build_fmu, missing_build_dir, recipes
 
 
-class UsageError(Exception):
+class UsageError(SdmracError):
     """A user mistake: reported in one line with exit code 2."""
 
 
-def parse_value(text: str) -> int | float | str:
-    """The value of a ``NAME=VALUE`` setting: an int if it reads as one, else a float, else text."""
+def parse_value(text: str, declared: str | None = None) -> int | float | str:
+    """The value of a ``NAME=VALUE`` setting: the text for a ``declared`` String parameter
+    (``hidden_sizes=64`` is the text ``"64"``), else an int if it reads as one, else a float,
+    else the text (which the parameter's own check then reports)."""
+    if declared == "String":
+        return text
     for cast in (int, float):
         try:
             return cast(text)
@@ -26,11 +36,15 @@ def parse_value(text: str) -> int | float | str:
 
 
 def setting(text: str) -> tuple[str, int | float | str]:
-    """An argparse type: ``NAME=VALUE`` as ``(NAME, parse_value(VALUE))``."""
+    """An argparse type: a controller setting ``NAME=VALUE`` as ``(NAME, parse_value(VALUE))``,
+    typed as the controller parameter of that name declares."""
+    from .names import CONTROLLER_PARAMETERS
+
     name, sep, value = text.partition("=")
     if not sep or not name:
         raise argparse.ArgumentTypeError(f"{text!r}: expected NAME=VALUE")
-    return name, parse_value(value)
+    declared = CONTROLLER_PARAMETERS.get(name)
+    return name, parse_value(value, declared.type if declared else None)
 
 
 def int_at_least(minimum: int, meaning: str) -> Callable[[str], int]:
@@ -58,3 +72,32 @@ def positive_float(text: str) -> float:
     if not value > 0:
         raise argparse.ArgumentTypeError(f"{value:g} must be positive")
     return value
+
+
+def add_build_dir_option(p: argparse.ArgumentParser, creates: bool = False) -> None:
+    """``--build-dir``: where the FMUs are; only a command that ``creates`` it makes a missing one."""
+    p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR if creates else None,
+                   help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR}"
+                        f"{'; created if missing' if creates else '; a folder given here must exist'})")
+
+
+def built_fmus(build_dir: Path | None, fmi_version: int = 2, roles: Iterable[str] | None = None,
+               force: bool = False, verbose: bool = False) -> dict[str, Path]:
+    """The FMUs of ``roles`` (default all) in ``build_dir``, built where missing or outdated.
+
+    ``None`` is the default folder, created on first use; a folder the user names must exist
+    unless ``verbose`` (``sdmrac build``, which creates it and reports every FMU; other commands
+    report only what they rebuilt).  See :func:`cosim.build.missing_build_dir`.
+    """
+    if not verbose:
+        problem = missing_build_dir(build_dir)
+        if problem:
+            raise UsageError(problem)
+    folder = DEFAULT_BUILD_DIR if build_dir is None else build_dir
+    available = recipes(fmi_version)
+    paths = {}
+    for role in (available if roles is None else roles):
+        paths[role], rebuilt = build_fmu(available[role], folder, force=force)
+        if verbose or rebuilt:
+            print(f"{'built ' if rebuilt else 'up to date'} {paths[role]}")
+    return paths

@@ -23,6 +23,7 @@ from fmu_common.variables import Variable
 from fmu_controller.blas_threads import limiting_available, one_blas_thread
 from fmu_controller.config import MAX_WEIGHTS, PARAMETERS, ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
+from fmu_controller.modes import MODES
 
 #: Largest communication step the FMU accepts [s].
 MAX_COMMUNICATION_STEP = 10.0
@@ -71,7 +72,7 @@ class SDMRACControllerBehaviour(SlaveCore):
 
     author = "S-DMRAC project"
     description = ("Model reference adaptive controller for phi_dot = p, p_dot = u + Delta(x): "
-                   "modes baseline, mrac, dmrac, sdmrac")
+                   f"modes {', '.join(MODES)}")
     VARIABLES = VARIABLES
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.01)
 
@@ -86,7 +87,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         try:
             config = ControllerConfig.from_values(
                 {v.name: self.values[v.name] for v in PARAMETERS})
-            self.core = build_controller(config)
+            self.core = build_controller(config, self.start_time)
         except (ConfigError, OSError, RuntimeError) as exc:
             self.config_error = str(exc)
             self.log_error(f"initialization failed: {exc}")
@@ -110,7 +111,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         core = None
         if state is not None:  # a new core, so a failure leaves the current one untouched
             core = build_controller(ControllerConfig.from_values(
-                {v.name: values[v.name] for v in PARAMETERS}))
+                {v.name: values[v.name] for v in PARAMETERS}), state["start_time"])
             core.set_state(state)
         if self.core is not None:
             self.core.close(save=False)
@@ -149,6 +150,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         if problem:
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
         v = self.values
+        self.core.time = current_time  # the host's clock (fmu_common.host_protocol)
         problem = self.core.advance(v["phi"], v["p"], v["r"], step_size)
         self._log_core_messages()
         if problem:

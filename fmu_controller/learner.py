@@ -48,7 +48,7 @@ MRGeN target whenever the trajectory passed its point again (tried) took
 S-DMRAC to 0.26x at 100 steps but not past 300.  Measured targets, averaged
 in the buffer, give 0.05x-0.15x (DMRAC) and 0.11x-0.28x (S-DMRAC) over
 100-1000 steps and 1-10 s intervals, with RMS ``e_phi`` flat within 5 %
-(README, "Training").  A
+(docs/design.md, "Training").  A
 window of 0.1 s keeps sensor noise of std ``s`` on ``p`` down to
 ``s sqrt(2) / 0.1 s`` in a target; the commanded ``delta_a`` is taken as the
 applied one, so actuator limits or delays the controller is not told of bias
@@ -71,13 +71,13 @@ state swaps identically.  A refit that is not finite (a non-finite state)
 rejects the round.
 
 When a round is swapped in: ``sync`` at the step that starts it (at
-``t = n train_interval``).  ``async`` at the first communication point
-``t' >= t + train_lag`` (and ``t' > t``) in *simulated* time; if the
-worker has not answered by then, the step computes the round itself (the
-same numbers, see :mod:`fmu_controller.training_schedule`): so the
-controller's behaviour does not depend on the host's speed or load (a seed
-gives the same numbers on every host), no round is lost, and a swap-in never
-costs more than the ``sync`` trainer's round.  A round that falls due while
+``t = t_0 + n train_interval``, ``t_0`` the run's start time :attr:`DeepLearner.origin`).
+``async`` at the first communication point ``t' >= t + train_lag`` (and ``t' > t``) in
+*simulated* time; if the worker has not answered by then, the step computes the round
+itself (the same numbers, see :mod:`fmu_controller.training_schedule`): so the
+controller's behaviour does not depend on the host's speed or load (a seed gives the same
+numbers on every host), no round is lost, and a swap-in never costs more than the ``sync``
+trainer's round.  A round that falls due while
 another is in flight (``train_lag > train_interval``) is skipped, which also
 depends on simulated time only.
 
@@ -233,7 +233,9 @@ class DeepLearner:
                                      self.net.noise_widths(), draws,
                                      np.random.default_rng([config.seed, NOISE_STREAM]))
         self._W = np.zeros(self.features.size)
-        self._next_round = 1  # a round is due once t >= _next_round * train_interval
+        #: The run's start time [s]: rounds fall due at origin + n train_interval.
+        self.origin = 0.0
+        self._next_round = 1  # a round is due once t - origin >= _next_round * train_interval
         self._apply_at: float | None = None  # when the async round in flight is swapped in [s]
         self._train_count = 0
         self._train_rejected = 0
@@ -276,8 +278,9 @@ class DeepLearner:
             self._apply_at = None
             new_w = self._finish(self.trainer.collect(), t, x)  # computed here if still running
         interval = self.config.train_interval
-        if t_tol >= self._next_round * interval:
-            self._next_round = math.floor(t_tol / interval) + 1
+        elapsed = t_tol - self.origin
+        if elapsed >= self._next_round * interval:
+            self._next_round = math.floor(elapsed / interval) + 1
             new_w = self._start_round(t, x, new_w) if self.buffer.size else new_w
         return new_w
 

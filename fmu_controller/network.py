@@ -50,6 +50,7 @@ from .bayes_layers import (INIT_SIGMA_RATIO, LayerWork, gaussian_kl, inverse_sof
                            local_reparameterisation, local_reparameterisation_backward,
                            softplus, softplus_and_slope)
 from .config import ControllerConfig
+from .modes import mode_info
 
 #: Number of network inputs: ``(phi, p)``.
 INPUTS = 2
@@ -62,7 +63,7 @@ _ACTIVATIONS: dict[str, Callable[..., np.ndarray]] = {
 class Architecture:
     """What must agree between a network file and the configuration."""
 
-    mode: str  # "dmrac" or "sdmrac"
+    mode: str  # one of the deep modes
     hidden: tuple[int, ...]
     features: int
     activation: str
@@ -75,7 +76,7 @@ class Architecture:
 
     @property
     def bayesian(self) -> bool:
-        return self.mode == "sdmrac"
+        return mode_info(self.mode).bayesian
 
     @property
     def widths(self) -> tuple[int, ...]:

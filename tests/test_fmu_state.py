@@ -3,9 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
 
 from fmu_common.scenarios import get_scenario
+from fmu_controller.modes import DEEP_MODES
 from tests.fmi_driver import Driven
+
+pytestmark = pytest.mark.slow  # long co-simulations saved and restored
 
 PAPER = get_scenario("paper")
 H = 0.01
@@ -67,7 +71,7 @@ def test_restore_at_30s_replays_30_to_60s_identically(fmus, params):
     assert np.ptp(first[:, 2]) > 0.5  # the window has real activity (the -1 rad step at 60 s is excluded)
 
 
-@pytest.mark.parametrize("mode", ["sdmrac", "dmrac"])
+@pytest.mark.parametrize("mode", DEEP_MODES)
 def test_state_saved_one_step_before_a_swap_continues_identically_across_it(fmus, mode):
     """The swap at t = 4 s (features and the refitted W) is a function of the saved state."""
     loop = Loop(fmus, {**SMALL_SDMRAC, "mode": mode})
@@ -99,8 +103,8 @@ def test_serialized_state_continues_identically_in_a_fresh_instance(fmus, params
 def test_foreign_state_bytes_are_refused_without_breaking_the_instance(fmus):
     loop = Loop(fmus, {"mode": "mrac"})
     loop.run(1.0)
-    bad = loop.ctrl.fmu.deSerializeFMUstate(b'{"format": "something else"}')
-    loop.ctrl.fmu.setFMUstate(bad)  # logged as an error, state unchanged
+    with pytest.raises(FMICallException, match="status 3"):
+        loop.ctrl.fmu.deSerializeFMUstate(b'{"format": "something else"}')
     after = loop.run(2.0)
     assert np.all(np.isfinite(after)) and len(after) == 100
     loop.close()

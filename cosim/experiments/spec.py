@@ -20,17 +20,14 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 
+from fmu_common.errors import SdmracError
 from fmu_common.scenarios import SCENARIOS
-from fmu_controller.config import MODES
+from fmu_controller.modes import MODES
 from fmu_plant.wing_rock import PAPER_WEIGHTS
 
 from ..master import ALGORITHMS
 from ..names import CONTROLLER_PARAMETERS, PLANT_PARAMETERS, unknown_names
 from ..system import step_problem
-
-#: Modes without any random element (no feature draws, no network): the seed
-#: changes nothing, so experiments run them once.
-DETERMINISTIC_MODES: tuple[str, ...] = ("baseline", "mrac")
 
 #: Controller parameters that are fields of the spec itself, not overrides.
 _SPEC_FIELDS = ("mode", "seed")
@@ -42,7 +39,7 @@ _PLANT_WEIGHTS = tuple(f"W{i}" for i in range(len(PAPER_WEIGHTS)))
 Overrides = tuple[tuple[str, Any], ...]
 
 
-class SpecError(ValueError):
+class SpecError(SdmracError, ValueError):
     """A run specification names something unknown or has a value of the wrong kind."""
 
 

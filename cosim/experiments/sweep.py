@@ -40,14 +40,16 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from fmu_common.errors import SdmracError
 from fmu_controller.config import ControllerConfig
+from fmu_controller.modes import DETERMINISTIC_MODES
 
 from ..results import atomic_write_text
 from .aggregate import (QUANTITIES, csv_number, markdown_table, mean_pm_std, summarize, value_of,
                         write_csv_rows)
 from .divergence import outcome_lines
 from .execute import ExecutionReport, execute
-from .spec import DETERMINISTIC_MODES, RunSpec, SpecError, make_spec
+from .spec import RunSpec, SpecError, make_spec
 from .store import RunStore
 
 #: Keys whose value may be a list: the grid.
@@ -57,7 +59,7 @@ KNOWN_KEYS = ("modes", "seeds", *GRID_KEYS, "stop_time", "algorithm", "controlle
 CONFIG_COLUMNS = ("mode", "scenario", "step_size", "Gamma", "W_scale")
 
 
-class SweepFileError(ValueError):
+class SweepFileError(SdmracError, ValueError):
     """The sweep file cannot be read or describes an invalid sweep (one-line message)."""
 
 
