@@ -5,13 +5,14 @@
 ``SPEC.json`` names the FMUs, the connections, the parameters and the
 stepping order, the scenario whose command the master feeds as a source (as
 ``sdmrac run`` does), the horizon and step size, and the network for the
-floors (written by :mod:`cosim.bench`).  This module imports the master and
-the floors only, never the project's FMU packages: FMUs built from another
-revision then run the code they bundle (a package already imported by the
-host would be used instead, see :mod:`fmu_common.provenance`), so two
-revisions are timed by the same master.  The scenarios module has no
-imports of the project, and is loaded from its file under a name of its
-own, which leaves the package ``fmu_common`` unimported.
+floors (written by :mod:`cosim.bench`).  FMUs built from another revision
+must run the code they bundle, but a package the host has already imported
+is used instead (:mod:`fmu_common.provenance`); the master imports
+``fmu_common.errors``, so this module forgets the project's FMU packages
+again once the master is loaded (:func:`forget_fmu_packages`), before the
+FMUs are instantiated, and two revisions are timed by the same master.  The
+scenarios module has no imports of the project and is loaded from its file
+under a name of its own.
 
 Per step (medians and 99th percentiles over the steps without training, in
 microseconds): the ``exchange`` (every get/set call of the master), the
@@ -45,6 +46,19 @@ def stats_us(seconds: np.ndarray) -> dict[str, float]:
             "p99_us": float(np.percentile(seconds, 99) * 1e6), "total_s": float(seconds.sum())}
 
 
+#: The packages that the FMUs bundle (see cosim.build).
+FMU_PACKAGES = ("fmu_common", "fmu_controller", "fmu_plant", "fmu_command")
+
+
+def forget_fmu_packages() -> list[str]:
+    """Drop the project's FMU packages from ``sys.modules`` (the modules already imported keep
+    the objects they hold), so that each FMU imports the copy it bundles; returns their names."""
+    names = [m for m in sys.modules if m.split(".")[0] in FMU_PACKAGES]
+    for name in names:
+        del sys.modules[name]
+    return names
+
+
 def _scenario(name: str):
     path = Path(__file__).resolve().parent.parent / "fmu_common" / "scenarios.py"
     module_spec = importlib.util.spec_from_file_location("cosim._bench_scenarios", path)
@@ -57,6 +71,7 @@ def _scenario(name: str):
 def run(spec: dict[str, Any]) -> dict[str, Any]:
     """The run of ``spec`` (module docstring) and the floors, as plain data."""
     sources = {"command.r": _scenario(spec["scenario"]).command}
+    forget_fmu_packages()
     sim = CoSimulation({k: Path(v) for k, v in spec["fmus"].items()},
                        connections=[tuple(c) for c in spec["connections"]],
                        parameters=spec["parameters"], sources=sources, order=spec["order"])
@@ -80,6 +95,9 @@ def run(spec: dict[str, Any]) -> dict[str, Any]:
         "train_rounds": int(count[-1]),
         "buffer_at_rounds": [int(b) for b in result["controller.buffer_size"][1:][trained]],
         "rms_e_phi": float(np.sqrt(np.mean(e_phi ** 2))),
+        # FMUs that ran another copy of their packages than the one they bundle (must be 0)
+        "foreign_package_warnings": sum("already imported in this process" in r.message
+                                        for r in result.log),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "children_peak_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0,
     }

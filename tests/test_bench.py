@@ -27,6 +27,7 @@ def test_bench_reports_the_median_of_repeated_runs_of_both_paths(fmus):
         assert 0 < floors["step_us"]["float32"] and 0 < floors["step_us"]["float64"]
         assert floors["round_ms"] > 0
     assert report["fmi"]["exchange"]["n"] == 597  # the points of the steps without training
+    assert report["fmi"]["foreign_package_warnings"] == 0  # each FMU ran the code it bundles
     assert report["fmi"]["buffer_at_rounds"] == sorted(report["fmi"]["buffer_at_rounds"])
     assert report["fmi_over_inprocess"] == pytest.approx(
         report["fmi"]["wall_s"] / report["inprocess"]["wall_s"])
@@ -34,6 +35,18 @@ def test_bench_reports_the_median_of_repeated_runs_of_both_paths(fmus):
     assert "wall time of all 3 runs" in table and "training worker" not in table
     assert f"| wall time [s] | {report['fmi']['wall_s']:.2f} | {report['inprocess']['wall_s']:.2f} |" in table
     assert "x floor)" in table
+
+
+def test_the_benchmark_process_forgets_the_fmu_packages_the_master_imported():
+    import subprocess
+    import sys
+
+    code = ("import sys; import cosim.bench_loop as b; before = b.forget_fmu_packages(); "
+            "print(sorted(set(m.split('.')[0] for m in before)), "
+            "[m for m in sys.modules if m.split('.')[0] in b.FMU_PACKAGES])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "['fmu_common'] []"  # the master's import (fmu_common.errors), then none
 
 
 def test_the_floors_grow_with_the_work_they_stand_for():
