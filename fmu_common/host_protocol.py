@@ -14,7 +14,9 @@ event mode has (FMI 2.0 section 4.2.4, FMI 3.0 section 4.2.1)::
 simulating; a call out of this order is refused: the FMU logs an error and
 does nothing, and the native loader (``cosim/native/fmu_loader.c``) returns
 Error for every call during which an error was logged.  ``reset`` starts a
-new instance (pythonfmu creates the Python object again).
+new instance (pythonfmu creates the Python object again).  A restored FMU
+state brings its mode with it (fmusim restores a state saved while
+simulating into a freshly instantiated FMU and steps on).
 
 The clock is the host's.  The FMU's current time :attr:`SlaveCore.time` is
 the start time the host gave (``fmi2SetupExperiment``, or
@@ -30,11 +32,16 @@ a host clock computed as ``t_0 + k h`` or summed step by step:
 
 Anything that raises in these calls is reported as an error, never as an
 exception: pythonfmu turns an exception into Fatal and then uses the Python
-object it released, which crashes the host.
+object it released, which crashes the host.  A Python warning issued during
+them (numpy's ``RuntimeWarning: overflow ...``) goes to the FMI logger as a
+``logStatusWarning`` message of the instance, not to the host's stderr; other
+warnings of the process are shown as before (:func:`_show_warning`).
 """
 from __future__ import annotations
 
 import math
+import os
+import warnings
 from typing import Any
 
 #: The value reference through which the native loader hands the FMI 3.0 start time to the
@@ -45,6 +52,32 @@ INSTANTIATED = "instantiated"
 INITIALIZATION = "in initialization mode"
 SIMULATING = "simulating"
 TERMINATED = "terminated"
+PHASES = (INSTANTIATED, INITIALIZATION, SIMULATING, TERMINATED)
+
+
+class _Running:
+    """The instance whose mode-changing call is running on this interpreter, if any."""
+
+    __slots__ = ("instance",)
+
+    def __init__(self) -> None:
+        self.instance: Any = None
+
+
+_running = _Running()  # an instance: setting a class attribute costs 5x more (per step)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """``warnings.showwarning`` while an FMU's call runs: to that instance's FMI logger."""
+    instance = _running.instance
+    if instance is None:
+        _host_show_warning(message, category, filename, lineno, file, line)
+        return
+    instance.log_warning(f"{category.__name__}: {message} ({os.path.basename(filename)}:{lineno})")
+
+
+_host_show_warning = warnings.showwarning
+warnings.showwarning = _show_warning
 
 
 def clock_tolerance(t: float, h: float) -> float:
@@ -59,6 +92,10 @@ class HostProtocol:
     Mixed into an adapter before :class:`~fmu_common.slave_core.SlaveCore`,
     whose ``phase``, ``time``, ``start_time``, ``FMI`` and log helpers it uses.
     """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._behaviour_step = super().do_step  # the behaviour's, looked up once (per-step path)
 
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
                          tolerance: float | None = None) -> None:
@@ -85,20 +122,27 @@ class HostProtocol:
         self._guarded("ExitInitializationMode", super().exit_initialization_mode)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        # The per-step path: two comparisons when the host's clock is the FMU's to the bit.
         if self.phase != SIMULATING:
             self.log_error(f"{self.FMI}DoStep refused: the FMU is {self.phase} (steps are taken "
                            f"after {self.FMI}ExitInitializationMode and before {self.FMI}Terminate)")
             return False
-        if not math.isfinite(current_time) or (
-                abs(current_time - self.time) > clock_tolerance(self.time, step_size)):
-            return self.refuse_step(
+        if current_time != self.time and not (
+                abs(current_time - self.time) <= clock_tolerance(self.time, step_size)):
+            return self.refuse_step(  # also NaN: it fails both comparisons
                 f"{self.FMI}DoStep at t = {current_time!r} s refused: the FMU is at "
                 f"t = {self.time!r} s, where the previous step ended (or the start time); it "
                 f"cannot skip time or roll back (restore a saved FMU state to go back)")
-        accepted = self._guarded("DoStep", super().do_step, current_time, step_size)
+        _running.instance = self
+        try:
+            accepted = self._behaviour_step(current_time, step_size)
+        except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
+            self.log_error(f"{self.FMI}DoStep failed: {type(exc).__name__}: {exc}")
+            accepted = False
+        _running.instance = None
         if accepted:
             self.time = current_time + step_size
-        return bool(accepted)
+        return accepted
 
     def terminate(self) -> None:
         if self.phase != SIMULATING:
@@ -110,8 +154,11 @@ class HostProtocol:
 
     def _guarded(self, function: str, call, *args: Any) -> Any:
         """``call(*args)``, with an exception reported as an error of ``fmi2/3<function>``."""
+        _running.instance = self
         try:
             return call(*args)
         except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
             self.log_error(f"{self.FMI}{function} failed: {type(exc).__name__}: {exc}")
             return None
+        finally:
+            _running.instance = None

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Callable, ClassVar
 
-from .host_protocol import INSTANTIATED, INITIALIZATION, START_TIME_VR, TERMINATED
+from .host_protocol import INITIALIZATION, INSTANTIATED, PHASES, START_TIME_VR, TERMINATED
 from .provenance import foreign_packages
 from .state_codec import StateFormatError, decode_state, encode_state, snapshot
 from .variables import Variable
@@ -92,6 +92,7 @@ class SlaveCore:
     STATUS: ClassVar[type[IntEnum]]
     #: The adapter's prefix of FMI function names ("fmi2", "fmi3") and its names of the types.
     FMI: ClassVar[str]
+    FMU_STATE: ClassVar[str]  # "FMUstate" (FMI 2.0) or "FMUState" (FMI 3.0), as in the function names
     TYPE_NAMES: ClassVar[dict[str, str]]
     #: Whether the start time arrives as a set of ``START_TIME_VR`` (FMI 3.0, from the loader).
     START_TIME_BY_REFERENCE: ClassVar[bool] = False
@@ -192,11 +193,20 @@ class SlaveCore:
             self.log_error(f"{function} refused: the FMU is terminated (values are set before "
                            f"{self.FMI}Terminate)")
             return
+        spec, stored, inputs = self.spec, self.values, False
         try:
             for name, value in zip(names, values):
-                self._write(name, value, function)
-        except Exception as exc:  # noqa: BLE001
+                var = spec[name]
+                if var.causality == "input":  # the per-step path, inline
+                    stored[name] = _CAST[var.type](value)
+                    inputs = True
+                else:
+                    self._write_parameter(var, value, function)
+        except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
             self.log_error(f"{function} failed: {type(exc).__name__}: {exc}")
+        if inputs:
+            self._outputs_stale = True
+            self._input_check = _UNCHECKED
 
     def _checked_names(self, vrs: list[int], type_: str, function: str) -> list[str] | None:
         """The variable names of ``vrs`` if each is a variable of ``type_`` (remembered), else
@@ -232,7 +242,17 @@ class SlaveCore:
         return None
 
     def _write(self, name: str, value: Any, function: str) -> None:
+        """Set ``name`` to ``value`` as ``function`` (e.g. "fmi2SetReal") does, or refuse it."""
         var = self.spec[name]
+        if var.causality == "input":
+            self.values[name] = _CAST[var.type](value)
+            self._outputs_stale = True
+            self._input_check = _UNCHECKED
+        else:
+            self._write_parameter(var, value, function)
+
+    def _write_parameter(self, var: Variable, value: Any, function: str) -> None:
+        name = var.name
         if var.causality == "output":
             self.log_error(f"{function}: {name} is an output; it cannot be set")
             return
@@ -240,11 +260,6 @@ class SlaveCore:
             self.log_error(f"{function}: {name} = {value!r} is not a string")
             return
         value = _CAST[var.type](value)
-        if var.causality == "input":
-            self.values[name] = value
-            self._outputs_stale = True
-            self._input_check = _UNCHECKED
-            return
         if not self.initialized:
             # Checked as a whole at exitInitializationMode, which refuses to run on a bad value.
             self.values[name] = value
@@ -306,26 +321,27 @@ class SlaveCore:
         try:
             return {"model": self.state_identity(), "values": dict(self.values),
                     "initialized": self.initialized, "config_error": self.config_error,
-                    "start_time": self.start_time, "time": self.time,
+                    "phase": self.phase, "start_time": self.start_time, "time": self.time,
                     "core": snapshot(self.core_state())}
         except Exception as exc:  # noqa: BLE001
-            self.log_error(f"{self.FMI}GetFMUstate failed: {type(exc).__name__}: {exc}")
+            self.log_error(f"{self.FMI}Get{self.FMU_STATE} failed: {type(exc).__name__}: {exc}")
             return {"invalid": f"the state could not be taken ({exc})"}
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         problem = self.foreign_state(state)
         if problem is not None:
-            self.log_error(f"{self.FMI}SetFMUstate: FMU state not restored: {problem}")
+            self.log_error(f"{self.FMI}Set{self.FMU_STATE}: FMU state not restored: {problem}")
             return
         values = dict(state["values"])
         try:
             self.restore_core_state(snapshot(state["core"]), values)
         except (ValueError, KeyError, TypeError, OSError, RuntimeError) as exc:
-            self.log_error(f"{self.FMI}SetFMUstate: FMU state not restored: {exc}")
+            self.log_error(f"{self.FMI}Set{self.FMU_STATE}: FMU state not restored: {exc}")
             return
         self.values = values
         self.initialized = state["initialized"]
         self.config_error = state["config_error"]
+        self.phase = state["phase"]  # the whole FMU is restored, its mode included (as fmusim assumes)
         self.start_time, self.time = float(state["start_time"]), float(state["time"])
         self._input_check = _UNCHECKED
         self.mark_outputs_stale()
@@ -343,9 +359,11 @@ class SlaveCore:
         names = {v.name for v in cls.VARIABLES}
         if not isinstance(state.get("values"), dict) or set(state["values"]) != names:
             return "its variables are not this FMU's (saved by another build of it)"
-        missing = {"initialized", "config_error", "start_time", "time", "core"} - set(state)
+        missing = {"initialized", "config_error", "phase", "start_time", "time", "core"} - set(state)
         if missing:
             return f"it lacks {', '.join(sorted(missing))}"
+        if state["phase"] not in PHASES:
+            return f"its mode {state['phase']!r} is none of FMI's"
         return None
 
     @staticmethod

@@ -126,6 +126,7 @@ def test_wrong_value_references_are_errors_every_time_and_change_nothing_in_fmpy
     clean.close()
 
 
+@pytest.mark.slow  # a native host
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("role", ROLES)
 def test_wrong_value_references_are_errors_every_time_and_change_nothing_in_a_native_host(
@@ -195,6 +196,7 @@ def test_every_refusal_is_an_error_status_and_the_instance_carries_on_in_fmpy(fm
     reference.close()
 
 
+@pytest.mark.slow  # a native host
 @pytest.mark.parametrize("version", [2, 3])
 def test_every_refusal_is_an_error_status_and_the_instance_carries_on_in_a_native_host(
         probe, fmus, fmus3, version, tmp_path):
@@ -244,9 +246,10 @@ def out_of_order(f: Driven, version: int) -> dict[str, str]:
     """The statuses of the calls a host should not make, in an order that makes each one wrong."""
     fmu = f.fmu
     enter = (lambda: fmu.enterInitializationMode(startTime=0.0)) if version == 3 else fmu.enterInitializationMode
+    enter_later = (lambda: fmu.enterInitializationMode(startTime=5.0)) if version == 3 else enter
     got = {"doStep before initialization": f.status_of(f.step, 0.0, H)}
     fmu_calls = [("first enterInitializationMode", enter),
-                 ("second enterInitializationMode", enter)]
+                 ("second enterInitializationMode", enter_later)]  # its start time is not taken
     if version == 2:
         fmu_calls.append(("setupExperiment in initialization mode", lambda: fmu.setupExperiment(startTime=1.0)))
     fmu_calls += [("first exitInitializationMode", fmu.exitInitializationMode),
@@ -279,6 +282,8 @@ def test_calls_out_of_order_are_errors_and_reset_starts_again_in_fmpy(fmus, fmus
     name = next(iter(SETUP[role]))
     assert f.try_set(**{name: SETUP[role][name]}) == "error"  # nothing is set after terminate
     assert "refused: the FMU is terminated" in f.messages[-1][2]
+    if version == 3:
+        assert f.get("time") == [H]  # one step from the start time 0: the refused 5 s was not taken
     assert f.status_of(f.fmu.reset) == "ok"  # a fresh instance
     if version == 2:
         f.fmu.setupExperiment(startTime=0.0)
@@ -288,6 +293,7 @@ def test_calls_out_of_order_are_errors_and_reset_starts_again_in_fmpy(fmus, fmus
     f.close()
 
 
+@pytest.mark.slow  # a native host
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("role", ROLES)
 def test_the_hosts_clock_and_fmis_state_machine_in_a_native_host(probe, fmus, fmus3, version, role):
@@ -330,6 +336,7 @@ def shifted_equals_unshifted(unshifted: np.ndarray, shifted: np.ndarray) -> None
         np.flatnonzero(np.diff(shifted["controller.train_loss"])), rounds)
 
 
+@pytest.mark.slow  # long co-simulations
 @pytest.mark.parametrize("version,stop", [(2, 100.0), (3, 25.0)])
 def test_the_paper_scenario_shifted_by_100_s_gives_the_same_run(fmus, fmus3, version, stop):
     """Start time and command moved by 100 s: the same outputs, training at the same times after
@@ -348,6 +355,7 @@ def test_the_paper_scenario_shifted_by_100_s_gives_the_same_run(fmus, fmus3, ver
     assert events[0].startswith("training round 1 at t = 105 s")
 
 
+@pytest.mark.slow  # a native host
 @pytest.mark.parametrize("version", [2, 3])
 def test_the_shifted_paper_scenario_in_a_native_host(fmus, fmus3, version, tmp_path):
     from cosim.system import closed_loop
@@ -365,3 +373,35 @@ def test_the_shifted_paper_scenario_in_a_native_host(fmus, fmus3, version, tmp_p
     assert done.returncode == 0, done.stderr
     unshifted = closed_loop(b, paper, {"mode": "sdmrac"}, command_fmu=True).run(stop, H).data
     shifted_equals_unshifted(unshifted, native_hosts.read_csv(tmp_path / "shifted.csv"))
+
+
+# ---------------------------------------------------------------- Python warnings
+def test_a_python_warning_during_a_step_goes_to_the_fmi_logger_not_to_stderr(monkeypatch):
+    """numpy's RuntimeWarning (overflow ...) raised in a step reaches the host as a
+    logStatusWarning message of the instance (the slave class is driven in this process)."""
+    import warnings
+
+    from fmu_common import host_protocol
+    from fmu_plant import plant_behaviour
+    from fmu_plant.plant_fmu import WingRockPlant
+
+    integrate = plant_behaviour.wing_rock.integrate
+
+    def overflowing(*args, **kwargs):
+        np.float64(1e308) * np.float64(10.0)  # RuntimeWarning: overflow encountered
+        return integrate(*args, **kwargs)
+
+    monkeypatch.setattr(plant_behaviour.wing_rock, "integrate", overflowing)
+    plant = WingRockPlant(instance_name="p", resources=".")
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = host_protocol._show_warning  # pytest records warnings itself
+        plant.setup_experiment(0.0)
+        plant.enter_initialization_mode()
+        plant.exit_initialization_mode()
+        assert plant.do_step(0.0, H)
+        with pytest.warns(RuntimeWarning):  # outside an FMU's call: the host's, as before
+            np.float64(1e308) * np.float64(10.0)
+    warned = [m.msg for m in plant.log_queue if m.category == "logStatusWarning"]
+    assert len(warned) == 1 and warned[0].startswith("RuntimeWarning: overflow encountered")
+    assert "(test_fmi_semantics.py:" in warned[0]
