@@ -47,7 +47,7 @@ import numpy as np
 from fmu_common.scenarios import get_scenario
 from fmu_controller.config import ControllerConfig
 
-from .bench_floor import round_floor, step_floor
+from .bench_floor import measure_floors
 from .bench_loop import stats_us
 from .system import CONNECTIONS, loop_parameters
 
@@ -65,7 +65,8 @@ def network_spec(controller: Mapping[str, Any]) -> dict[str, Any] | None:
     bayesian = config.mode == "sdmrac"
     return {"widths": [2, *config.hidden_layers(), config.features], "bayesian": bayesian,
             "draws": config.mc_samples if bayesian else 1, "precision": config.training_precision,
-            "batch_size": config.batch_size, "train_steps": config.train_steps}
+            "batch_size": config.batch_size, "train_steps": config.train_steps,
+            "whole_buffer": True}
 
 
 def loop_spec(fmus: Mapping[str, Path], scenario: str, step: float,
@@ -97,16 +98,6 @@ def run_loop(spec: Mapping[str, Any], root: Path = ROOT) -> dict[str, Any]:
         return json.loads(result_file.read_text())
 
 
-def _floors(network: dict[str, Any] | None) -> dict[str, Any] | None:
-    if network is None:
-        return None
-    widths, bayesian = network["widths"], network["bayesian"]
-    return {"step_us": {dt: step_floor(widths, network["draws"], dt, bayesian) * 1e6
-                        for dt in ("float32", "float64")},
-            "round_ms": round_floor(widths, network["batch_size"], network["train_steps"],
-                                    network["precision"], bayesian) * 1e3}
-
-
 def _inprocess_path(scenario: str, step: float, controller: dict[str, Any]) -> dict:
     from .inprocess import run_inprocess
 
@@ -121,7 +112,8 @@ def _inprocess_path(scenario: str, step: float, controller: dict[str, Any]) -> d
             "rms_e_phi": float(np.sqrt(np.mean(data["controller.e_phi"] ** 2))),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
             "children_peak_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0,
-            "floors": _floors(network_spec(controller))}
+            "floors": None if network_spec(controller) is None else
+            measure_floors(network_spec(controller))}
 
 
 def _in_subprocess(func, *args) -> dict:
@@ -173,13 +165,14 @@ def step_floor_us(d: dict[str, Any], precision: str) -> float | None:
 
 
 def round_figure(d: dict[str, Any]) -> str:
-    """Training rounds: median duration of a step with training and its ratio to the FLOP floor."""
+    """Training rounds: median duration of a step with training [ms], and all the run's rounds
+    against the FLOP floor of the same products (the rows each round used)."""
     s, floors = d.get("training"), d.get("floors")
     if s is None or s["n"] == 0:
         return "-"
     text = f"{s['median_us'] / 1e3:.1f}"
-    if floors is not None:
-        text += f" (= {s['median_us'] / 1e3 / floors['round_ms']:.2f}x floor)"
+    if floors is not None and floors.get("training_s"):
+        text += f" (all rounds = {s['total_s'] / floors['training_s']:.2f}x floor)"
     return text
 
 
@@ -204,10 +197,12 @@ def format_table(report: dict[str, Any]) -> str:
         ("peak resident memory [MB]", f"{f['peak_rss_mb']:.0f}", f"{i['peak_rss_mb']:.0f}"),
     ]
     if f.get("floors") is not None:
-        rows.append((f"floors: controller step, {precision} / float64 [us]; training round [ms]",
+        rows.append((f"floors: controller step, {precision} / float64 [us]; a round on "
+                     f"batch_size rows [ms]; all the run's rounds [s]",
                      *(f"{d['floors']['step_us'][precision]:.0f} / "
-                       f"{d['floors']['step_us']['float64']:.0f}; {d['floors']['round_ms']:.1f}"
-                       for d in (f, i))))
+                       f"{d['floors']['step_us']['float64']:.0f}; {d['floors']['round_ms']:.1f}; "
+                       + (f"{d['floors']['training_s']:.2f}" if d['floors'].get('training_s')
+                          else "-") for d in (f, i))))
     if background:
         rows.append(("peak resident memory, training worker process [MB]",
                      f"{f['children_peak_rss_mb']:.0f}", f"{i['children_peak_rss_mb']:.0f}"))

@@ -136,6 +136,8 @@ def compare(rev: str, fmus: Mapping[str, Path], controller: Mapping[str, Any],
                     for side in order:
                         spec = loop_spec(built[side], scenario, step,
                                          {**controller, "trainer": trainer})
+                        if side == "before" and spec["network"] is not None:
+                            spec["network"]["whole_buffer"] = None  # its minibatch rule unknown
                         progress(f"run {r + 1}/{repeat}, trainer {trainer}: {side}")
                         runs[side][trainer].append(run_loop(spec))
             for side in runs:

@@ -123,3 +123,34 @@ def round_floor(widths: Sequence[int], rows: int, steps: int, dtype="float32",
         residual @ features
 
     return steps * _median_time(one_step, repeats)
+
+
+def training_rows(points: int, batch_size: int, whole_buffer: bool) -> int:
+    """The rows of a round's minibatches for a buffer of ``points``: the whole buffer while it
+    is no larger than a batch (:mod:`fmu_controller.training_round`; ``whole_buffer``, this
+    revision), else ``batch_size`` (and always, before that rule)."""
+    return min(points, batch_size) if whole_buffer else batch_size
+
+
+def measure_floors(network: dict, buffer_at_rounds: Sequence[int] = ()) -> dict:
+    """The floors of a run of the controller ``network`` (see :func:`cosim.bench.network_spec`):
+    ``step_us`` in float32 and float64, ``round_ms`` of a round on ``batch_size`` rows, and
+    ``training_s``, the FLOP floor of all the run's rounds (buffer sizes ``buffer_at_rounds``;
+    left out if ``network["whole_buffer"]`` is ``None``)."""
+    widths, bayesian = network["widths"], network["bayesian"]
+    floors = {"step_us": {dt: step_floor(widths, network["draws"], dt, bayesian) * 1e6
+                          for dt in ("float32", "float64")}}
+    cache: dict[int, float] = {}
+
+    def round_s(rows: int) -> float:
+        if rows not in cache:
+            cache[rows] = round_floor(widths, rows, network["train_steps"], network["precision"],
+                                      bayesian, repeats=100)
+        return cache[rows]
+
+    floors["round_ms"] = round_s(network["batch_size"]) * 1e3
+    whole_buffer = network.get("whole_buffer")
+    if whole_buffer is not None:  # None: the rows another revision's rounds use are unknown
+        floors["training_s"] = sum(round_s(training_rows(m, network["batch_size"], whole_buffer))
+                                   for m in buffer_at_rounds)
+    return floors

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .bench_floor import round_floor, step_floor
+from .bench_floor import measure_floors
 from .master import CoSimulation
 
 
@@ -102,13 +102,7 @@ def run(spec: dict[str, Any]) -> dict[str, Any]:
         "children_peak_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0,
     }
     if net is not None:
-        widths, bayesian = net["widths"], net["bayesian"]
-        report["floors"] = {
-            "step_us": {dt: step_floor(widths, net["draws"], dt, bayesian) * 1e6
-                        for dt in ("float32", "float64")},
-            "round_ms": round_floor(widths, net["batch_size"], net["train_steps"],
-                                    net["precision"], bayesian) * 1e3,
-        }
+        report["floors"] = measure_floors(net, report["buffer_at_rounds"])
     return report
 
 
