@@ -56,10 +56,18 @@ def describe(tree: Path = ROOT) -> str:
     return head + ("+changes" if dirty else "")
 
 
+def revision(rev: str) -> str:
+    """The commit ``rev`` names in this tree's repository; ``CompareError`` if none."""
+    try:
+        return git("rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}")
+    except CompareError:
+        raise CompareError(f"no commit {rev!r} in the repository of {ROOT}") from None
+
+
 @contextlib.contextmanager
 def checkout(rev: str, folder: Path) -> Iterator[Path]:
     """A detached worktree of ``rev`` in ``folder``, removed afterwards."""
-    git("rev-parse", "--verify", f"{rev}^{{commit}}")
+    revision(rev)
     tree = folder / "tree"
     git("worktree", "add", "--detach", str(tree), rev)
     try:

@@ -108,10 +108,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(format_table(report))
         print(f"wrote {write_json(args.json, report)}")
         return 0
-    from .bench_compare import CompareError, compare, format_compare
+    from .bench_compare import CompareError, compare, format_compare, revision
 
     if "trainer" in controller:
         raise UsageError("--compare-to times both trainers; leave controller.trainer out")
+    try:
+        revision(args.compare_to)  # before anything is built
+    except CompareError as exc:
+        raise UsageError(f"--compare-to {args.compare_to}: {exc}") from None
     fmus = _build(args)
     try:
         report = compare(args.compare_to, fmus, controller, args.scenario, args.step, args.repeat,
@@ -430,9 +434,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv[:1]
     try:
-        argv = list(sys.argv[1:] if argv is None else argv)
         args = make_parser().parse_args(argv)
-        args.argv = argv
+        args.argv = argv  # the command line, for reports that say how they were made
         return args.func(args)
     except (SdmracError, OSError) as exc:
         print(f"sdmrac: error: {exc}", file=sys.stderr)

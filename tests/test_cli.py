@@ -41,6 +41,11 @@ def sdmrac(*args: str, cwd=None) -> subprocess.CompletedProcess:
     (["bench", "--set", "controller.Gamma=abc"], "Gamma = 'abc' is not a number"),
     (["run", "--seed", "-1"], "seed = -1 is out of range; valid range [0, 2147483647]"),
     (["run", "--record-every", "0"], "run: argument --record-every"),
+    (["bench", "--compare-to", "no-such-revision"], "--compare-to no-such-revision: no commit"),
+    (["bench", "--compare-to", "HEAD", "--set", "controller.trainer=async"],
+     "--compare-to times both trainers"),
+    (["bench", "--commands", "paper,frobnicate"], "expected a comma-separated list of paper, compare"),
+    (["bench", "--markdown", "out.md"], "--commands and --markdown go with --compare-to REV"),
 ])
 def test_user_mistakes_give_one_line_and_exit_code_2(args, fragment, tmp_path):
     proc = sdmrac(*args, cwd=tmp_path)
