@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from cosim.bench import format_table, run_bench
-from cosim.bench_floor import round_floor, step_floor
+from cosim.bench_floor import round_floor, step_floor, training_rows
 
 pytestmark = pytest.mark.slow  # whole benchmark runs
 
@@ -28,6 +28,7 @@ def test_bench_reports_the_median_of_repeated_runs_of_both_paths(fmus):
         assert floors["round_ms"] > 0
     assert report["fmi"]["exchange"]["n"] == 597  # the points of the steps without training
     assert report["fmi"]["foreign_package_warnings"] == 0  # each FMU ran the code it bundles
+    assert report["fmi"]["floors"]["training_s"] > 0  # the 3 rounds' products alone
     assert report["fmi"]["buffer_at_rounds"] == sorted(report["fmi"]["buffer_at_rounds"])
     assert report["fmi_over_inprocess"] == pytest.approx(
         report["fmi"]["wall_s"] / report["inprocess"]["wall_s"])
@@ -60,3 +61,8 @@ def test_the_floors_grow_with_the_work_they_stand_for():
     assert round_floor((2, 100, 200, 10), 100, 40, repeats=50) == pytest.approx(
         2 * round_floor((2, 100, 200, 10), 100, 20, repeats=50), rel=0.5)
     assert np.isfinite(step_floor((2, 100, 200, 10), 1, "float32", bayesian=False, repeats=100))
+
+
+def test_a_round_uses_the_whole_buffer_while_it_fits_a_batch():
+    assert [training_rows(m, 100, True) for m in (3, 100, 101, 500)] == [3, 100, 100, 100]
+    assert training_rows(3, 100, False) == 100  # the rule before the whole buffer
