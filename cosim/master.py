@@ -88,7 +88,8 @@ class Result:
     data: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
     log: list[LogRecord] = field(default_factory=list)
-    #: Wall time [s] of each ``exchange`` and ``doStep.<instance>`` call of a completed run.
+    #: Wall time [s] of each ``exchange`` and ``doStep.<instance>`` call of a completed run, and
+    #: ``exchange.<instance>``: the part of each exchange spent in that instance's get/set calls.
     timings: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
@@ -312,7 +313,7 @@ class CoSimulation:
         """
         n_steps = _step_count(start_time, stop_time, step_size, record_every)
         problem = memory_problem(n_steps, record_every, self._recorded_columns(),
-                                 len(self.order) + 1 if timings else 0, available_memory())
+                                 2 * len(self.order) + 1 if timings else 0, available_memory())
         if problem:
             raise MasterError(problem)
         self.log.clear()
@@ -397,6 +398,8 @@ class CoSimulation:
         timings = {key: np.zeros(n) if keep_timings else
                    np.lib.stride_tricks.as_strided(np.zeros(1), (n,), (0,), writeable=True)
                    for key, n in sizes.items()}
+        if keep_timings:  # and each instance's share of the exchange
+            timings.update(plan.time_calls(n_steps + 1))
         exchange_timer = timings["exchange"]
         step_timers = [timings[f"doStep.{name}"] for name in self.order]
         clock = _time.perf_counter
@@ -410,7 +413,7 @@ class CoSimulation:
                 t = start_time + k * step_size
                 name = "exchange"
                 t0 = clock()
-                values = plan.exchange(t)
+                values = plan.exchange(t, k if keep_timings else None)
                 recorder.record(k, t, values)
                 t1 = clock()
                 exchange_timer[k] = t1 - t0
@@ -665,16 +668,18 @@ class _ExchangePlan:
         self.values = np.zeros(len(self.record_names))
         self.source_items = list(enumerate(sim.sources.values()))
         self.schedule = self._schedule()
+        self._timed: list[tuple[Callable[[np.ndarray], None], np.ndarray]] = []
 
-    def _schedule(self) -> list[Callable[[np.ndarray], None]]:
-        """The exchange's get/set calls in order (the same at every communication point)."""
-        ops: list[Callable[[np.ndarray], None]] = []
+    def _schedule(self) -> list[tuple[str, Callable[[np.ndarray], None]]]:
+        """The exchange's get/set calls in order, with the instance each one calls (the same
+        at every communication point)."""
+        ops: list[tuple[str, Callable[[np.ndarray], None]]] = []
 
         def read(name: str) -> None:
-            ops.extend(batch.get for batch in self.reads[name])
+            ops.extend((name, batch.get) for batch in self.reads[name])
 
         def write(name: str) -> None:
-            ops.extend(batch.set for batch in self.writes.get(name, ()))
+            ops.extend((name, batch.set) for batch in self.writes.get(name, ()))
 
         if self.sim.algorithm == "jacobi":
             for name in self.order:
@@ -697,10 +702,28 @@ class _ExchangePlan:
                 read(name)
         return ops
 
-    def exchange(self, t: float) -> np.ndarray:
+    def time_calls(self, points: int) -> dict[str, np.ndarray]:
+        """Arrays ``exchange.<instance>`` of ``points`` entries that :meth:`exchange` fills with
+        the wall time of each instance's calls when given the point's index."""
+        timers = {name: np.zeros(points) for name in dict.fromkeys(n for n, _ in self.schedule)}
+        self._timed = [(op, timers[name]) for name, op in self.schedule]
+        return {f"exchange.{name}": timer for name, timer in timers.items()}
+
+    def exchange(self, t: float, k: int | None = None) -> np.ndarray:
+        """Set the sources at ``t`` and make the calls of the schedule; with ``k`` (after
+        :meth:`time_calls`), each instance's share of the time goes to entry ``k``."""
         values = self.values
         for i, f in self.source_items:
             values[i] = f(t)
-        for op in self.schedule:
+        if k is None:
+            for _, op in self.schedule:
+                op(values)
+            return values
+        clock = _time.perf_counter
+        t0 = clock()
+        for op, timer in self._timed:
             op(values)
+            t1 = clock()
+            timer[k] += t1 - t0
+            t0 = t1
         return values

@@ -20,15 +20,20 @@ whole network in a few vector operations; the layers are views into it.
 :meth:`FeatureNetwork.loss_and_gradient` is the training objective and its
 hand-written gradient (checked against torch autograd in the tests).
 
-Training runs in the network's ``dtype``: float32 by default
-(``training_precision``), float64 on request.  float32 shortens a round
-(figures in docs/design.md and ``sdmrac bench``) and
-is what the authors' PyTorch code trains in; its rounding (1e-7 relative) is
-far below the minibatch and Monte-Carlo noise of the gradient (1e-2).  The
-control step evaluates the features in float64 with :class:`NumpyFeatures`,
-a frozen copy of the layers (with ``sigma^2`` precomputed) taken after every
-training round; it calls the same
-:func:`~fmu_controller.bayes_layers.local_reparameterisation` as training.
+The network computes in its ``dtype``, in training rounds and in the control
+step alike: float32 by default (``training_precision``), float64 on request.
+float32 is what the authors' PyTorch code trains in; its rounding (1e-7
+relative) is far below the minibatch and Monte-Carlo noise of the gradient
+(1e-2) and below the spread of the feature draws (the ``N`` draws of a step
+differ by 1e-3 and more).  It halves the matrix products and makes the
+activation several times cheaper (numpy's float32 ``tanh`` is vectorised,
+its float64 one is not on AVX2 machines): a control step's forward pass
+takes less than half the float64 time (figures in ``docs/performance.md``).
+The control step evaluates the features with :class:`NumpyFeatures`, a
+frozen copy of the layers (with ``sigma^2`` precomputed) taken after every
+training round, in the same operations as
+:func:`~fmu_controller.bayes_layers.local_reparameterisation`; the MRAC law
+itself (``W``, ``u_ad``, the reference model) runs in float64.
 
 Trained networks are written to and read from files by
 :mod:`fmu_controller.weights_file`, the only module that needs torch.
@@ -41,7 +46,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .bayes_layers import (INIT_SIGMA_RATIO, LayerCache, gaussian_kl, inverse_softplus,
+from .bayes_layers import (INIT_SIGMA_RATIO, LayerWork, gaussian_kl, inverse_softplus,
                            local_reparameterisation, local_reparameterisation_backward,
                            softplus, softplus_and_slope)
 from .config import ControllerConfig
@@ -151,6 +156,7 @@ class FeatureNetwork:
         self.dtype = np.dtype(dtype)
         self.theta = np.array(theta, dtype=self.dtype)
         self.grad = np.zeros(self.size, dtype=self.dtype)
+        self._training_work: _TrainingWork | None = None
         self._bind_views()
 
     def _bind_views(self) -> None:
@@ -187,12 +193,14 @@ class FeatureNetwork:
 
     # ------------------------------------------------------------------ inference
     def inference(self) -> "NumpyFeatures":
-        """A frozen float64 copy of the feature layers for the control step."""
+        """A frozen copy of the feature layers for the control step, in the network's precision
+        (``sigma^2`` computed in float64 and rounded once)."""
         layers = []
-        means = self.means.astype(np.float64)
-        variance = softplus(self.rho.astype(np.float64)) ** 2 if self.arch.bayesian else None
+        variance = None
+        if self.arch.bayesian:
+            variance = (softplus(self.rho.astype(np.float64)) ** 2).astype(self.dtype)
         for layer in self._layers:
-            w, b = layer.weight_of(means).copy(), layer.bias_of(means).copy()
+            w, b = layer.weight_of(self.means).copy(), layer.bias_of(self.means).copy()
             if variance is None:
                 layers.append((w, b, None, None))
             else:
@@ -216,75 +224,79 @@ class FeatureNetwork:
         ``(B, n_l)`` noise of layer ``l`` (ignored by deterministic layers),
         one feature draw per row.  The KL term (``sdmrac``) covers the feature
         layers, not the deterministic head; the L2 term covers all of ``theta``.
+        The work arrays are kept for the batch size (a round calls this
+        ``train_steps`` times with the same shapes).
         """
         bayesian = self.arch.bayesian
+        work = self._work_for(x.shape[0])
         if bayesian:
             sigma, slope = softplus_and_slope(self.rho)
-            variance = sigma * sigma
-        caches: list[Any] = []
-        outputs: list[np.ndarray] = []
+            variance = np.multiply(sigma, sigma, out=work.variance)
         h = x
         for i, layer in enumerate(self._layers):
+            lw = work.layers[i]
             if bayesian:
-                a, sd = local_reparameterisation(
+                a, _ = local_reparameterisation(
                     h, layer.weight_of(self.means), layer.weight_of(variance),
-                    layer.bias_of(self.means), layer.bias_of(variance), noises[i])
-                cache = LayerCache(h, sd, noises[i])
+                    layer.bias_of(self.means), layer.bias_of(variance), noises[i], lw)
             else:
-                a = h @ layer.weight_of(self.means)
+                lw.x = h
+                a = np.matmul(h, layer.weight_of(self.means), out=lw.out)
                 a += layer.bias_of(self.means)
-                cache = h
             h = self._activation(a, out=a)
-            caches.append(cache)
-            outputs.append(h)
         k = self.arch.features
         w = self.head[:k]
-        residual = h @ w
-        residual += self.head[k] - y
+        residual = np.matmul(h, w, out=work.residual)
+        residual += np.subtract(self.head[k], y, out=work.g_f)
         batch = y.shape[0]
         loss = objective.nll_scale * float(residual @ residual) / batch
-        g_f = residual * (2.0 * objective.nll_scale / batch)
+        g_f = np.multiply(residual, 2.0 * objective.nll_scale / batch, out=work.g_f)
         np.matmul(g_f, h, out=self._grad_head[:k])
         self._grad_head[k] = g_f.sum()
-        g_h = np.multiply.outer(g_f, w)
+        g_h = np.multiply.outer(g_f, w, out=work.g_h)
         for i in range(len(self._layers) - 1, -1, -1):
-            layer, out = self._layers[i], outputs[i]
-            g_a = self._activation_slope(out)
+            layer, lw = self._layers[i], work.layers[i]
+            g_a = self._activation_slope(lw.out, out=lw.mean)  # act(a) is in lw.out
             g_a *= g_h
             if bayesian:
                 g_h = local_reparameterisation_backward(
-                    g_a, caches[i], layer.weight_of(self.means), layer.weight_of(variance),
+                    g_a, lw, layer.weight_of(self.means), layer.weight_of(variance),
                     layer.weight_of(self._grad_means), layer.bias_of(self._grad_means),
                     layer.weight_of(self._grad_rho), layer.bias_of(self._grad_rho), i > 0)
             else:
-                np.matmul(caches[i].T, g_a, out=layer.weight_of(self._grad_means))
-                np.sum(g_a, axis=0, out=layer.bias_of(self._grad_means))
+                np.matmul(lw.x.T, g_a, out=layer.weight_of(self._grad_means))
+                np.add.reduce(g_a, axis=0, out=layer.bias_of(self._grad_means))
                 if i > 0:
-                    g_h = g_a @ layer.weight_of(self.means).T
+                    g_h = np.matmul(g_a, layer.weight_of(self.means).T, out=lw.g_x)
         if bayesian:
             # _grad_rho holds dL/dsigma^2; add the KL term and chain through sigma(rho).
             kl_scale = objective.kl_scale
             loss += kl_scale * gaussian_kl(self.means, sigma, self.prior_sigma)
             c = kl_scale / self.prior_sigma ** 2
-            self._grad_means += c * self.means
+            self._grad_means += np.multiply(c, self.means, out=work.means_tmp)
             g = self._grad_rho
             g *= sigma
             g *= 2.0
-            g += c * sigma
-            g -= kl_scale / sigma
+            g += np.multiply(c, sigma, out=work.means_tmp)
+            g -= np.divide(kl_scale, sigma, out=work.means_tmp)
             g *= slope
         if objective.l2_weight:
             loss += objective.l2_weight * float(self.theta @ self.theta)
-            self.grad += (2.0 * objective.l2_weight) * self.theta
+            self.grad += np.multiply(2.0 * objective.l2_weight, self.theta, out=work.theta_tmp)
         return loss
 
-    def _activation_slope(self, out: np.ndarray) -> np.ndarray:
-        """``act'(a)`` from the activation's output ``out = act(a)``, as a new array."""
+    def _work_for(self, batch: int) -> "_TrainingWork":
+        work = self._training_work
+        if work is None or work.batch != batch:
+            work = self._training_work = _TrainingWork(self, batch)
+        return work
+
+    def _activation_slope(self, h: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``act'(a)`` from the activation's output ``h = act(a)``, into ``out``."""
         if self.arch.activation == "tanh":
-            slope = out * out
-            np.subtract(1.0, slope, out=slope)
-            return slope
-        return (out > 0.0).astype(out.dtype)
+            np.multiply(h, h, out=out)
+            return np.subtract(1.0, out, out=out)
+        return np.greater(h, 0.0, out=out)
 
     # ------------------------------------------------------------------ parameters
     def head_weights(self) -> np.ndarray:
@@ -344,24 +356,84 @@ class FeatureNetwork:
         self.head[k:] = np.asarray(arrays["head.bias"], dtype=self.dtype)
 
 
-class NumpyFeatures:
-    """Feature layers as float64 numpy arrays: ``(mu^T, mu_b, (sigma^2)^T, sigma_b^2)`` per layer.
+class _TrainingWork:
+    """Work arrays of :meth:`FeatureNetwork.loss_and_gradient` for one batch size: a
+    :class:`~fmu_controller.bayes_layers.LayerWork` per layer (deterministic layers use its
+    ``x``, ``out``, ``mean`` and ``g_x``), and the head's and the KL term's."""
 
-    Deterministic layers have no variance entries and compute ``x W + b``.
+    def __init__(self, net: FeatureNetwork, batch: int) -> None:
+        dt = net.dtype
+        self.batch = batch
+        self.layers = [LayerWork(batch, batch, layer.n_in, layer.n_out, dt, backward=True)
+                       for layer in net._layers]
+        self.residual, self.g_f = np.empty(batch, dt), np.empty(batch, dt)
+        self.g_h = np.empty((batch, net.arch.features), dt)
+        self.variance = np.empty(net.means.size, dt) if net.arch.bayesian else None
+        self.means_tmp = np.empty(net.means.size, dt)
+        self.theta_tmp = np.empty(net.size, dt)
+
+
+class NumpyFeatures:
+    """Feature layers as numpy arrays of one precision: ``(mu^T, mu_b, (sigma^2)^T, sigma_b^2)``
+    per layer (deterministic layers have no variance entries and compute ``x W + b``).
+
+    Evaluated in the network's own precision (see the module docstring), with
+    the work arrays of the last input shape kept between calls: the control
+    step evaluates ``N`` draws at one state every step and allocates nothing.
     """
 
     def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, np.ndarray | None,
                                           np.ndarray | None]], activation: str) -> None:
         self.layers = layers
+        self.dtype = layers[0][0].dtype
         self.activation = _ACTIVATIONS[activation]
+        self._shape: tuple[int, int] | None = None  # (input rows, noise rows) of the work arrays
+        self._input = np.empty((0, 0), self.dtype)
+        self._work: list[LayerWork] = []
 
-    def __call__(self, x: np.ndarray, noises: list[np.ndarray]) -> np.ndarray:
-        """``h_{L+1}`` for ``x`` of shape ``(1, 2)``: ``(N, k)`` with ``N`` noise rows, else ``(1, k)``."""
-        h = x
+    def __call__(self, x: np.ndarray, noises: list[np.ndarray],
+                 out: np.ndarray | None = None) -> np.ndarray:
+        """``h_{L+1}`` for inputs ``x`` ``(B, 2)`` and noise rows ``noises[l]`` ``(N, n_l)``
+        (``N = B``, or ``B = 1`` broadcast against ``N`` rows): ``(max(B, N), k)`` in the
+        network's precision, or written into ``out`` (a float array of that shape).  Bayesian
+        layers are :func:`~fmu_controller.bayes_layers.local_reparameterisation`."""
+        shape = (x.shape[0], noises[0].shape[0] if noises else x.shape[0])
+        if self._shape != shape:
+            self._allocate(*shape)
+        h = self._input
+        h[...] = x
         for i, (w_t, b, var_t, var_b) in enumerate(self.layers):
+            work = self._work[i]
             if var_t is None:
-                a = h @ w_t + b
+                a = np.matmul(h, w_t, out=work.out)
+                a += b
             else:
-                a, _ = local_reparameterisation(h, w_t, var_t, b, var_b, noises[i])
-            h = self.activation(a)
-        return h
+                a, _ = local_reparameterisation(h, w_t, var_t, b, var_b, noises[i], work)
+            h = self.activation(a, out=a)
+        if out is None:
+            return h.copy()
+        out[...] = h
+        return out
+
+    def basis_draws(self, x: np.ndarray, noises: list[np.ndarray]) -> np.ndarray:
+        """The basis ``[h_{L+1}, 1]`` of the MRAC law at one input ``x`` ``(1, 2)`` for the
+        noise rows ``noises[l]`` ``(N, n_l)``: ``(N, k + 1)`` in float64 (one row for
+        deterministic layers).  The control step and the refit at a swap both evaluate the
+        current state through here, so they see the same numbers: float32 matrix products of
+        a different number of rows round differently."""
+        out = np.empty((noises[0].shape[0] if noises else 1, self.layers[-1][0].shape[1] + 1))
+        self(x, noises, out=out[:, :-1])
+        out[:, -1] = 1.0
+        return out
+
+    def _allocate(self, rows: int, draws: int) -> None:
+        self._input = np.empty((rows, self.layers[0][0].shape[0]), self.dtype)
+        self._work = []
+        n = max(rows, draws)
+        for w_t, _, var_t, _ in self.layers:
+            n_in, n_out = w_t.shape
+            # a Bayesian layer's input has `rows` rows, its output `n` (broadcast over the noise)
+            self._work.append(LayerWork(rows, n if var_t is not None else rows, n_in, n_out,
+                                        self.dtype))
+            rows = n if var_t is not None else rows
+        self._shape = (self._input.shape[0], draws)
