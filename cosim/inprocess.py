@@ -2,8 +2,10 @@
 
 Uses the same controller core and plant model as the FMUs and the same
 Gauss-Seidel data flow as the master: at ``t_k`` the controller sees
-``x(t_k)`` and ``r(t_k)``, the plant integrates ``[t_k, t_k + h]`` with
-``u_k`` held.  Columns are named like the master's (``plant.phi``,
+``x(t_k)``, ``r(t_k)`` and the actuator's output ``a(t_k)`` (the plant's
+``delta_a_applied``), the plant integrates ``[t_k, t_k + h]`` with ``u_k``
+held and passed through the plant's actuator model
+(:class:`fmu_common.actuator.Actuator`, none by default).  Columns are named like the master's (``plant.phi``,
 ``controller.delta_a``, ...), so results of both paths compare directly.
 
 A step the controller refuses (:meth:`~fmu_controller.controller.AdaptiveController.advance`
@@ -17,6 +19,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from fmu_common.actuator import Actuator, ActuatorState
 from fmu_common.scenarios import Scenario
 from fmu_controller.config import ControllerConfig
 from fmu_controller.controller import AdaptiveController, build_controller
@@ -25,7 +28,8 @@ from fmu_plant import wing_rock
 COLUMNS = ("time", "command.r", "controller.delta_a", "controller.u_ad", "controller.u_ad_mean",
            "controller.u_ad_std",
            "controller.phi_m", "controller.p_m", "controller.e_phi", "controller.e_p",
-           "controller.W_norm", "plant.phi", "plant.p", "plant.Delta")
+           "controller.W_norm", "plant.phi", "plant.p", "plant.Delta", "controller.delta_a_cmd",
+           "controller.hedge", "plant.delta_a_applied")
 
 
 class StepRefused(RuntimeError):
@@ -41,8 +45,12 @@ def run_inprocess(scenario: Scenario, step_size: float, controller: Mapping[str,
                   max_step: float = wing_rock.DEFAULT_MAX_STEP,
                   stop_time: float | None = None,
                   probe: Callable[[AdaptiveController, np.ndarray], Any] | None = None,
+                  actuator: Actuator | None = None,
                   ) -> tuple[np.ndarray, dict[str, Any]]:
     """Simulate ``scenario`` and return ``(data, info)``; ``data`` is a structured array.
+
+    ``actuator`` is the plant's actuator (the plant FMU's ``delta_a_limit``,
+    ``delta_a_rate_limit``, ``delta_a_delay``); ``None``: the command is applied as it is.
 
     ``probe(core, data)``, if given, is called with the controller at the end of
     the run (before it is closed) and the recorded data; its result is ``info["probe"]``.
@@ -55,6 +63,8 @@ def run_inprocess(scenario: Scenario, step_size: float, controller: Mapping[str,
     out = np.empty((n + 1, len(COLUMNS)))
     W = tuple(plant_weights)
     phi, p = scenario.x0
+    plant_actuator = actuator or Actuator()
+    applied = ActuatorState()
     controller_s, plant_s = np.zeros(n), np.zeros(n)  # wall time of each step [s]
     trained = np.zeros(n, dtype=bool)  # a training round finished in this step
     clock = time.perf_counter
@@ -64,20 +74,23 @@ def run_inprocess(scenario: Scenario, step_size: float, controller: Mapping[str,
             t = k * step_size
             r = scenario.command(t)
             t0 = clock()
-            ev = core.evaluate(phi, p, r)
+            a = applied.position
+            ev = core.evaluate(phi, p, r, a)
             t1 = clock()
             out[k] = (t, r, ev.delta_a, ev.u_ad, ev.u_ad_mean, ev.u_ad_std, ev.x_m[0], ev.x_m[1], ev.e[0], ev.e[1],
-                      core.W_norm, phi, p, wing_rock.uncertainty(W, phi, p))
+                      core.W_norm, phi, p, wing_rock.uncertainty(W, phi, p), ev.delta_a_cmd, ev.hedge, a)
             if k == n:
                 break
             count = core.learner_stats()["train_count"]
             t2 = clock()
-            problem = core.advance(phi, p, r, step_size)
+            problem = core.advance(phi, p, r, step_size, a)
             t3 = clock()
             if problem is not None:
                 raise StepRefused(f"the controller refused the step at t = {t:g} s: {problem}",
                                   _table(out[:k + 1]))
-            phi, p = wing_rock.integrate(W, phi, p, ev.delta_a, step_size, max_step)
+            segments, applied = plant_actuator.step(applied, t, step_size, ev.delta_a)
+            for duration, u, slope in segments:
+                phi, p = wing_rock.integrate(W, phi, p, u, duration, max_step, slope)
             plant_s[k] = clock() - t3
             controller_s[k] = (t1 - t0) + (t3 - t2)
             trained[k] = core.learner_stats()["train_count"] > count

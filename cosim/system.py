@@ -29,12 +29,15 @@ from .master import CoSimulation, LogRecord
 #: themselves check in ``doStep``.
 MAX_STEP: float = min(_COMMAND_MAX_STEP, _CONTROLLER_MAX_STEP, _PLANT_MAX_STEP)
 
-#: Connections of the closed loop; ``command.r`` is the source or the command FMU's output.
+#: Connections of the closed loop; ``command.r`` is the source or the command FMU's output.  The
+#: plant's actuator output feeds the controller's ``delta_a_applied`` (used by ``hedging =
+#: measured``; it has no direct feedthrough, so it adds no loop within a step).
 CONNECTIONS: tuple[tuple[str, str], ...] = (
     ("plant.phi", "controller.phi"),
     ("plant.p", "controller.p"),
     ("command.r", "controller.r"),
     ("controller.delta_a", "plant.delta_a"),
+    ("plant.delta_a_applied", "controller.delta_a_applied"),
 )
 
 #: Stepping order of the all-FMU loop (see the module docstring).

@@ -20,6 +20,7 @@ TRAINERS = ("sync", "async")
 ACTIVATIONS = ("tanh", "relu")
 PRECISIONS = ("float32", "float64")
 TARGETS = ("mrgen", "measured")
+HEDGING = ("model", "measured", "off")
 
 #: Number of ``W_i`` outputs of the FMU; entries beyond the basis size read 0.
 MAX_WEIGHTS = 32
@@ -83,10 +84,10 @@ class ControllerConfig:
     targets: str = _param(
         "measured", "Deep features: training targets: mrgen (the network's own estimate W^T Phi(x), "
         "the paper's MRGeN) or measured (Delta estimated from the measured roll rate and the "
-        "commands over target_window)", choices=TARGETS)
+        "applied input over target_window)", choices=TARGETS)
     target_window: float = _param(
         0.1, "targets=measured: length of the window over which Delta is estimated as "
-        "(p_end - p_start)/T - mean(delta_a); longer averages sensor noise more", unit="s",
+        "(p_end - p_start)/T - mean(applied input); longer averages sensor noise more", unit="s",
         min=1e-6, max=10.0)
     train_interval: float = _param(5.0, "Simulated time between training rounds", unit="s",
                                    min=1e-6, max=1e9)
@@ -119,6 +120,24 @@ class ControllerConfig:
     weights_file: str = _param("", "Trained network to load at initialisation (empty: none)")
     save_weights_file: str = _param("", "Where to save the trained network at terminate "
                                     "(empty: do not save)")
+    # The actuator and pseudo-control hedging (appended: the value references above stay).
+    hedging: str = _param(
+        "model", "Pseudo-control hedging: the reference model is moved back by the part of the "
+        "command the actuator does not deliver, so the adaptive law does not learn it as "
+        "uncertainty. model: the actuator predicted by delta_a_limit, delta_a_rate_limit and "
+        "delta_a_delay; measured: the input delta_a_applied (the actuator's output, e.g. the "
+        "plant's delta_a_applied); off: no hedging", choices=HEDGING)
+    delta_a_limit: float = _param(
+        0.0, "The actuator's position limit: delta_a is clipped to [-delta_a_limit, "
+        "delta_a_limit] (0: no limit)", unit="rad/s2", min=0.0, max=1e6)
+    delta_a_rate_limit: float = _param(
+        0.0, "The actuator's rate limit, an ideal rate limiter ramping inside the step, as the "
+        "plant's; predicted by hedging = model, and used to reconstruct the actuator's path "
+        "between two measurements with hedging = measured (0: no limit)", unit="rad/s3",
+        min=0.0, max=1e9)
+    delta_a_delay: float = _param(
+        0.0, "The actuator's transport delay, predicted by hedging = model (0: none)", unit="s",
+        min=0.0, max=10.0)
 
     def __post_init__(self) -> None:
         for f in fields(self):

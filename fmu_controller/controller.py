@@ -2,11 +2,17 @@
 
 Control law (the design's sign convention; the paper writes ``k = -Kx``)::
 
-    u     = -Kx x + kr r - u_ad                       [rad/s^2]
+    u_cmd = -Kx x + kr r - u_ad                       [rad/s^2]  (output delta_a_cmd)
+    u     = clip(u_cmd, -delta_a_limit, delta_a_limit)  (output delta_a; u_cmd without a limit)
     u_ad  = W^T Phi_1(x)                              (a draw of the features)
     u_ad_mean = W^T mean_i(Phi_i(x)),  u_ad_std = std_i(W^T Phi_i(x))  (sample std, N - 1)
-    e     = x - x_m
+    e     = x - x_m                                   (x_m: the hedged reference model)
     W_dot = Proj(Gamma mean_i(Phi_i(x)) e^T P B, W)  (B = [0, 1]^T)
+
+The reference model is moved back by the hedge ``nu_h = u_cmd - a(t)``, the
+part of the command the actuator does not deliver (:mod:`fmu_controller.hedging`,
+which also says when each step's hedge is known and why there is no algebraic
+loop).
 
 Sampled-data semantics, one communication step ``[t_k, t_k + h]``:
 
@@ -17,8 +23,11 @@ Sampled-data semantics, one communication step ``[t_k, t_k + h]``:
    inputs change and outputs are read (``delta_a`` has direct feedthrough).
 2. :meth:`advance` over ``h``: ``W`` follows the projected law with
    ``x_k``, ``e_k`` held (zero-order hold; exact inside the projection's inner
-   ball), the reference model is integrated exactly, the learner (deep modes)
-   sees the data point, and the draws for step ``k + 1`` are made.
+   ball), the reference model is integrated exactly with the step's hedge
+   (with ``hedging = measured`` at the next :meth:`evaluate`, when the
+   actuator's output at the step's end is known), the learner (deep modes)
+   sees the data point with the input the actuator applied, and the draws for
+   step ``k + 1`` are made.
 
 The reference model starts at the first measured state (``x_m(t_0) = x(t_0)``),
 so the tracking error starts at zero for any initial condition of the plant.
@@ -33,6 +42,7 @@ import numpy as np
 
 from .basis import RBFBasis, WingRockBasis
 from .config import PARAMETERS, ConfigError, ControllerConfig
+from .hedging import Hedging
 from .lyapunov import lyapunov_matrix
 from .projection import integrate_projected
 from .reference_model import ReferenceModel
@@ -41,11 +51,14 @@ from .reference_model import ReferenceModel
 class Evaluation:
     """Everything the controller computes at one communication point."""
 
-    __slots__ = ("x", "r", "phi_mean", "u_ad", "u_ad_mean", "u_ad_std", "e", "delta_a", "x_m")
+    __slots__ = ("x", "r", "applied", "phi_mean", "u_ad", "u_ad_mean", "u_ad_std", "e", "delta_a",
+                 "x_m", "delta_a_cmd", "hedge", "applied_before")
 
-    def __init__(self, x, r, phi_mean, u_ad, u_ad_mean, u_ad_std, e, delta_a, x_m) -> None:
+    def __init__(self, x, r, applied, phi_mean, u_ad, u_ad_mean, u_ad_std, e, delta_a, x_m,
+                 delta_a_cmd, hedge, applied_before) -> None:
         self.x = x
         self.r = r
+        self.applied = applied  # the actuator's output given to evaluate (hedging = measured)
         self.phi_mean = phi_mean
         self.u_ad = u_ad
         self.u_ad_mean = u_ad_mean
@@ -53,6 +66,9 @@ class Evaluation:
         self.e = e
         self.delta_a = delta_a
         self.x_m = x_m
+        self.delta_a_cmd = delta_a_cmd
+        self.hedge = hedge  # mean hedge over the step that ended here [rad/s^2]
+        self.applied_before = applied_before  # measured: mean input applied over that step
 
 
 def make_basis(config: ControllerConfig):
@@ -82,6 +98,7 @@ class AdaptiveController:
     def __init__(self, config: ControllerConfig, learner: Any = None) -> None:
         self.config = config
         self.ref = ReferenceModel(config.omega_n, config.zeta)
+        self.hedging = Hedging(config)
         self.P = lyapunov_matrix(self.ref.a_m)
         self.PB = self.P[:, 1].copy()
         self.Kx = np.array([config.Kx_phi, config.Kx_p])
@@ -95,13 +112,20 @@ class AdaptiveController:
         self._last: Evaluation | None = None
 
     # ------------------------------------------------------------------ step
-    def evaluate(self, phi: float, p: float, r: float) -> Evaluation:
-        """Controller outputs at the current time for measurement ``(phi, p)`` and command ``r``."""
+    def evaluate(self, phi: float, p: float, r: float, applied: float | None = None) -> Evaluation:
+        """Controller outputs at the current time for measurement ``(phi, p)``, command ``r`` and,
+        with ``hedging = measured``, the actuator's output ``applied`` [rad/s^2] (ignored
+        otherwise; required once the controller has stepped)."""
         last = self._last
-        if last is not None and last.x[0] == phi and last.x[1] == p and last.r == r:
+        if (last is not None and last.x[0] == phi and last.x[1] == p and last.r == r
+                and last.applied == applied):
             return last
         x = np.array([phi, p])
-        x_m = self.ref.x_m if self.started else x
+        if self.started:
+            now = self.hedging.reference_now(self.ref, self.ref.x_m, applied)
+            x_m, hedge, applied_before = now.x_m, now.hedge, now.applied
+        else:
+            x_m, hedge, applied_before = x, 0.0, None
         if self.basis is None:
             phi_mean, u_ad, u_ad_mean, u_ad_std = None, 0.0, 0.0, 0.0
         else:
@@ -118,32 +142,41 @@ class AdaptiveController:
                 phi_mean = draws[0]
                 u_ad_mean, u_ad_std = u_ad, 0.0
         e = x - x_m
-        delta_a = float(-self.Kx @ x + self.config.kr * r - u_ad)
-        self._last = Evaluation(x, r, phi_mean, u_ad, u_ad_mean, u_ad_std, e, delta_a, x_m)
+        delta_a_cmd = float(-self.Kx @ x + self.config.kr * r - u_ad)
+        delta_a = self.hedging.limit(delta_a_cmd)
+        self._last = Evaluation(x, r, applied, phi_mean, u_ad, u_ad_mean, u_ad_std, e, delta_a,
+                                x_m, delta_a_cmd, hedge, applied_before)
         return self._last
 
-    def advance(self, phi: float, p: float, r: float, h: float) -> str | None:
-        """Adapt ``W``, step the reference model and the learner over ``[t, t + h]``.
+    def advance(self, phi: float, p: float, r: float, h: float,
+                applied: float | None = None) -> str | None:
+        """Adapt ``W``, step the reference model and the learner over ``[t, t + h]`` (``applied``
+        as for :meth:`evaluate`).
 
         Returns ``None``, or a message if the step would make ``W`` or ``x_m``
         non-finite; the state is then left exactly as it was.
         """
-        ev = self.evaluate(phi, p, r)
+        ev = self.evaluate(phi, p, r, applied)
         c = self.config
-        x_m = self.ref.x_m if self.started else ev.x
         W = self.W
         if self.basis is not None:
             y = (c.Gamma * float(ev.e @ self.PB)) * ev.phi_mean
             W = integrate_projected(W, y, h, c.W_max, c.proj_eps)
-        x_m = self.ref.propagate(x_m, r, h)
+        try:
+            x_m, applied_mean, hedging = self.hedging.step(
+                self.ref, ev.x_m, r, ev.delta_a_cmd, ev.delta_a, self.time, h, applied)
+        except ValueError as exc:
+            return f"the controller's actuator model: {exc}"
         if not (np.isfinite(W).all() and np.isfinite(x_m).all()):
             return (f"the step from t = {self.time:g} s would make the adaptive weights or the "
                     f"reference model non-finite (inputs phi = {phi!r}, p = {p!r}, r = {r!r})")
         self.W, self.ref.x_m, self.started = W, x_m, True
+        self.hedging.commit(hedging)
         self.time += h
         if self.learner is not None:
             target = float(ev.phi_mean @ self.W)
-            new_w = self.learner.observe(self.time, ev.x, target, self.W, ev.delta_a, h)
+            new_w = self.learner.observe(self.time, ev.x, target, self.W, applied_mean, h,
+                                         ev.applied_before)
             if new_w is not None:
                 self.W = new_w
         if self.basis is not None and self.basis.draws > 1:
@@ -170,7 +203,7 @@ class AdaptiveController:
     def get_state(self) -> dict[str, Any]:
         """Everything that determines the future: weights, reference model, time, learner."""
         return {"W": self.W.copy(), "x_m": self.ref.x_m.copy(), "time": self.time,
-                "started": self.started,
+                "started": self.started, "hedging": self.hedging.get_state(),
                 "learner": self.learner.get_state() if self.learner is not None else None}
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -182,6 +215,7 @@ class AdaptiveController:
         self.ref.x_m = np.asarray(state["x_m"], dtype=float).copy()
         self.time = float(state["time"])
         self.started = bool(state["started"])
+        self.hedging.set_state(state["hedging"])
         if self.learner is not None:
             self.learner.set_state(state["learner"])
         self._last = None

@@ -9,6 +9,13 @@ and ``r`` at ``t_k``, read ``delta_a`` and apply it to the plant over
 Jacobi master (one step of delay).  ``doStep(t_k, h)`` then adapts the
 weights with the inputs of ``t_k``.
 
+Pseudo-control hedging (:mod:`fmu_controller.hedging`): with ``hedging =
+measured`` the input ``delta_a_applied`` is the actuator's output at
+``t_k`` (connect the plant's output of that name); ``phi_m``, ``p_m``,
+``e_phi``, ``e_p`` and ``hedge`` depend on it directly, ``delta_a`` does not.
+A ``measured`` controller whose ``delta_a_applied`` was never set refuses to
+step (``Discard``, naming the variable), as it does any bad input.
+
 The FMU scripts combine :class:`SDMRACControllerBehaviour` with an FMI
 adapter: :mod:`fmu_controller.controller_fmu` (FMI 2.0) and
 :mod:`fmu_controller.controller_fmu3` (FMI 3.0).
@@ -29,6 +36,7 @@ MAX_COMMUNICATION_STEP = 10.0
 
 _X = ("phi", "p")
 _XR = ("phi", "p", "r")
+_APPLIED = "delta_a_applied"
 
 VARIABLES: tuple[Variable, ...] = (
     Variable("phi", "Real", "input", "Measured roll angle", start=0.0, unit="rad", min=-100.0, max=100.0),
@@ -44,10 +52,14 @@ VARIABLES: tuple[Variable, ...] = (
              unit="rad/s2", depends_on=_X),
     Variable("u_ad_std", "Real", "output", "Standard deviation of W^T Phi_i over the feature "
              "draws (0 for deterministic modes)", unit="rad/s2", min=0.0, depends_on=_X),
-    Variable("phi_m", "Real", "output", "Reference model roll angle", unit="rad"),
-    Variable("p_m", "Real", "output", "Reference model roll rate", unit="rad/s"),
-    Variable("e_phi", "Real", "output", "Tracking error phi - phi_m", unit="rad", depends_on=("phi",)),
-    Variable("e_p", "Real", "output", "Tracking error p - p_m", unit="rad/s", depends_on=("p",)),
+    Variable("phi_m", "Real", "output", "Reference model roll angle (hedged: moved back by what "
+             "the actuator did not deliver)", unit="rad", depends_on=(_APPLIED,)),
+    Variable("p_m", "Real", "output", "Reference model roll rate (hedged)", unit="rad/s",
+             depends_on=(_APPLIED,)),
+    Variable("e_phi", "Real", "output", "Tracking error phi - phi_m", unit="rad",
+             depends_on=("phi", _APPLIED)),
+    Variable("e_p", "Real", "output", "Tracking error p - p_m", unit="rad/s",
+             depends_on=("p", _APPLIED)),
     Variable("W_norm", "Real", "output", "Euclidean norm of the output-layer weights W", min=0.0),
     Variable("n_weights", "Integer", "output", f"Number of meaningful W_i outputs (<= {MAX_WEIGHTS})",
              min=0, max=MAX_WEIGHTS),
@@ -60,6 +72,17 @@ VARIABLES: tuple[Variable, ...] = (
     Variable("train_loss", "Real", "output", "Loss of the last accepted training round "
              "(0 before the first)", min=0.0),
     *PARAMETERS,
+    # Hedging (appended: the value references above stay).
+    Variable(_APPLIED, "Real", "input", "The actuator's output at this communication point (e.g. "
+             "the plant's delta_a_applied), for hedging = measured; ignored otherwise",
+             start=0.0, unit="rad/s2", min=-1e6, max=1e6),
+    Variable("delta_a_cmd", "Real", "output", "The control before the position limit: "
+             "u_cmd = -Kx x + kr r - u_ad (delta_a is it clipped to delta_a_limit)",
+             unit="rad/s2", depends_on=_XR),
+    Variable("hedge", "Real", "output", "Mean over the step that ended here of the hedge "
+             "nu_h = u_cmd - a, the part of the command the actuator did not deliver, by which "
+             "the reference model was moved back (0 without hedging)", unit="rad/s2",
+             depends_on=(_APPLIED,)),
 )
 
 _W_NAMES = tuple(f"W_{i}" for i in range(1, MAX_WEIGHTS + 1))
@@ -78,6 +101,13 @@ class SDMRACControllerBehaviour(SlaveCore):
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         self.core = None
+        #: Whether the host ever set delta_a_applied (hedging = measured needs it).
+        self.applied_set = False
+
+    def _write(self, name, value) -> None:
+        super()._write(name, value)
+        if name == _APPLIED:
+            self.applied_set = True
 
     @one_blas_thread
     def exit_initialization_mode(self) -> None:
@@ -103,7 +133,9 @@ class SDMRACControllerBehaviour(SlaveCore):
 
     @one_blas_thread
     def core_state(self) -> dict | None:
-        return self.core.get_state() if self.core is not None else None
+        if self.core is None:
+            return None
+        return {"controller": self.core.get_state(), "applied_set": self.applied_set}
 
     @one_blas_thread
     def restore_core_state(self, state: dict | None, values: dict) -> None:
@@ -111,10 +143,11 @@ class SDMRACControllerBehaviour(SlaveCore):
         if state is not None:  # a new core, so a failure leaves the current one untouched
             core = build_controller(ControllerConfig.from_values(
                 {v.name: values[v.name] for v in PARAMETERS}))
-            core.set_state(state)
+            core.set_state(state["controller"])
         if self.core is not None:
             self.core.close(save=False)
         self.core = core
+        self.applied_set = bool(state["applied_set"]) if state is not None else False
 
     def on_tunable_change(self, name: str) -> None:
         if self.core is not None:
@@ -126,8 +159,10 @@ class SDMRACControllerBehaviour(SlaveCore):
         if core is None:
             return
         v = self.values
-        ev = core.evaluate(v["phi"], v["p"], v["r"])
+        ev = core.evaluate(v["phi"], v["p"], v["r"], v[_APPLIED])
         v["delta_a"] = ev.delta_a
+        v["delta_a_cmd"] = ev.delta_a_cmd
+        v["hedge"] = ev.hedge
         v["u_ad"] = ev.u_ad
         v["u_ad_mean"] = ev.u_ad_mean
         v["u_ad_std"] = ev.u_ad_std
@@ -146,16 +181,23 @@ class SDMRACControllerBehaviour(SlaveCore):
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.core is None:
             return self.refuse_step(f"not initialized: {self.config_error or 'no configuration'}")
-        problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP) or self.input_problem()
+        problem = (self.check_step_size(step_size, MAX_COMMUNICATION_STEP) or self.input_problem()
+                   or self._hedging_problem())
         if problem:
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
         v = self.values
-        problem = self.core.advance(v["phi"], v["p"], v["r"], step_size)
+        problem = self.core.advance(v["phi"], v["p"], v["r"], step_size, v[_APPLIED])
         self._log_core_messages()
         if problem:
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
         self.mark_outputs_stale()
         return True
+
+    def _hedging_problem(self) -> str | None:
+        if self.core.hedging.mode == "measured" and not self.applied_set:
+            return (f"hedging = measured but the input {_APPLIED} was never set: connect it to "
+                    f"the actuator's output (e.g. the plant's {_APPLIED}), or use hedging = model")
+        return None
 
     def _log_core_messages(self) -> None:
         log = {"error": self.log_error, "warning": self.log_warning}

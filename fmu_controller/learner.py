@@ -21,8 +21,8 @@ what the targets are made):
 
 - ``measured`` (default): ``y`` is ``Delta`` estimated from the measurements,
   the time average over the last ``target_window`` seconds of
-  ``p_dot - delta_a`` (see :meth:`DeepLearner._measured_point`), at the mean
-  state of the window.  With exact measurements it is exact to the window's
+  ``p_dot - a``, ``a`` the applied input (see :meth:`DeepLearner._measured_point`), at
+  the mean state of the window.  With exact measurements it is exact to the window's
   averaging (0.001 rad/s^2 RMS at the buffer points of the paper run).  The
   buffer averages every sample its nearest point explains into that point
   (``merge = "mean"`` of :mod:`fmu_controller.buffer`), which averages
@@ -50,10 +50,12 @@ in the buffer, give 0.05x-0.15x (DMRAC) and 0.11x-0.28x (S-DMRAC) over
 100-1000 steps and 1-10 s intervals, with RMS ``e_phi`` flat within 5 %
 (README, "Training").  A
 window of 0.1 s keeps sensor noise of std ``s`` on ``p`` down to
-``s sqrt(2) / 0.1 s`` in a target; the commanded ``delta_a`` is taken as the
-applied one, so actuator limits or delays the controller is not told of bias
-the targets (``mrgen`` does not see the actuator either, but does not learn
-the bias into the features).
+``s sqrt(2) / 0.1 s`` in a target.  The input in the targets is the one the
+actuator applied, as the hedging knows it (:mod:`fmu_controller.hedging`):
+the actuator model's mean over each step with ``hedging = model``, the
+measured path with ``measured``; with ``off`` it is the command ``delta_a``,
+so actuator limits or delays bias the targets (``mrgen`` does not see the
+actuator, and does not learn such a bias into the features).
 
 Swapping in a trained network (:mod:`fmu_controller.head_refit`): the round
 starts with the head set to the current ``W`` and fits head and inner layers
@@ -243,14 +245,21 @@ class DeepLearner:
         return W
 
     def observe(self, t: float, x: np.ndarray, target: float, W: np.ndarray,
-                command: float = 0.0, h: float = 0.0) -> np.ndarray | None:
-        """Record the step of length ``h`` [s] from the state ``x`` with the command ``command``
-        [rad/s^2], ending at ``t`` [s]; return new ``W`` if trained features were swapped in.
+                command: float = 0.0, h: float = 0.0,
+                revised: float | None = None) -> np.ndarray | None:
+        """Record the step of length ``h`` [s] from the state ``x`` with the input ``command``
+        [rad/s^2] applied on average over it, ending at ``t`` [s]; return new ``W`` if trained
+        features were swapped in.
 
         ``target`` is the MRGeN target of the step (stored with ``targets = mrgen``); with
-        ``targets = measured`` the point comes from :meth:`_measured_point`.
+        ``targets = measured`` the point comes from :meth:`_measured_point`.  ``revised``, if
+        given, replaces the input of the previous step (``hedging = measured``: what the
+        actuator applied is known one step later).
         """
         self._W = np.array(W, dtype=float)
+        if revised is not None and self._window:
+            x_prev, _, h_prev = self._window[-1]
+            self._window[-1] = (x_prev, float(revised), h_prev)
         point = self._measured_point(x, command, h) if self.config.targets == "measured" else (
             x, target)
         if point is None:
@@ -420,8 +429,9 @@ class DeepLearner:
         """The measured data point ``(x, y)`` of the last ``target_window`` seconds, or ``None``
         while the window is not yet full; then the oldest step leaves the window.
 
-        Over steps ``i = 0 .. n-1`` of lengths ``h_i`` with the commands ``u_i`` held,
-        ``p_n - p_0 = sum_i h_i (u_i + mean Delta over step i)``, so
+        Over steps ``i = 0 .. n-1`` of lengths ``h_i`` with the actuator's output averaging
+        ``u_i`` over step ``i`` (the command itself without hedging, see
+        :mod:`fmu_controller.hedging`), ``p_n - p_0 = sum_i h_i (u_i + mean Delta over step i)``, so
         ``y = (p_n - p_0) / T - sum_i h_i u_i / T`` (``T = sum_i h_i``) is the time average of
         ``Delta`` over the window [rad/s^2], exact whatever ``Delta`` is; it is assigned to the
         mean of the window's states ``x_0 .. x_n``.  Sensor noise of std ``s`` on ``p`` adds

@@ -11,6 +11,29 @@ the exact solution is
 
 both read off the matrix exponential of the augmented matrix
 ``[[A_m, B_m], [0, 0]] h`` (Van Loan).
+
+With pseudo-control hedging (:mod:`fmu_controller.hedging`) the reference
+model is moved back by the hedge ``nu_h`` [rad/s^2], the part of the command
+the actuator does not deliver:
+
+    x_m_dot = A_m x_m + B_m r - B nu_h,   B = [0, 1]^T.
+
+Over a step the actuator's output, and so the hedge, is piecewise linear in
+time (held values, and ramps of a rate limit): on a piece of length ``d``,
+``nu_h(s) = n0 + n1 s``.  Each piece is integrated exactly from the
+exponential of the augmented matrix
+
+    M = [[A_m, B_m, -B, 0],      state (x_m, r, nu_h, n1):
+         [0,   0,    0, 0],      r' = 0, nu_h' = n1, n1' = 0,
+         [0,   0,    0, 1],
+         [0,   0,    0, 0]],
+
+    x_m(t + d) = Phi x_m(t) + G_r r + G_0 n0 + G_1 n1,   [Phi, G_r, G_0, G_1] = (e^{M d})[:2, :],
+
+so a hedge that is constant, a ramp, or a ramp then constant is followed
+without any discretisation error (checked against ``solve_ivp`` and a
+closed-form step response in ``tests/test_hedging.py``).  A step whose hedge
+is exactly zero takes the unhedged path above, bit for bit.
 """
 from __future__ import annotations
 
@@ -35,6 +58,18 @@ def discretize(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.n
     return e[:n, :n], e[:n, n]
 
 
+def hedged_matrices(a: np.ndarray, b_r: np.ndarray,
+                    d: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(Phi, G_r, G_0, G_1)`` of the hedged reference model over ``d`` seconds (module docstring)."""
+    m = np.zeros((5, 5))
+    m[:2, :2] = a
+    m[:2, 2] = b_r
+    m[1, 3] = -1.0  # - B nu_h, B = [0, 1]^T
+    m[3, 4] = 1.0
+    e = expm(m * d)
+    return e[:2, :2], e[:2, 2], e[:2, 3], e[:2, 4]
+
+
 class ReferenceModel:
     """State ``x_m`` of the reference model and its exact stepping."""
 
@@ -42,6 +77,7 @@ class ReferenceModel:
         self.a_m, self.b_m = reference_matrices(omega_n, zeta)
         self.x_m = np.zeros(2)
         self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._hedged: dict[float, tuple[np.ndarray, ...]] = {}
 
     def propagate(self, x_m: np.ndarray, r: float, h: float) -> np.ndarray:
         """``x_m(t + h)`` from ``x_m(t)`` with ``r`` held constant (does not change the model)."""
@@ -52,6 +88,20 @@ class ReferenceModel:
             mats = self._cache[h] = discretize(self.a_m, self.b_m, h)
         a_d, b_d = mats
         return a_d @ x_m + b_d * r
+
+    def propagate_hedged(self, x_m: np.ndarray, r: float,
+                         pieces: list[tuple[float, float, float]]) -> np.ndarray:
+        """``x_m`` at the end of ``pieces`` ``(d [s], n0 [rad/s^2], n1 [rad/s^3])``, over each of
+        which the hedge is ``nu_h(s) = n0 + n1 s`` and ``r`` is held (see the module docstring)."""
+        for d, n0, n1 in pieces:
+            mats = self._hedged.get(d)
+            if mats is None:
+                if len(self._hedged) > 64:  # ramp pieces have many lengths: keep the cache small
+                    self._hedged.clear()
+                mats = self._hedged[d] = hedged_matrices(self.a_m, self.b_m, d)
+            phi, g_r, g_0, g_1 = mats
+            x_m = phi @ x_m + g_r * r + g_0 * n0 + g_1 * n1
+        return x_m
 
     def step(self, r: float, h: float) -> None:
         """Advance ``x_m`` from ``t`` to ``t + h`` with ``r`` held constant."""

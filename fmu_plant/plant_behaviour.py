@@ -2,7 +2,7 @@
 
 Only maps FMI variables to the FMI-free models and back: the dynamics in
 :mod:`fmu_plant.wing_rock`, the actuator (delay, position and rate limit) in
-:mod:`fmu_plant.actuator`, the measurement noise in
+:mod:`fmu_common.actuator`, the measurement noise in
 :mod:`fmu_plant.sensor_noise`.  The input ``delta_a`` is held constant over
 each communication step.  A step that would leave the model's validity bound
 (``|phi| <= phi_limit``, ``|p| <= p_limit``) or produce a non-finite state is
@@ -28,7 +28,7 @@ from typing import Any, Mapping
 from fmu_common.slave_core import DefaultExperiment, SlaveCore
 from fmu_common.variables import Variable
 from fmu_plant import wing_rock
-from fmu_plant.actuator import Actuator, ActuatorState
+from fmu_common.actuator import Actuator, ActuatorState
 from fmu_plant.sensor_noise import SensorNoise
 
 #: Largest communication step the FMU accepts [s].

@@ -39,10 +39,21 @@ HAND = recorded(**{
 })
 
 
+def _step_response(tau: float, omega_n: float = 2.0, zeta: float = 0.5) -> float:
+    """phi of the reference model from rest after a unit step of r, ``tau`` seconds later."""
+    wd = omega_n * math.sqrt(1 - zeta ** 2)
+    return 1 - math.exp(-zeta * omega_n * tau) * (math.cos(wd * tau)
+                                                  + zeta / math.sqrt(1 - zeta ** 2) * math.sin(wd * tau))
+
+
 def test_every_metric_equals_its_hand_computed_value():
     m = run_metrics(HAND)
+    # the unhedged reference starts at x_m(0) = 0 and sees r = 1 from t = 6 s on
+    e_ref = [0, 1, 0, -1 - _step_response(3), -_step_response(6), -_step_response(9)]
     expected = {
         "rms_e_phi": math.sqrt(2 / 6), "max_e_phi": 1.0,
+        "rms_e_phi_ref": math.sqrt(sum(e * e for e in e_ref) / 6),
+        "max_e_phi_ref": max(abs(e) for e in e_ref),
         "rms_e_p": math.sqrt(4 / 6), "max_e_p": 1.0,
         "tv_e_phi": 4.0, "tv_e_p": 3.0,
         "rms_uad_error_2nd_half": math.sqrt((1 + 4 + 4) / 3),

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.experiments.metrics import METRIC_NAMES, run_metrics
+from cosim.experiments.metrics import DEFAULT_REFERENCE, METRIC_NAMES, run_metrics
 from cosim.experiments.paper import PaperDesign, run_paper
 import cosim.cli
 
@@ -29,7 +29,8 @@ def recomputed_table(out) -> dict[tuple[str, str], tuple[int, float, float]]:
             data, meta = f["data"], json.loads(f["meta"].tobytes())
         if meta["status"] != "ok":
             continue
-        metrics = run_metrics(data)
+        spec = meta["spec"]
+        metrics = run_metrics(data, DEFAULT_REFERENCE, spec["step_size"])
         for name in METRIC_NAMES:
             stored = meta["metrics"][name]
             assert (stored is None and math.isnan(metrics[name])) or stored == metrics[name], name

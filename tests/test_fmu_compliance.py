@@ -30,7 +30,11 @@ def test_every_variable_has_a_description_and_physical_units(fmus, role):
 def test_controller_declares_its_direct_feedthrough(fmus):
     md = read_model_description(str(fmus["controller"]))
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
-    assert deps["delta_a"] == {"phi", "p", "r"}
-    assert deps["phi_m"] == set() and deps["W_1"] == set()
+    assert deps["delta_a"] == {"phi", "p", "r"} == deps["delta_a_cmd"]
+    assert deps["W_1"] == set()
+    # hedging = measured: the reference model's last step is propagated with the measured
+    # actuator output of the same instant; the command does not depend on it (no loop).
+    assert deps["phi_m"] == deps["p_m"] == deps["hedge"] == {"delta_a_applied"}
+    assert deps["e_phi"] == {"phi", "delta_a_applied"}
     plant = read_model_description(str(fmus["plant"]))
     assert all(u.dependencies == [] for u in plant.outputs)  # plant: no feedthrough

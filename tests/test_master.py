@@ -29,7 +29,7 @@ def test_unknown_variable_names_are_rejected(fmus):
 
 def test_unconnected_inputs_are_rejected(fmus):
     with pytest.raises(MasterError, match="input 'plant.delta_a' is not connected"):
-        _system(fmus, CONNECTIONS[:3])
+        _system(fmus, [c for c in CONNECTIONS if c[1] != "plant.delta_a"])
 
 
 def test_outputs_cannot_feed_outputs_and_inputs_cannot_be_connected_twice(fmus):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from fmu_plant import wing_rock
-from fmu_plant.actuator import Actuator, ActuatorState
+from fmu_common.actuator import Actuator, ActuatorState
 from tests.fmi_driver import Driven
 
 H = 0.01

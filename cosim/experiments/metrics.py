@@ -20,6 +20,14 @@ is the rows with ``t_k >= (t_0 + t_K) / 2``; ``RMS(x) = sqrt(mean(x_k^2))``;
   ``e_p = p_true - p_m`` [rad/s]: with sensor noise the controller sees
   ``phi``, but the loop is judged by what the aircraft does (without noise
   ``phi_true == phi`` bit for bit);
+* the tracking error against the *unhedged* reference model,
+  ``phi_true - phi_ref``: with pseudo-control hedging the controller's
+  ``phi_m`` is moved back by what the actuator could not deliver, so
+  ``e_phi`` can be small while the aircraft lags the command; ``phi_ref`` is
+  the reference model (``omega_n``, ``zeta`` of the run) driven by the
+  recorded ``r``, held over each step, from the controller's ``x_m(t_0)``,
+  integrated exactly as the controller does (:func:`unhedged_reference`;
+  without hedging it is ``phi_m``, bit for bit);
 * ``chatter`` of the control is ``RMS(delta_a_{k+1} - delta_a_k)`` [rad/s^2
   per communication step] over the steps in which the command ``r`` does not
   change: the feedforward jump ``k_r dr`` at a command step is the
@@ -45,6 +53,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fmu_controller.config import ControllerConfig
+from fmu_controller.reference_model import ReferenceModel
+
 #: Length of the window after a command change counted as excited [s]: the
 #: reference model's 2 % settling time 4 / (zeta omega_n) = 4 s, rounded up.
 ACTIVE_WINDOW_S = 5.0
@@ -61,6 +72,9 @@ class Metric:
 METRICS: tuple[Metric, ...] = (
     Metric("rms_e_phi", "rad", "RMS of e_phi = phi_true - phi_m over the run (true state)"),
     Metric("max_e_phi", "rad", "max |e_phi| over the run"),
+    Metric("rms_e_phi_ref", "rad", "RMS of phi_true - phi_ref, phi_ref the unhedged reference "
+           "model driven by r (= rms_e_phi without hedging)"),
+    Metric("max_e_phi_ref", "rad", "max |phi_true - phi_ref| over the run"),
     Metric("rms_e_p", "rad/s", "RMS of e_p = p_true - p_m over the run (true state)"),
     Metric("max_e_p", "rad/s", "max |e_p| over the run"),
     Metric("tv_e_phi", "rad", "oscillation: total variation of e_phi over the run"),
@@ -145,11 +159,36 @@ def _mean_or_nan(x: np.ndarray) -> float:
     return float(np.mean(x)) if len(x) else float("nan")
 
 
-def run_metrics(data: np.ndarray) -> dict[str, float]:
-    """All :data:`METRICS` of one run (see the module docstring for the definitions)."""
+#: The reference model of the runs unless they set ``omega_n``, ``zeta``.
+DEFAULT_REFERENCE = (ControllerConfig.omega_n, ControllerConfig.zeta)
+
+
+def unhedged_reference(data: np.ndarray, omega_n: float, zeta: float,
+                       step_size: float | None = None) -> np.ndarray:
+    """``phi_ref`` [rad] at every row: the reference model without hedging, from the recorded
+    ``x_m(t_0)`` with the recorded ``r`` held over each step of ``step_size`` [s] (default: the
+    recorded time differences; every row must be recorded)."""
+    ref = ReferenceModel(omega_n, zeta)
+    r = data["command.r"]
+    x = np.array([data["controller.phi_m"][0], data["controller.p_m"][0]])
+    steps = np.diff(data["time"]) if step_size is None else np.full(len(r) - 1, step_size)
+    out = np.empty(len(r))
+    out[0] = x[0]
+    for k, h in enumerate(steps):
+        x = ref.propagate(x, float(r[k]), float(h))
+        out[k + 1] = x[0]
+    return out
+
+
+def run_metrics(data: np.ndarray, reference: tuple[float, float] = DEFAULT_REFERENCE,
+                step_size: float | None = None) -> dict[str, float]:
+    """All :data:`METRICS` of one run (see the module docstring for the definitions);
+    ``reference``: the run's ``(omega_n [rad/s], zeta)``, ``step_size`` [s] its communication
+    step (for :func:`unhedged_reference`)."""
     t = data["time"]
     phi, p = true_state(data)
     e_phi = phi - data["controller.phi_m"]
+    e_ref = phi - unhedged_reference(data, *reference, step_size)
     e_p = p - data["controller.p_m"]
     late = second_half(t)
     u_ad = data["controller.u_ad"]
@@ -159,6 +198,8 @@ def run_metrics(data: np.ndarray) -> dict[str, float]:
     return {
         "rms_e_phi": rms(e_phi),
         "max_e_phi": float(np.max(np.abs(e_phi))),
+        "rms_e_phi_ref": rms(e_ref),
+        "max_e_phi_ref": float(np.max(np.abs(e_ref))),
         "rms_e_p": rms(e_p),
         "max_e_p": float(np.max(np.abs(e_p))),
         "tv_e_phi": total_variation(e_phi),

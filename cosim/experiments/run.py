@@ -95,7 +95,7 @@ def run_spec(spec: RunSpec, fmus: Mapping[str, Path], fmu_sha256: Mapping[str, s
                           spec.plant_values(), spec.algorithm)
         result = sim.run(spec.stop_time, spec.step_size)
         data = result.data
-        metrics = run_metrics(data)
+        metrics = run_metrics(data, spec.reference_model(), spec.step_size)
     except SimulationError as exc:
         if exc.interrupted:
             raise KeyboardInterrupt from None

@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 
 from fmu_common.scenarios import SCENARIOS
-from fmu_controller.config import MODES
+from fmu_controller.config import MODES, ControllerConfig
 from fmu_plant.wing_rock import PAPER_WEIGHTS
 
 from ..master import ALGORITHMS
@@ -109,6 +109,12 @@ class RunSpec:
     def controller_values(self) -> dict[str, Any]:
         """Parameter values for the controller FMU."""
         return {"mode": self.mode, "seed": self.seed, **dict(self.controller)}
+
+    def reference_model(self) -> tuple[float, float]:
+        """``(omega_n [rad/s], zeta)`` of the controller's reference model in this run."""
+        values = dict(self.controller)
+        return (float(values.get("omega_n", ControllerConfig.omega_n)),
+                float(values.get("zeta", ControllerConfig.zeta)))
 
     def plant_values(self) -> dict[str, Any]:
         """Parameter values for the plant FMU: scaled ``W0..W5`` (if ``W_scale != 1``) and overrides."""

@@ -1,5 +1,10 @@
 """The aileron actuator between the command ``delta_a`` and the roll dynamics, free of any FMI code.
 
+One model for both sides of the loop: the plant FMU's actuator
+(:mod:`fmu_plant.plant_behaviour`) and the controller's model of its
+actuator for pseudo-control hedging (:mod:`fmu_controller.hedging`) are this
+code, so a controller told the plant's limits predicts its actuator exactly.
+
 The command ``u_c`` [rad/s^2] is held constant over each communication step
 (zero-order hold on the master's grid).  It passes, in this order, through
 
@@ -138,3 +143,33 @@ class Actuator:
             begin, current = switch, u_j
         pieces.append((h if not switches else t + h - begin, current))
         return pieces, history[keep:]
+
+
+def mean_output(segments: list[Segment]) -> float:
+    """Time average of the output over the segments: ``sum d (a0 + s d / 2) / sum d`` [rad/s^2]
+    (a single held value exactly, not to rounding)."""
+    if len(segments) == 1 and not segments[0][2]:
+        return segments[0][1]
+    total = sum(d for d, _, _ in segments)
+    return sum(d * (a0 + 0.5 * s * d) for d, a0, s in segments) / total
+
+
+def path_between(start: float, end: float, h: float, rate: float = 0.0) -> list[Segment]:
+    """The output over a step of length ``h`` [s] of which only the ends are known, ``a(t) = start``
+    and ``a(t + h) = end`` [rad/s^2] (an actuator measured at the communication points).
+
+    With a rate limit ``rate`` [rad/s^3] the ideal rate-limited actuator's path between them:
+    a ramp at ``+-rate`` that reaches ``end`` and holds it, or, if ``|end - start| > rate h``
+    (faster than that actuator can move), a straight line over the step.  Without one
+    (``rate = 0``), ``end`` held over the step: a position-limited or delayed actuator
+    switches at the communication points, where its new value is the end one.  Both are
+    exact for the actuator of this module with whole-step delays (and the rate limit known).
+    """
+    if not rate:
+        return [(h, end, 0.0)]
+    gap = end - start
+    ramp = abs(gap) / rate
+    if ramp >= h * (1.0 - SWITCH_TOLERANCE):  # a whole-step ramp (to rounding), or faster
+        return [(h, start, gap / h)]
+    segments = [(ramp, start, math.copysign(rate, gap))] if ramp > 0.0 else []
+    return segments + [(h - ramp, end, 0.0)]
