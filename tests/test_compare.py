@@ -61,7 +61,16 @@ def test_every_condition_sets_what_it_says():
     assert CONDITIONS["steps"].scenario == "steps" and CONDITIONS["steps"].plant == ()
     assert get_condition("noise").plant_values(7) == {**NOISE, "seed": 7}
     assert NOISE == {"sensor_noise_phi": 0.01, "sensor_noise_p": 0.05}
-    assert get_condition("saturation").plant_values(7) == {"delta_a_limit": 3.0, "delta_a_rate_limit": 20.0}
+    limits = {"delta_a_limit": 3.0, "delta_a_rate_limit": 20.0}
+    for variant in ("model", "measured", "off"):
+        assert get_condition(f"saturation_{variant}").plant_values(7) == limits
+    assert dict(get_condition("saturation_model").controller) == {"hedging": "model", **limits}
+    assert dict(get_condition("saturation_measured").controller) == {"hedging": "measured"}
+    assert dict(get_condition("saturation_off").controller) == {"hedging": "off"}
+    assert get_condition("saturation_tight_off").plant_values(0) == {**limits, "delta_a_limit": 2.75}
+    assert get_condition("rate_limit_model").plant_values(0) == {"delta_a_rate_limit": 10.0}
+    assert dict(get_condition("delay_model").controller) == {"hedging": "model", "delta_a_delay": 0.05}
+    assert CONDITIONS["paper"].controller == ()
     W = lambda ws: {f"W{i}": w for i, w in enumerate(ws)}  # noqa: E731
     assert get_condition("chowdhary").plant_values(0) == W((0.8, 0.2314, 0.6918, -0.6245, 0.0095, 0.0214))
     assert CHOWDHARY_WEIGHTS == (0.8, 0.2314, 0.6918, -0.6245, 0.0095, 0.0214)
@@ -152,17 +161,27 @@ def sdmrac():
     return lambda *args: cosim.cli.main([str(a) for a in args])
 
 
+#: A subset of the conditions for the smoke run (every kind: scenario, noise, an actuator's variants).
+SMOKE_CONDITIONS = ("paper", "steps", "noise", "saturation_model", "saturation_measured",
+                    "saturation_off", "non_wing_rock")
+
+
 def test_compare_smoke_run_writes_every_table_for_every_condition_and_mode(fmus, tmp_path, sdmrac, capsys):
     out = tmp_path / "compare"
     build = fmus["plant"].parent
-    assert sdmrac("compare", "--out", out, "--seeds", 2, "--stop-time", 2, "--gammas", "3,30",
-                  "--learning-rates", "0.001", "--train-steps", 30, "--workers", 0,
-                  "--build-dir", build) == 0
+    args = ("compare", "--out", out, "--seeds", 2, "--stop-time", 2, "--gammas", "3,30",
+            "--learning-rates", "0.001", "--train-steps", 30, "--workers", 0,
+            "--conditions", ",".join(SMOKE_CONDITIONS), "--build-dir", build)
+    assert sdmrac(*args) == 0
     stdout = capsys.readouterr().out
     assert "runs in the comparison, wall time" in stdout
     for name in ("tuning.md", "tuning.csv", "heldout.md", "heldout.csv", "claims.md", "claims.json",
-                 "pareto.png"):
+                 "pareto.png", "actuators.md", "actuators.csv"):
         assert (out / name).stat().st_size > 0, name
+    with open(out / "actuators.csv") as fh:
+        actuators = list(csv.DictReader(fh))
+    assert {(r["actuator"], r["hedging"], r["mode"]) for r in actuators} == {
+        ("saturation", v, m) for v in ("model", "measured", "off") for m in CONTENDERS}
     with open(out / "tuning.csv") as fh:
         tuning = list(csv.DictReader(fh))
     assert len(tuning) == 4 * 2  # four adaptive modes, two Gammas, one learning point
@@ -172,7 +191,8 @@ def test_compare_smoke_run_writes_every_table_for_every_condition_and_mode(fmus,
         assert all(float(r["rms_e_phi_mean"]) > 0 for r in rows)
     with open(out / "heldout.csv") as fh:
         heldout = list(csv.DictReader(fh))
-    assert {(r["condition"], r["mode"]) for r in heldout} == {(c, m) for c in CONDITIONS for m in CONTENDERS}
+    assert {(r["condition"], r["mode"]) for r in heldout} == {(c, m) for c in SMOKE_CONDITIONS
+                                                              for m in CONTENDERS}
     for r in heldout:  # every cell has numbers, or says all its runs diverged
         if int(r["n_ok"]):
             assert float(r["rms_e_phi_mean"]) >= 0 and float(r["chatter_mean"]) >= 0
@@ -181,14 +201,12 @@ def test_compare_smoke_run_writes_every_table_for_every_condition_and_mode(fmus,
     noisy = [r for r in heldout if r["condition"] == "noise"]
     assert all(int(r["n_ok"]) + int(r["n_diverged"]) == 2 for r in noisy)  # every seed, even for MRAC
     claims = json.loads((out / "claims.json").read_text())
-    assert set(claims) == set(CONDITIONS)
+    assert set(claims) == set(SMOKE_CONDITIONS)
     assert all([v["claim"] for v in vs] == ["1", "2a", "2b", "3", "4"] for vs in claims.values())
     text = (out / "claims.md").read_text()
-    assert all(f"| {c} |" in text for c in CONDITIONS)
+    assert all(f"| {c} |" in text for c in SMOKE_CONDITIONS)
     # a second call resumes: nothing runs again
-    assert sdmrac("compare", "--out", out, "--seeds", 2, "--stop-time", 2, "--gammas", "3,30",
-                  "--learning-rates", "0.001", "--train-steps", 30, "--workers", 0,
-                  "--build-dir", build) == 0
+    assert sdmrac(*args) == 0
     assert "0 run(s) executed" in capsys.readouterr().out
 
 

@@ -40,8 +40,9 @@ smooth adaptation and the Monte-Carlo noise S-DMRAC has by design, and
 refuses a loop whose command shakes.
 
 Outputs (besides the store's ``runs/`` and ``index.json``): ``tuning.md`` /
-``tuning.csv``, ``heldout.md`` / ``heldout.csv``, ``pareto.png``,
-``claims.md`` / ``claims.json``.  Every number comes from the stored runs,
+``tuning.csv``, ``heldout.md`` / ``heldout.csv``, ``actuators.md`` /
+``actuators.csv`` (the actuator conditions side by side: hedging model,
+measured, off), ``pareto.png``, ``claims.md`` / ``claims.json``.  Every number comes from the stored runs,
 so an interrupted comparison resumes where it stopped.
 """
 from __future__ import annotations
@@ -61,7 +62,7 @@ from ..plots import plt, save_figure
 from ..results import atomic_write_text
 from .aggregate import csv_number, format_number, markdown_table, mean_pm_std, summarize, write_csv_rows
 from .divergence import outcome_lines
-from .conditions import CONDITIONS, Condition, get_condition
+from .conditions import ACTUATORS, CONDITIONS, HEDGING_VARIANTS, Condition, get_condition
 from .execute import ExecutionReport, execute
 from .spec import DETERMINISTIC_MODES, RunSpec, SpecError, make_spec
 from .store import RunStore
@@ -156,7 +157,8 @@ class CompareDesign:
     def spec(self, name: str, point: Point, condition: Condition, seed: int) -> RunSpec:
         c = CONTENDERS[name]
         return make_spec(c.mode, seed, condition.scenario, self.step_size, self.stop_time,
-                         controller={**dict(c.fixed), **dict(point)}, plant=condition.plant_values(seed))
+                         controller={**dict(c.fixed), **dict(point), **dict(condition.controller)},
+                         plant=condition.plant_values(seed))
 
     def seeds_for(self, name: str, condition: Condition, seeds: Sequence[int]) -> list[int]:
         """``seeds``, or only the first for a deterministic mode without noise."""
@@ -259,8 +261,8 @@ def _tuning_outputs(design: CompareDesign, store: RunStore, out: Path,
 
 
 #: The held-out table's quantities: (metric, header).
-HELDOUT = (("rms_e_phi", "RMS e_phi [rad]"), ("max_e_phi", "max |e_phi| [rad]"),
-           ("chatter", "chatter [rad/s^2 per step]"))
+HELDOUT = (("rms_e_phi", "RMS e_phi [rad]"), ("rms_e_phi_ref", "RMS phi - phi_ref [rad]"),
+           ("max_e_phi", "max |e_phi| [rad]"), ("chatter", "chatter [rad/s^2 per step]"))
 
 
 def _heldout_outputs(design: CompareDesign, store: RunStore, out: Path,
@@ -270,7 +272,7 @@ def _heldout_outputs(design: CompareDesign, store: RunStore, out: Path,
         for name in design.contenders:
             pt = selections[name].point
             if pt is None:
-                md.append([cond, CONTENDERS[name].label, "not tuned", "", "", "", "", ""])
+                md.append([cond, CONTENDERS[name].label, "not tuned", "", "", *([""] * len(HELDOUT))])
                 continue
             entries = _entries(store, design.runs(name, pt, cond, range(design.seeds)))
             s = summarize(entries)
@@ -282,13 +284,60 @@ def _heldout_outputs(design: CompareDesign, store: RunStore, out: Path,
                               ["condition", "mode", "tuned", "n_ok", "n_diverged", "n_failed",
                                *(f"{m}_{stat}" for m, _ in HELDOUT for stat in ("mean", "std"))], rows)]
     text = ["# Held-out evaluation", "", protocol_text(design), "",
-            "Mean ± sample std over the successful runs (e_phi = phi_true - phi_m); a diverged run "
-            "left the plant's validity bound and has no metrics.", "",
+            "Mean ± sample std over the successful runs (e_phi = phi_true - phi_m, with phi_m the "
+            "controller's reference model, moved back by the hedge where the controller hedges; "
+            "phi_ref is the unhedged reference model driven by r, so phi - phi_ref is how well the "
+            "aircraft follows the command); a diverged run left the plant's validity bound and has "
+            "no metrics.", "",
             markdown_table(["condition", "mode", "tuned", "ok runs", "diverged",
                             *(h for _, h in HELDOUT)], md),
             "Conditions:", ""]
     text += [f"- `{c}`: {CONDITIONS[c].description}" for c in design.conditions]
     written.append(atomic_write_text(out / "heldout.md", "\n".join(text) + "\n"))
+    return written
+
+
+def _actuator_outputs(design: CompareDesign, store: RunStore, out: Path,
+                      selections: Mapping[str, Selection]) -> list[Path]:
+    """``actuators.md`` / ``.csv``: per actuator condition and mode, each hedging variant's
+    diverged runs, RMS ``phi - phi_ref`` (unhedged reference) and chatter."""
+    rows, md = [], []
+    for name, text, _ in ACTUATORS:
+        variants = [v for v in HEDGING_VARIANTS if f"{name}_{v}" in design.conditions]
+        if not variants:
+            continue
+        for contender in design.contenders:
+            pt = selections[contender].point
+            if pt is None:
+                continue
+            cells = []
+            for v in variants:
+                entries = _entries(store, design.runs(contender, pt, f"{name}_{v}", range(design.seeds)))
+                s = summarize(entries)
+                rows.append([name, v, contender, point_text(pt), s.n_ok, s.n_diverged, s.n_failed,
+                             *(csv_number(x) for m in ("rms_e_phi_ref", "chatter")
+                               for x in (s.mean[m], s.std[m]))])
+                cell = f"{s.n_diverged}/{len(entries)} diverged"
+                if s.n_ok:
+                    cell += (f"; {mean_pm_std(s.mean['rms_e_phi_ref'], s.std['rms_e_phi_ref'])}; "
+                             f"{format_number(s.mean['chatter'])}")
+                cells.append(cell)
+            md.append([text, CONTENDERS[contender].label, *cells])
+    if not rows:
+        return []
+    written = [write_csv_rows(out / "actuators.csv",
+                              ["actuator", "hedging", "mode", "tuned", "n_ok", "n_diverged", "n_failed",
+                               "rms_e_phi_ref_mean", "rms_e_phi_ref_std", "chatter_mean", "chatter_std"],
+                              rows)]
+    text = ["# Actuator limits and delays, with and without hedging", "", protocol_text(design), "",
+            "Each mode with its tuned point (tuned without any actuator limit). Per cell: diverged "
+            "runs / runs; over the others the mean ± std of RMS phi_true - phi_ref [rad] against "
+            "the unhedged reference model, and the mean chatter [rad/s^2 per step]. model: the "
+            "controller is told its actuator (delta_a_limit, delta_a_rate_limit, delta_a_delay) "
+            "and hedges with that model; measured: it is told nothing and hedges with the plant's "
+            "delta_a_applied; off: no hedging (the controller before hedging).", "",
+            markdown_table(["actuator", "mode", *(f"hedging = {v}" for v in HEDGING_VARIANTS)], md)]
+    written.append(atomic_write_text(out / "actuators.md", "\n".join(text) + "\n"))
     return written
 
 
@@ -389,7 +438,9 @@ def run_compare(design: CompareDesign, out: str | Path, fmus: Mapping[str, Path]
     later = design.evaluation_specs(chosen) + design.pareto_noise_specs(chosen)
     every = list(dict.fromkeys(tuning + later))
     report = execute(every, store, fmus, workers=workers, scheduler=scheduler)
-    written = _tuning_outputs(design, store, out, selections) + _heldout_outputs(design, store, out, selections)
+    written = (_tuning_outputs(design, store, out, selections)
+               + _heldout_outputs(design, store, out, selections)
+               + _actuator_outputs(design, store, out, selections))
     claims, verdicts = _claims_outputs(design, store, out, selections)
     written += claims + [_pareto_figure(design, store, out, selections)]
     diverged, failures = outcome_lines(_entries(store, every))

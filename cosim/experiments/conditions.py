@@ -1,8 +1,20 @@
-"""Named held-out conditions of the tuned comparison: a scenario plus plant overrides.
+"""Named held-out conditions of the tuned comparison: a scenario, plant overrides, what the controller is told.
 
 Every condition runs the paper's loop (h = 0.01 s, Gauss-Seidel) with the
-scenario and plant parameters below; nothing of it is told to the
-controller.  The measured values that chose the numbers (oracle MRAC at
+scenario and plant parameters below.  Nothing of it is told to the
+controller, except in the actuator conditions (:data:`ACTUATORS`), which
+come in three variants that differ only in the controller's hedging
+(:mod:`fmu_controller.hedging`):
+
+* ``<actuator>_model``: the controller is told its actuator (its
+  ``delta_a_limit``, ``delta_a_rate_limit``, ``delta_a_delay`` are the
+  plant's) and hedges with that model;
+* ``<actuator>_measured``: it is told nothing and hedges with the plant's
+  ``delta_a_applied``;
+* ``<actuator>_off``: it is told nothing and does not hedge (the controller
+  before hedging existed).
+
+The measured values that chose the numbers (oracle MRAC at
 Gamma = 10 unless said, paper scenario, seed 0; the deep modes' values were
 measured with the earlier MRGeN-target training):
 
@@ -12,12 +24,23 @@ measured with the earlier MRGeN-target training):
 * ``noise``: sensor noise of std 0.01 rad on ``phi`` and 0.05 rad/s on ``p``
   (the values of issue 12's measurement); the plant's noise seed is the
   run's seed (see :func:`plant_values`).
-* ``saturation``: ``|delta_a| <= 3 rad/s^2`` and ``|d delta_a / dt| <= 20
+* ``saturation_*``: ``|delta_a| <= 3 rad/s^2`` and ``|d delta_a / dt| <= 20
   rad/s^3``.  Unlimited, the command reaches 5.45 rad/s^2 and jumps by 4
   rad/s^2 in one step (400 rad/s^3) at every command change, so both limits
   act; with them oracle MRAC still tracks (RMS e_phi 0.040 vs 0.027 rad) and
   the baseline stays bounded (0.337 vs 0.325), while 2 rad/s^2 and 10 rad/s^3
   made the baseline and MRAC diverge (infeasible).
+  Without hedging, oracle MRAC at Gamma = 100 winds up (RMS 0.060 rad,
+  ``|W|`` 18) and RBF-MRAC and the deep modes diverge (measured before hedging).
+* ``saturation_tight``: 2.75 rad/s^2 and 20 rad/s^3, where the baseline
+  diverges (25 s) and so do unhedged oracle MRAC at Gamma = 100 (27 s),
+  RBF-MRAC and DMRAC; hedged oracle MRAC tracks within 0.04 rad.
+* ``rate_limit``: 10 rad/s^3 alone (a command step of 4 rad/s^2 takes 0.4
+  s): unhedged oracle MRAC at Gamma = 100 diverges at 23 s, hedged it tracks
+  within 0.031 rad (5 rad/s^3 is infeasible for every controller here).
+* ``delay``: a transport delay of 0.05 s (5 steps): unhedged oracle MRAC at
+  Gamma = 100 diverges at 24 s, hedged (model or measured, which agree bit
+  for bit for a whole-step delay) it tracks within 0.010 rad.
 * ``chowdhary``: Chowdhary & Johnson's concurrent-learning wing rock,
   ``W* = [0.8, 0.2314, 0.6918, -0.6245, 0.0095, 0.0214]``.
 * ``elzebda``: Elzebda, Nayfeh & Mook (1989, J. Aircraft 26(8)) at 25 deg
@@ -59,12 +82,14 @@ ELZEBDA_WEIGHTS = (0.0, -18.59521, 15.162375, -62.45153, 9.54708, 21.45291)
 
 @dataclass(frozen=True)
 class Condition:
-    """A scenario and plant parameter overrides; ``noisy``: the plant's noise seed follows the run."""
+    """A scenario, plant parameter overrides and controller parameter overrides (what the
+    controller is told); ``noisy``: the plant's noise seed follows the run."""
 
     name: str
     description: str
     scenario: str = "paper"
     plant: tuple[tuple[str, Any], ...] = ()
+    controller: tuple[tuple[str, Any], ...] = ()
 
     @property
     def noisy(self) -> bool:
@@ -84,12 +109,38 @@ def _weights(W: tuple[float, ...]) -> tuple[tuple[str, float], ...]:
     return tuple(zip(_W, (float(w) for w in W)))
 
 
+#: The actuator conditions: name, description, (limit [rad/s^2], rate limit [rad/s^3], delay [s]).
+ACTUATORS: tuple[tuple[str, str, tuple[float, float, float]], ...] = (
+    ("saturation", "|delta_a| <= 3 rad/s^2, rate <= 20 rad/s^3", (3.0, 20.0, 0.0)),
+    ("saturation_tight", "|delta_a| <= 2.75 rad/s^2, rate <= 20 rad/s^3", (2.75, 20.0, 0.0)),
+    ("rate_limit", "rate <= 10 rad/s^3", (0.0, 10.0, 0.0)),
+    ("delay", "transport delay 0.05 s", (0.0, 0.0, 0.05)),
+)
+#: The hedging variants of each actuator condition and what each tells the controller.
+HEDGING_VARIANTS = ("model", "measured", "off")
+
+
+def _actuator_conditions() -> tuple[Condition, ...]:
+    out = []
+    for name, text, (limit, rate, delay) in ACTUATORS:
+        plant = tuple((k, v) for k, v in (("delta_a_limit", limit), ("delta_a_rate_limit", rate),
+                                          ("delta_a_delay", delay)) if v)
+        told = {"model": (("hedging", "model"), *plant),
+                "measured": (("hedging", "measured"),), "off": (("hedging", "off"),)}
+        for variant in HEDGING_VARIANTS:
+            what = {"model": "controller told it, hedging with its model",
+                    "measured": "controller hedging with the measured delta_a_applied",
+                    "off": "no hedging"}[variant]
+            out.append(Condition(f"{name}_{variant}", f"{text}; {what}", plant=plant,
+                                 controller=told[variant]))
+    return tuple(out)
+
+
 CONDITIONS: dict[str, Condition] = {c.name: c for c in (
     Condition("paper", "tuning set: paper scenario and plant, no noise"),
     Condition("steps", "the 'steps' command scenario (120 s)", scenario="steps"),
     Condition("noise", "sensor noise 0.01 rad on phi, 0.05 rad/s on p", plant=tuple(NOISE.items())),
-    Condition("saturation", "|delta_a| <= 3 rad/s^2, rate <= 20 rad/s^3",
-              plant=(("delta_a_limit", 3.0), ("delta_a_rate_limit", 20.0))),
+    *_actuator_conditions(),
     Condition("chowdhary", "Chowdhary & Johnson wing rock W*", plant=_weights(CHOWDHARY_WEIGHTS)),
     Condition("elzebda", "Elzebda, Nayfeh & Mook 1989, 25 deg AoA, scaled as Cho et al. 2018",
               plant=_weights(ELZEBDA_WEIGHTS)),
