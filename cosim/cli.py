@@ -1,32 +1,35 @@
 """Command-line interface ``sdmrac``.
 
-User mistakes (unknown names, missing files, invalid values) end with one
-line on stderr and exit code 2; a simulation that fails mid-run writes the
-results recorded so far, says where it failed, and exits with code 1.
+Exit codes: 0 done; 2 a problem the user can fix (every
+:class:`~fmu_common.errors.SdmracError`: unknown names, missing files, invalid
+values, a compiler that fails; and operating-system errors such as a folder
+that cannot be written), reported in one line on stderr; 1 a simulation that
+failed mid-run (the results recorded so far are written and the message says
+where it failed), or a software failure: one line, and the traceback with
+``sdmrac --debug``; 130 interrupted.
 """
 from __future__ import annotations
 
 import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any, NoReturn, Sequence
 
 import numpy as np
 
 from fmu_common.scenarios import SCENARIOS, get_scenario
-from fmu_controller.config import BASES, MODES, ConfigError, ControllerConfig
+from fmu_common.errors import SdmracError
+from fmu_controller.config import ControllerConfig
+from fmu_controller.modes import BASES, MODES
 from fmu_plant.plant_behaviour import parameter_problem as plant_parameter_problem
 
-from .archive import ArchiveError
 from . import native_loader
-from .build import DEFAULT_BUILD_DIR, FMI_VERSIONS, build_fmu, missing_build_dir, recipes
-from .cli_types import UsageError, parse_value, positive_int
+from .build import FMI_VERSIONS
+from .cli_types import UsageError, add_build_dir_option, built_fmus, parse_value, positive_int
 from .experiments.commands import add_commands as add_experiment_commands
-from .master import ALGORITHMS, CoSimulation, MasterError, SimulationError
+from .master import ALGORITHMS, CoSimulation, SimulationError
 from .names import CONTROLLER_PARAMETERS, PLANT_PARAMETERS, unknown_names
-from .ssp import SspError
 from .system import MAX_STEP, step_problem
 
 EXIT_FAILED = 1
@@ -36,7 +39,8 @@ EXIT_INTERRUPTED = 130
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line instead of usage + message
-        raise UsageError(f"{self.prog}: {message}")
+        command = self.prog.partition(" ")[2]  # "sdmrac run" -> "run"; main() says "sdmrac: error:"
+        raise UsageError(f"{command}: {message}" if command else message)
 
 
 def parse_assignments(items: Sequence[str]) -> dict[str, dict[str, Any]]:
@@ -56,7 +60,7 @@ def parse_assignments(items: Sequence[str]) -> dict[str, dict[str, Any]]:
         problem = unknown_names(inst, [var], known[inst])
         if problem:
             raise UsageError(f"--set {item!r}: {problem}")
-        out[inst][var] = parse_value(value)
+        out[inst][var] = parse_value(value, known[inst][var].type)
     return out
 
 
@@ -72,21 +76,9 @@ def _check_files(config: ControllerConfig) -> None:
 
 
 def _build(args: argparse.Namespace) -> dict[str, Path]:
-    """The FMUs in ``--build-dir``, built where missing or outdated (see
-    :func:`cosim.build.missing_build_dir`: only ``build`` creates a folder it is given)."""
-    verbose = args.command == "build"
-    if not verbose:
-        problem = missing_build_dir(args.build_dir)
-        if problem:
-            raise UsageError(problem)
-    build_dir = DEFAULT_BUILD_DIR if args.build_dir is None else args.build_dir
-    paths = {}
-    for role, recipe in recipes(getattr(args, "fmi", 2)).items():
-        path, rebuilt = build_fmu(recipe, build_dir, force=getattr(args, "force", False))
-        if verbose or rebuilt:
-            print(f"{'built ' if rebuilt else 'up to date'} {path}")
-        paths[role] = path
-    return paths
+    """Every FMU of ``--fmi`` in ``--build-dir`` (:func:`cosim.cli_types.built_fmus`)."""
+    return built_fmus(args.build_dir, getattr(args, "fmi", 2), force=getattr(args, "force", False),
+                      verbose=args.command == "build")
 
 
 def cmd_build(args: argparse.Namespace) -> int:
@@ -103,6 +95,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     _scenario(args.scenario)
     values = parse_assignments(args.set)
+    if values["plant"]:  # both paths run the paper's plant: a plant setting would be dropped
+        raise UsageError(f"--set plant.{next(iter(values['plant']))}: bench times the nominal "
+                         f"wing-rock plant and takes controller settings only")
     controller = {"mode": args.mode, **values["controller"]}
     _check_files(ControllerConfig.from_values(controller))  # report bad values before running anything
     _check_step(args.step)
@@ -169,11 +164,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.ssp is not None:
         return _run_ssp(args)
     scenario, controller, plant, step, stop = _loop(args)
+    out = _output_folder(Path(args.out or f"results/{scenario.name}-{args.mode}"))
     fmus = _build(args)
-    out = Path(args.out or f"results/{scenario.name}-{args.mode}")
     sim = closed_loop(fmus, scenario, controller, plant, args.algorithm, echo_log=print_problems)
-    return _simulate_and_write(sim, 0.0, stop, step, out, f"{args.mode} {scenario.name}",
+    return _simulate_and_write(sim, 0.0, stop, step, args.record_every, out,
+                               f"{args.mode} {scenario.name}",
                                f"{args.mode} on scenario '{scenario.name}'", {"scenario": scenario.name})
+
+
+def _output_folder(folder: Path, given: Path | None = None) -> Path:
+    """``folder``, created and writable: else a one-line UsageError (naming ``--out given``)
+    before anything runs."""
+    from .results import folder_problem
+
+    problem = folder_problem(folder)
+    if problem:
+        raise UsageError(f"--out {given or folder}: {problem}")
+    return folder
 
 
 def _run_ssp(args: argparse.Namespace) -> int:
@@ -191,6 +198,7 @@ def _run_ssp(args: argparse.Namespace) -> int:
                          f"parameter bindings define the system (--step and --stop-time may override its "
                          f"default experiment)")
     path = Path(args.ssp)
+    out = _output_folder(Path(args.out or f"results/{path.stem}"))
     with tempfile.TemporaryDirectory(prefix="sdmrac-ssp-") as tmp:
         fmus, connections, parameters, experiment = load_ssp(path, tmp)
         step = experiment.step_size if args.step is None else args.step
@@ -201,45 +209,68 @@ def _run_ssp(args: argparse.Namespace) -> int:
                              f"{'--step' if step is None else '--stop-time'}")
         sim = CoSimulation(fmus, connections, parameters, algorithm=args.algorithm,
                            echo_log=print_problems)
-        return _simulate_and_write(sim, experiment.start_time, stop, step,
-                                   Path(args.out or f"results/{path.stem}"), path.stem,
-                                   f"SSP '{path.name}'", {"ssp": str(path)})
+        return _simulate_and_write(sim, experiment.start_time, stop, step, args.record_every, out,
+                                   path.stem, f"SSP '{path.name}'", {"ssp": str(path)})
 
 
-def _simulate_and_write(sim: CoSimulation, start: float, stop: float, step: float, out: Path,
-                        label: str, title: str, metadata: dict[str, Any]) -> int:
-    """Run ``sim`` with a progress bar; write CSV, metadata and (if it is the loop) the plot."""
-    from .plots import plot_run
+def _simulate_and_write(sim: CoSimulation, start: float, stop: float, step: float,
+                        record_every: int, out: Path, label: str, title: str,
+                        metadata: dict[str, Any]) -> int:
+    """Run ``sim`` with a progress bar; write CSV, metadata and (if it is the loop) the plot.
+
+    If writing into ``out`` fails at the end (the disk filled up, the folder
+    went away), the results go to a new temporary folder instead and the
+    error says where: a finished run is never lost.
+    """
     from .progress import progress_bar
-    from .results import write_csv, write_json
 
-    started = time.perf_counter()
     try:
         with progress_bar(stop - start, label) as bar:
-            result = sim.run(stop, step, start_time=start, progress=bar)
+            result = sim.run(stop, step, start_time=start, progress=bar, record_every=record_every,
+                             timings=False)
         status = 0
     except SimulationError as exc:
         result = exc.result
         print(f"sdmrac: {'stopped' if exc.interrupted else 'run failed'}: {exc}; "
               f"writing the {len(result.data)} rows recorded so far", file=sys.stderr)
         status = EXIT_INTERRUPTED if exc.interrupted else EXIT_FAILED
-    written = [write_csv(out / "results.csv", result.data),
-               write_json(out / "metadata.json", {**result.metadata, **metadata})]
-    if status == 0:
-        try:
-            written.append(plot_run(result.data, f"{title} (h = {step:g} s, {sim.algorithm})",
-                                    out / "run.png"))
-        except ValueError as exc:  # a system other than the project's loop: no such columns
-            print(f"sdmrac: no plot: {exc}", file=sys.stderr)
+    plot_title = f"{title} (h = {step:g} s, {sim.algorithm})" if status == 0 else None
+    try:
+        written = _write_run(out, result, metadata, plot_title)
+    except OSError as exc:
+        fallback = Path(tempfile.mkdtemp(prefix="sdmrac-results-"))
+        written = _write_run(fallback, result, metadata, plot_title)
+        print(f"sdmrac: error: cannot write the results into {out} ({exc.strerror or exc}); they "
+              f"are in {fallback}/ instead", file=sys.stderr)
+        status = status or EXIT_FAILED
     print("wrote " + ", ".join(str(p) for p in written))
     if status == 0:
-        print(run_summary(result.data, title, step, sim.algorithm, time.perf_counter() - started, written))
+        print(run_summary(result.data, title, step, sim.algorithm, result.metadata["wall_time_s"],
+                          written))
     return status
+
+
+def _write_run(out: Path, result: Any, metadata: dict[str, Any], plot_title: str | None) -> list[Path]:
+    """``results.csv``, ``metadata.json`` and, with a ``plot_title``, ``run.png`` into ``out``."""
+    from .plots import plot_run
+    from .results import write_csv, write_json
+
+    written = [write_csv(out / "results.csv", result.data),
+               write_json(out / "metadata.json", {**result.metadata, **metadata})]
+    if plot_title is not None:
+        try:
+            written.append(plot_run(result.data, plot_title, out / "run.png"))
+        except ValueError as exc:  # a system other than the project's loop: no such columns
+            print(f"sdmrac: no plot: {exc}", file=sys.stderr)
+    return written
 
 
 def run_summary(data: np.ndarray, title: str, step: float, algorithm: str, wall_s: float,
                 written: Sequence[Path]) -> str:
     """One paragraph on a finished run: tracking error, training rounds, wall time, the output folder.
+
+    ``wall_s`` is the master's ``wall_time_s`` of ``metadata.json``: the
+    stepping loop, without loading the FMUs and writing the results.
 
     ``RMS e_phi = sqrt(mean_k (phi_true,k - phi_m,k)^2)`` [rad] over the recorded rows, the true
     roll angle as in the experiments (:func:`cosim.experiments.metrics.true_state`, ``rms``);
@@ -249,7 +280,7 @@ def run_summary(data: np.ndarray, title: str, step: float, algorithm: str, wall_
 
     columns = set(data.dtype.names)
     span = data["time"][-1] - data["time"][0]
-    parts = [f"{title}: {span:g} s simulated (h = {step:g} s, {algorithm}) in {wall_s:.1f} s wall time"]
+    parts = [f"{title}: {span:g} s simulated (h = {step:g} s, {algorithm}) in {wall_s:.3g} s wall time"]
     if {"plant.phi", "controller.phi_m"} <= columns:
         e_phi = true_state(data)[0] - data["controller.phi_m"]  # scored as the experiments are
         parts.append(f"RMS e_phi = {rms(e_phi):.4g} rad (max |e_phi| = {np.max(np.abs(e_phi)):.3g} rad)")
@@ -265,6 +296,10 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 
     scenario, controller, plant, step, stop = _loop(args)
     mode = controller.pop("mode")
+    if Path(args.out).is_dir():
+        raise UsageError(f"--out {args.out}: is a folder; give the SSP file to write, e.g. "
+                         f"{Path(args.out) / 'loop.ssp'}")
+    _output_folder(Path(args.out).parent, Path(args.out))
     path = export_ssp(args.out, mode, scenario, controller, plant, _build(args), step, stop_time=stop)
     print(f"wrote {path}")
     return 0
@@ -279,12 +314,11 @@ def _scenario(name: str):
 
 def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sdmrac", description="S-DMRAC as FMI co-simulation components")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of a software failure (first option only)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    def with_build_dir(p: argparse.ArgumentParser, creates: bool = False) -> None:
-        p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR if creates else None,
-                       help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR}"
-                            f"{'; created if missing' if creates else '; a folder given here must exist'})")
+    with_build_dir = add_build_dir_option
 
     def with_fmi(p: argparse.ArgumentParser) -> None:
         p.add_argument("--fmi", type=int, choices=FMI_VERSIONS, default=2,
@@ -324,6 +358,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--algorithm", choices=ALGORITHMS, default="gauss-seidel")
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default results/SCENARIO-MODE, or results/SSP-NAME)")
+    p.add_argument("--record-every", type=positive_int, default=1, metavar="N",
+                   help="record every N-th communication point (and the last; default 1): long runs "
+                        "in less memory")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("export-ssp", help="write the loop (all three FMUs) as an SSP 1.0 archive")
@@ -350,15 +387,23 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv[:1]
     try:
         args = make_parser().parse_args(argv)
         return args.func(args)
-    except (UsageError, MasterError, ConfigError, ArchiveError, SspError, FileNotFoundError) as exc:
+    except (SdmracError, OSError) as exc:
         print(f"sdmrac: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("sdmrac: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception as exc:  # noqa: BLE001 (a software failure: one line unless --debug)
+        if debug:
+            raise
+        print(f"sdmrac: internal error: {type(exc).__name__}: {exc} (a bug; `sdmrac --debug ...` "
+              f"shows the traceback)", file=sys.stderr)
+        return EXIT_FAILED
 
 
 def entry_point() -> NoReturn:

@@ -30,6 +30,7 @@ from fmu_common.variables import Variable
 from fmu_controller.blas_threads import limiting_available, one_blas_thread
 from fmu_controller.config import MAX_WEIGHTS, PARAMETERS, ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
+from fmu_controller.modes import MODES
 
 #: Largest communication step the FMU accepts [s].
 MAX_COMMUNICATION_STEP = 10.0
@@ -86,6 +87,8 @@ VARIABLES: tuple[Variable, ...] = (
 )
 
 _W_NAMES = tuple(f"W_{i}" for i in range(1, MAX_WEIGHTS + 1))
+#: Value reference of delta_a_applied (value references are the positions in VARIABLES).
+_APPLIED_VR = [v.name for v in VARIABLES].index(_APPLIED)
 _STAT_NAMES = ("buffer_size", "train_count", "train_rejected", "train_loss")
 
 
@@ -94,7 +97,7 @@ class SDMRACControllerBehaviour(SlaveCore):
 
     author = "S-DMRAC project"
     description = ("Model reference adaptive controller for phi_dot = p, p_dot = u + Delta(x): "
-                   "modes baseline, mrac, dmrac, sdmrac")
+                   f"modes {', '.join(MODES)}")
     VARIABLES = VARIABLES
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.01)
 
@@ -104,8 +107,15 @@ class SDMRACControllerBehaviour(SlaveCore):
         #: Whether the host ever set delta_a_applied (hedging = measured needs it).
         self.applied_set = False
 
-    def _write(self, name, value) -> None:
-        super()._write(name, value)
+    # Whether delta_a_applied was ever set, seen on both ways in: the per-step bulk setter and
+    # the single-variable one (the check costs one attribute test once it has been set).
+    def _set(self, vrs, values, type_, function) -> None:
+        super()._set(vrs, values, type_, function)
+        if not self.applied_set and type_ == "Real":
+            self.applied_set = any(vr & 0xFFFFFFFF == _APPLIED_VR for vr in vrs)
+
+    def _write(self, name, value, function) -> None:
+        super()._write(name, value, function)
         if name == _APPLIED:
             self.applied_set = True
 
@@ -116,7 +126,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         try:
             config = ControllerConfig.from_values(
                 {v.name: self.values[v.name] for v in PARAMETERS})
-            self.core = build_controller(config)
+            self.core = build_controller(config, self.start_time)
         except (ConfigError, OSError, RuntimeError) as exc:
             self.config_error = str(exc)
             self.log_error(f"initialization failed: {exc}")
@@ -142,7 +152,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         core = None
         if state is not None:  # a new core, so a failure leaves the current one untouched
             core = build_controller(ControllerConfig.from_values(
-                {v.name: values[v.name] for v in PARAMETERS}))
+                {v.name: values[v.name] for v in PARAMETERS}), state["controller"]["start_time"])
             core.set_state(state["controller"])
         if self.core is not None:
             self.core.close(save=False)
@@ -186,6 +196,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         if problem:
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
         v = self.values
+        self.core.time = current_time  # the host's clock (fmu_common.host_protocol)
         problem = self.core.advance(v["phi"], v["p"], v["r"], step_size, v[_APPLIED])
         self._log_core_messages()
         if problem:

@@ -48,7 +48,7 @@ MRGeN target whenever the trajectory passed its point again (tried) took
 S-DMRAC to 0.26x at 100 steps but not past 300.  Measured targets, averaged
 in the buffer, give 0.05x-0.15x (DMRAC) and 0.11x-0.28x (S-DMRAC) over
 100-1000 steps and 1-10 s intervals, with RMS ``e_phi`` flat within 5 %
-(README, "Training").  A
+(docs/design.md, "Training").  A
 window of 0.1 s keeps sensor noise of std ``s`` on ``p`` down to
 ``s sqrt(2) / 0.1 s`` in a target.  The input in the targets is the one the
 actuator applied, as the hedging knows it (:mod:`fmu_controller.hedging`):
@@ -73,7 +73,7 @@ state swaps identically.  A refit that is not finite (a non-finite state)
 rejects the round.
 
 When a round is swapped in: ``sync`` at the step that starts it (at
-``t = n train_interval``).  ``async`` at the first communication point
+``t = t_0 + n train_interval``, ``t_0`` the run's start time :attr:`DeepLearner.origin`).  ``async`` at the first communication point
 ``t' >= t + train_lag`` (and ``t' > t``) in *simulated* time, waiting there
 for the worker if it is not done yet: so the controller's behaviour does not
 depend on the host's speed or load (a seed gives the same numbers on every
@@ -228,7 +228,9 @@ class DeepLearner:
                                      self.net.noise_widths(), draws,
                                      np.random.default_rng([config.seed, NOISE_STREAM]))
         self._W = np.zeros(self.features.size)
-        self._next_round = 1  # a round is due once t >= _next_round * train_interval
+        #: The run's start time [s]: rounds fall due at origin + n train_interval.
+        self.origin = 0.0
+        self._next_round = 1  # a round is due once t - origin >= _next_round * train_interval
         self._apply_at: float | None = None  # when the async round in flight is swapped in [s]
         self._train_count = 0
         self._train_rejected = 0
@@ -277,8 +279,9 @@ class DeepLearner:
             self._apply_at = None
             new_w = self._finish(self.trainer.collect(), t, x)  # waits for the worker if need be
         interval = self.config.train_interval
-        if t_tol >= self._next_round * interval:
-            self._next_round = math.floor(t_tol / interval) + 1
+        elapsed = t_tol - self.origin
+        if elapsed >= self._next_round * interval:
+            self._next_round = math.floor(elapsed / interval) + 1
             new_w = self._start_round(t, x, new_w) if self.buffer.size else new_w
         return new_w
 

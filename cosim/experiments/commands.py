@@ -11,8 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..build import DEFAULT_BUILD_DIR, RECIPES, build_fmu, missing_build_dir
-from ..cli_types import UsageError, int_at_least, positive_float, positive_int
+from ..cli_types import UsageError, add_build_dir_option, built_fmus, int_at_least, positive_float, positive_int
+from .protocol import GAMMAS, LEARNING_GRID, SEEDS, TUNING_SEEDS, listed
 
 #: The FMU roles an experiment runs.
 ROLES = ("plant", "controller")
@@ -20,17 +20,8 @@ _workers = int_at_least(0, "0 (run in this process) or more")
 
 
 def _build(build_dir: Path | None) -> dict[str, Path]:
-    """The FMUs in ``build_dir`` (``None``: the default folder), built where missing or outdated;
-    a folder the user names must exist (see :func:`cosim.build.missing_build_dir`)."""
-    problem = missing_build_dir(build_dir)
-    if problem:
-        raise UsageError(problem)
-    paths = {}
-    for role in ROLES:
-        paths[role], rebuilt = build_fmu(RECIPES[role], DEFAULT_BUILD_DIR if build_dir is None else build_dir)
-        if rebuilt:
-            print(f"built  {paths[role]}")
-    return paths
+    """The FMUs an experiment runs, in ``build_dir`` (:func:`cosim.cli_types.built_fmus`)."""
+    return built_fmus(build_dir, roles=ROLES)
 
 
 def _report(failures: list[str], diverged: list[str], total: int, written: list[Path], out: Path,
@@ -53,6 +44,15 @@ def _report(failures: list[str], diverged: list[str], total: int, written: list[
     return 1 if failures else 0
 
 
+def _writable(out: Path) -> None:
+    """A one-line UsageError before any run if results cannot be written into ``out``."""
+    from ..results import folder_problem
+
+    problem = folder_problem(out)
+    if problem:
+        raise UsageError(f"--out {out}: {problem}")
+
+
 def cmd_paper(args: argparse.Namespace) -> int:
     from .execute import ExecutionError
     from .paper import PaperDesign, run_paper
@@ -62,6 +62,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         design = PaperDesign(seeds=args.seeds, stop_time=args.stop_time)
     except SpecError as exc:
         raise UsageError(str(exc)) from None
+    _writable(args.out)
     fmus = _build(args.build_dir)
     print(f"paper experiment: {len(design.specs())} runs ({design.seeds_note()})")
     try:
@@ -79,8 +80,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .execute import ExecutionError
     from .spec import SpecError
 
-    from .compare import LEARNING_GRID
-
     options = {}
     if args.gammas is not None:
         options["gammas"] = tuple(args.gammas)
@@ -94,6 +93,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         design = CompareDesign(seeds=args.seeds, stop_time=args.stop_time, **options)
     except SpecError as exc:
         raise UsageError(str(exc)) from None
+    _writable(args.out)
     fmus = _build(args.build_dir)
     print(f"compare: {len(design.tuning_specs())} tuning runs, then the held-out conditions "
           f"({', '.join(design.conditions)}) and the noisy Gamma sweep")
@@ -135,6 +135,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except SweepFileError as exc:
         raise UsageError(str(exc)) from None
     out = args.out if args.out is not None else Path("results") / f"sweep-{Path(args.file).stem}"
+    _writable(out)
     fmus = _build(args.build_dir)
     print(f"sweep {args.file}: {len(plan.specs)} runs")
     try:
@@ -150,17 +151,15 @@ def _executor_options(p: argparse.ArgumentParser) -> None:
                    help="Dask worker processes of the embedded cluster (default 2; 0: run in this process)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="use this existing Dask cluster instead of an embedded one")
-    p.add_argument("--build-dir", type=Path, default=None,
-                   help=f"folder of the built FMUs (default {DEFAULT_BUILD_DIR}; a folder given here "
-                        f"must exist)")
+    add_build_dir_option(p)
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """Register ``paper``, ``compare`` and ``sweep`` on the ``sdmrac`` subparsers."""
     p = subparsers.add_parser("paper", help="the paper's comparison over many seeds (S-DMRAC vs "
                                             "DMRAC, MRAC, baseline): figures, tables, verdicts")
-    p.add_argument("--seeds", type=positive_int, default=5,
-                   help="seeds 0..N-1 of the deep modes (default 5)")
+    p.add_argument("--seeds", type=positive_int, default=SEEDS,
+                   help=f"seeds 0..N-1 of the deep modes (default {SEEDS})")
     p.add_argument("--out", type=Path, default=Path("results") / "paper",
                    help="output folder (default results/paper)")
     p.add_argument("--stop-time", type=positive_float, default=None,
@@ -170,18 +169,19 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
 
     p = subparsers.add_parser("compare", help="every mode tuned by one protocol, then judged on "
                                               "held-out conditions: tables, Pareto figure, claims")
-    p.add_argument("--seeds", type=positive_int, default=5,
-                   help="evaluation seeds 0..N-1 (default 5; the tuning seeds are 100, 101)")
+    p.add_argument("--seeds", type=positive_int, default=SEEDS,
+                   help=f"evaluation seeds 0..N-1 (default {SEEDS}; the tuning seeds are "
+                        f"{', '.join(map(str, TUNING_SEEDS))})")
     p.add_argument("--out", type=Path, default=Path("results") / "compare",
                    help="output folder (default results/compare)")
     p.add_argument("--stop-time", type=positive_float, default=None,
                    help="shorter horizon for a quick check [s] (default: each scenario's)")
     p.add_argument("--gammas", type=_list_of(positive_float, "positive numbers"), default=None,
-                   help="Gamma grid, e.g. 1,3,10,30,100 (the default)")
+                   help=f"Gamma grid (default {listed(GAMMAS)})")
     p.add_argument("--learning-rates", type=_list_of(positive_float, "positive numbers"), default=None,
-                   help="learning_rate grid of the deep modes (default 0.0003,0.001)")
+                   help=f"learning_rate grid of the deep modes (default {listed(LEARNING_GRID['learning_rate'])})")
     p.add_argument("--train-steps", type=_list_of(positive_int, "positive integers"), default=None,
-                   help="train_steps grid of the deep modes (default 30,100)")
+                   help=f"train_steps grid of the deep modes (default {listed(LEARNING_GRID['train_steps'])})")
     p.add_argument("--conditions", type=_list_of(str, "condition names"), default=None,
                    help="held-out conditions to judge (default all; must include paper)")
     _executor_options(p)

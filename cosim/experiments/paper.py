@@ -27,19 +27,23 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+from fmu_controller.modes import MODES, mode_info, mode_label
+
+from ..build import sources_digest
 from ..results import atomic_write_text
 from .aggregate import QUANTITIES, csv_number, markdown_table, mean_pm_std, summarize, write_csv_rows
 from .divergence import Divergence, outcome_lines
 from .execute import ExecutionReport, execute
 from .figures import CANDIDATE_COLOR, REFERENCE_COLOR, Runs, plot_states, plot_uncertainty, plot_weights
-from .spec import DETERMINISTIC_MODES, RunSpec, SpecError, make_spec
+from .protocol import SEEDS
+from .spec import RunSpec, SpecError, make_spec
 from .store import RunStore
 from .verdicts import Verdict, paper_verdicts, verdicts_markdown
 
-PAPER_MODES: tuple[str, ...] = ("sdmrac", "dmrac", "mrac", "baseline")
+#: The candidate first, then the others from the most to the least elaborate.
+PAPER_MODES: tuple[str, ...] = tuple(reversed(MODES))
 
-MODE_LABELS: dict[str, str] = {"sdmrac": "S-DMRAC", "dmrac": "DMRAC", "mrac": "MRAC (oracle basis)",
-                               "baseline": "baseline (no adaptation)"}
+MODE_LABELS: dict[str, str] = {m: mode_label(m) for m in MODES}
 
 
 @dataclass(frozen=True)
@@ -50,7 +54,7 @@ class PaperDesign:
     quick check (claim 4 needs the horizon to reach past the first command change).
     """
 
-    seeds: int = 5
+    seeds: int = SEEDS
     stop_time: float | None = None
     modes: tuple[str, ...] = PAPER_MODES
     candidate: str = "sdmrac"
@@ -68,7 +72,7 @@ class PaperDesign:
 
     def seeds_of(self, mode: str) -> range:
         """Seeds run for ``mode``: only 0 for the deterministic modes."""
-        return range(1) if mode in DETERMINISTIC_MODES else range(self.seeds)
+        return range(self.seeds) if mode_info(mode).random else range(1)
 
     def mode_specs(self, mode: str) -> list[RunSpec]:
         return [make_spec(mode, seed, self.scenario, self.step_size, self.stop_time)
@@ -78,8 +82,8 @@ class PaperDesign:
         return [s for mode in self.modes for s in self.mode_specs(mode)]
 
     def seeds_note(self) -> str:
-        stochastic = [m for m in self.modes if m not in DETERMINISTIC_MODES]
-        deterministic = [m for m in self.modes if m in DETERMINISTIC_MODES]
+        stochastic = [m for m in self.modes if mode_info(m).random]
+        deterministic = [m for m in self.modes if not mode_info(m).random]
         parts = []
         if stochastic:
             parts.append(f"{', '.join(stochastic)}: seeds 0..{self.seeds - 1}")
@@ -126,6 +130,14 @@ def _mode_runs(store: RunStore, design: PaperDesign, mode: str, color: str) -> R
     return Runs(MODE_LABELS[mode], color, seeds, data, metrics, notes[0] if notes and not data else "")
 
 
+def stamp() -> str:
+    """The first line of the Markdown outputs: which command wrote them, from which FMU sources
+    (:func:`cosim.build.sources_digest`; ``tests/test_docs_current.py`` compares it with the
+    sources of the committed copy in ``docs/paper/``)."""
+    return (f"<!-- written by `sdmrac paper` with the FMUs of sources {sources_digest()}; "
+            f"regenerate, do not edit -->")
+
+
 def write_outputs(design: PaperDesign, store: RunStore,
                   out: Path) -> tuple[list[Path], list[Verdict], list[str], list[str]]:
     """Figures, tables and verdicts from the stored runs; returns
@@ -157,7 +169,7 @@ def write_outputs(design: PaperDesign, store: RunStore,
     header = ["quantity [unit]", *(f"{MODE_LABELS[m]} (n = {summaries[m].n_ok})" for m in design.modes)]
     table = [[f"{q.name} [{q.unit}]", *(mean_pm_std(summaries[m].mean[q.name], summaries[m].std[q.name])
                                         for m in design.modes)] for q in QUANTITIES]
-    text = [f"# Paper experiment: {c_label} vs {r_label}", "",
+    text = [stamp(), "", f"# Paper experiment: {c_label} vs {r_label}", "",
             f"Scenario '{design.scenario}', h = {design.step_size:g} s, horizon {horizon:g} s, "
             f"Gauss-Seidel. Mean ± sample std (ddof = 1) over seeds of the successful runs.", "",
             f"Seeds: {design.seeds_note()}.", "", markdown_table(header, table),
@@ -171,7 +183,7 @@ def write_outputs(design: PaperDesign, store: RunStore,
     written.append(atomic_write_text(out / "metrics.md", "\n".join(text) + "\n"))
 
     verdicts = paper_verdicts(by_mode[design.candidate], by_mode[design.reference], c_label, r_label)
-    written.append(atomic_write_text(out / "verdicts.md", verdicts_markdown(verdicts)))
+    written.append(atomic_write_text(out / "verdicts.md", stamp() + "\n\n" + verdicts_markdown(verdicts)))
     written.append(atomic_write_text(out / "verdicts.json", json.dumps(
         [v.as_dict() for v in verdicts], indent=1) + "\n"))
     return written, verdicts, failures, diverged
