@@ -22,6 +22,7 @@ ACTIVATIONS = ("tanh", "relu")
 PRECISIONS = ("float32", "float64")
 TARGETS = ("mrgen", "measured")
 HEDGING = ("model", "measured", "off")
+MODIFICATIONS = ("none", "sigma", "e")
 
 #: Number of ``W_i`` outputs of the FMU; entries beyond the basis size read 0.
 MAX_WEIGHTS = 32
@@ -137,6 +138,18 @@ class ControllerConfig:
     delta_a_delay: float = _param(
         0.0, "The actuator's transport delay, predicted by hedging = model (0: none)", unit="s",
         min=0.0, max=10.0)
+    modification: str = _param(
+        "none", "Robust modification of the adaptive law: none; sigma (W_dot = Proj(Gamma (Phi "
+        "e^T P B - sigma W)), sigma = modification_gain); e (W_dot = Proj(Gamma (Phi e^T P B - "
+        "mu |e^T P B| W)), mu = modification_gain)", choices=MODIFICATIONS)
+    draw_correlation_time: float = _param(
+        0.05, "sdmrac: correlation time of the feature draws: each step's draw is a posterior "
+        "draw, consecutive ones an Ornstein-Uhlenbeck process with this time constant, so the "
+        "command's Monte-Carlo dither does not depend on the communication step (0: fresh, "
+        "independent draws every step)", unit="s", min=0.0, max=1e3)
+    modification_gain: float = _param(
+        0.01, "sigma [1] or mu [s/rad] of the robust modification (modification = sigma or e)",
+        min=0.0, max=1e6)
 
     def __post_init__(self) -> None:
         for f in fields(self):

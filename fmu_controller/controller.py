@@ -7,7 +7,30 @@ Control law (the design's sign convention; the paper writes ``k = -Kx``)::
     u_ad  = W^T Phi_1(x)                              (a draw of the features)
     u_ad_mean = W^T mean_i(Phi_i(x)),  u_ad_std = std_i(W^T Phi_i(x))  (sample std, N - 1)
     e     = x - x_m                                   (x_m: the hedged reference model)
-    W_dot = Proj(Gamma mean_i(Phi_i(x)) e^T P B, W)  (B = [0, 1]^T)
+    W_dot = Proj(gamma mean_i(Phi_i(x)) s - c W, W),  s = e^T P B,  B = [0, 1]^T
+    gamma = Gamma g                                   (g = 1 but in the deep modes)
+
+``g`` keeps the adaptive loop's gain when trained features are swapped in
+(the deep modes; :mod:`fmu_controller.learner`, "The adaptation gain at a
+swap").  ``c`` [1/s] is the robust modification, ``modification``: 0
+(``none``, the paper's law), ``gamma sigma`` (``sigma``, Ioannou and
+Kokotovic 1983), ``gamma mu |s|`` (``e``, Narendra and Annaswamy 1987),
+with ``sigma`` or ``mu`` = ``modification_gain``.  Both pull ``W`` toward 0,
+so they bound it without persistent excitation, at the price of a bias in
+the estimate: ``W`` settles where ``Phi s = sigma W`` (or ``mu |s| W``),
+which needs a standing tracking error.  Measured (in-process, ``Gamma =
+100``, learning rate 3e-4): before the deep modes' gain was kept at the swaps
+(``g``), sigma- and e-modification cut their chatter on the non-wing-rock
+plant from 2.3 rad/s^2 per step to 0.23-0.84 (e: 0.23 at ``mu = 1``, but RMS
+``e_phi`` 0.136 against 0.052 rad) and did not reach 0.1; the cause was the
+gain, not the drift they address.  With ``g``, e-modification at ``mu =
+0.1`` lowers DMRAC's RMS ``e_phi`` on that plant by a third (0.062 / 0.064
+-> 0.047 / 0.037 rad, seeds 1 and 3) at the same chatter (0.021), while on
+the scaled Elzebda plant neither modification helps consistently (DMRAC
+seeds 0 and 1: none 0.074 / 0.065 rad, e 0.1 0.076 / 0.040, e 0.3 0.034 /
+0.052, sigma 1e-3 0.053 / 0.053, sigma 3e-3 0.098 / 0.100).  So it is
+there, off by default: the paper's law, and the tuned comparison, are
+without it.
 
 The reference model is moved back by the hedge ``nu_h = u_cmd - a(t)``, the
 part of the command the actuator does not deliver (:mod:`fmu_controller.hedging`,
@@ -168,8 +191,10 @@ class AdaptiveController:
         c = self.config
         W = self.W
         if self.basis is not None:
-            y = (c.Gamma * float(ev.e @ self.PB)) * ev.phi_mean
-            W = integrate_projected(W, y, h, c.W_max, c.proj_eps)
+            s = float(ev.e @ self.PB)
+            gamma = c.Gamma * self.learner.gain if self.learner is not None else c.Gamma
+            y = (gamma * s) * ev.phi_mean
+            W = integrate_projected(W, y, h, c.W_max, c.proj_eps, self._leak(gamma, s))
         try:
             x_m, applied_mean, hedging = self.hedging.step(
                 self.ref, ev.x_m, r, ev.delta_a_cmd, ev.delta_a, self.time, h, applied)
@@ -188,9 +213,19 @@ class AdaptiveController:
             if new_w is not None:
                 self.W = new_w
         if self.basis is not None and self.basis.draws > 1:
-            self.basis.resample()
+            self.basis.resample(h)
         self._last = None
         return None
+
+    def _leak(self, gamma: float, s: float) -> float:
+        """The robust modification's ``c`` [1/s] in ``W_dot = Proj(gamma Phi s - c W)``, ``s =
+        e^T P B``: ``gamma sigma`` (sigma-modification), ``gamma mu |s|`` (e-modification), 0."""
+        c = self.config
+        if c.modification == "sigma":
+            return gamma * c.modification_gain
+        if c.modification == "e":
+            return gamma * c.modification_gain * abs(s)
+        return 0.0
 
     def retune(self, **changes: Any) -> None:
         """Change tunable parameters (``Gamma``) between steps.

@@ -130,3 +130,19 @@ def refit_head(old: NumpyFeatures, new: NumpyFeatures, noises: list[np.ndarray],
     new_draws = feature_draws(new, np.vstack([x_data, np.reshape(x_now, (1, 2))]), noises)
     old_now = feature_draws(old, np.reshape(x_now, (1, 2)), noises)[0].mean(axis=0)
     return refit_weights(y_data, new_draws[:-1], old_now, new_draws[-1].mean(axis=0), W)
+
+
+def mean_square_norm(net: NumpyFeatures, noises: list[np.ndarray], x: np.ndarray) -> float:
+    """``mean_j |Phibar(x_j)|^2`` over the rows of ``x`` ``(M, 2)``: the mean squared norm of the
+    mean feature vector (bias included, so at least 1) where the data are."""
+    phibar = feature_draws(net, x, noises).mean(axis=1)
+    return float(np.mean(np.sum(phibar * phibar, axis=1)))
+
+
+def gain_ratio(old: NumpyFeatures, new: NumpyFeatures, noises: list[np.ndarray],
+               x_data: np.ndarray, x_now: np.ndarray) -> float:
+    """``n_old / n_new``, the factor by which the adaptation gain is scaled when ``new`` replaces
+    ``old``, with ``n = mean |Phibar|^2`` over the buffer points and the current state (see
+    :mod:`fmu_controller.learner`, "The adaptation gain at a swap")."""
+    x = np.vstack([x_data, np.reshape(x_now, (1, 2))])
+    return mean_square_norm(old, noises, x) / mean_square_norm(new, noises, x)

@@ -12,6 +12,23 @@ step; this module supplies the features and learns them between steps:
   agree) and redrawn after every step, in antithetic pairs.  The controller uses the mean of the
   draws in ``W_dot`` and draw 1 in ``u_ad``.  For ``dmrac`` the features are
   deterministic (one draw).
+
+  In time, the noise of consecutive steps is an Ornstein-Uhlenbeck process
+  with the correlation time ``draw_correlation_time`` (0.05 s): every
+  step's draw is still a standard normal, so a posterior draw, but it moves
+  by ``sqrt(2 (1 - exp(-h / tau)))`` of its spread per step (0.60 at ``h =
+  0.01 s``) instead of ``sqrt(2)``.  The paper draws "for every x(t)",
+  which in continuous time cannot mean white noise; fresh draws at every
+  communication point (``draw_correlation_time = 0``, the earlier
+  behaviour) put white noise at the host's step rate into the command, so
+  the dither the actuator sees changed with the host's step size.  Measured
+  (``Gamma = 100``, learning rate 3e-4, in-process, seeds 0 and 1): on the
+  non-wing-rock plant the chatter of S-DMRAC's command falls from 0.110 /
+  0.116 rad/s^2 per step (its mean estimate's part 0.031 / 0.025; the rest
+  is the draw, spread 0.06-0.07) to 0.059 / 0.056, RMS ``e_phi`` 0.0177 /
+  0.0421 rad against 0.0163 / 0.0315; on the paper plant 0.036 -> 0.021
+  at RMS 0.0042 -> 0.0043 rad (seed 0).  With 0.1 s the chatter falls
+  further (0.044 / 0.043) at the same tracking.
 - :meth:`DeepLearner.observe` offers a data point ``(x, y)`` to the kernel
   buffer every step, and every ``train_interval`` seconds of simulated time
   runs a training round (:mod:`fmu_controller.training_schedule`).
@@ -72,6 +89,37 @@ of the learner's state (buffer, noise of the step, ``W``), so a restored
 state swaps identically.  A refit that is not finite (a non-finite state)
 rejects the round.
 
+The adaptation gain at a swap.  The law the controller integrates is
+``W_dot = Proj(Gamma g Phibar e^T P B)``: ``g`` is 1 until the first swap
+and is then scaled at each swap by ``n_old / n_new``, the ratio of the mean
+squared norm ``n = mean_j |Phibar(x_j)|^2`` of the old and new features over
+the buffer points and the current state (:func:`~fmu_controller.head_refit.gain_ratio`).
+The loop the adaptation closes has the gain ``Gamma g |Phibar(x)|^2`` (for
+features held fixed it is ``z_dot = Gamma |Phibar|^2 e^T P B`` with ``z =
+Phibar^T W~``), so this keeps it where the data are when the features
+change, as the refit keeps the estimate: ``Gamma`` means the same before and
+after a swap, and a ``Gamma`` tuned on one plant carries over to another.
+Without it, training grows the features' norm by an amount that depends on
+the plant and the seed, and with it the effective gain.  Measured on the
+non-wing-rock plant (``U_sin = 2``, ``U_bump = 3``, ``Gamma = 100``,
+learning rate 3e-4, seed 0, DMRAC): at the swap at 25 s ``|Phibar(x)|^2``
+at the current state went from 2.1 to 6.9, and the linearised closed loop
+(plant, reference model and ``W`` over one step, features frozen) got an
+unstable 2.4 Hz mode (eigenvalue 1.0065 per step, ``s = +0.65 +- 15j``):
+the adaptive loop's lightly damped mode, at three times the gain, lost what
+damping it had to the one-step delay of the sampled law.  ``|W|`` then grew
+to the projection bound 20 and the command chattered at 2.3 rad/s^2 per
+step.  With ``g``: DMRAC's chatter is 0.019-0.029 rad/s^2 per step over
+seeds 0..4 with ``|W|`` at most 3.2; S-DMRAC's is 0.11-0.12, of which its
+mean estimate's is 0.023-0.031 (the rest is its one draw per step, see
+``draw_correlation_time``).  Between swaps ``g`` is constant, so the
+Lyapunov argument is that of a constant gain, and a swap is a switch like
+any other (the training interval is the dwell time).  The two causes
+suspected before were measured too: ``W`` was scaled into the ball only
+after the loop had gone unstable (``|W|`` was 2.2 when the oscillation
+began), and the gradient of the estimate at the current state was as wrong
+before the swap as after (``d(u_ad - Delta)/d phi`` 5.7 before, 6.7 after).
+
 When a round is swapped in: ``sync`` at the step that starts it (at
 ``t = t_0 + n train_interval``, ``t_0`` the run's start time :attr:`DeepLearner.origin`).  ``async`` at the first communication point
 ``t' >= t + train_lag`` (and ``t' > t``) in *simulated* time, waiting there
@@ -110,7 +158,7 @@ from typing import Any
 import numpy as np
 from .buffer import KernelBuffer
 from .config import ControllerConfig
-from .head_refit import refit_head
+from .head_refit import gain_ratio, refit_head
 from .network import Architecture, FeatureNetwork, NumpyFeatures
 from .training_schedule import RoundResult, Trainer
 from .training_round import Adam, training_rng
@@ -124,7 +172,7 @@ CLOSE_TIMEOUT = 5.0
 STATE_TIMEOUT = 120.0
 #: Relative tolerance on the simulated time when a training round falls due.
 _TIME_TOL = 1e-9
-STATE_VERSION = 5
+STATE_VERSION = 6
 
 
 def check_save_target(path: str) -> None:
@@ -140,9 +188,10 @@ class DeepFeatures:
     """Basis of the deep modes: ``features(phi, p)`` is ``(draws, k + 1)``, last column 1."""
 
     def __init__(self, net: NumpyFeatures, size: int, noise_widths: tuple[int, ...], draws: int,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, tau: float = 0.0) -> None:
         self.size = size
         self.draws = draws
+        self.tau = tau
         self._net = net
         self._rng = rng
         self._noise = np.empty(draws * sum(noise_widths))
@@ -151,7 +200,7 @@ class DeepFeatures:
         for width in noise_widths:
             self.noises.append(self._noise[offset:offset + draws * width].reshape(draws, width))
             offset += draws * width
-        self.resample()
+        self._fresh()
 
     @property
     def network(self) -> NumpyFeatures:
@@ -168,7 +217,22 @@ class DeepFeatures:
         out[:, -1] = 1.0
         return out
 
-    def resample(self) -> None:
+    def resample(self, h: float = 0.0) -> None:
+        """Draw the noise of the next step, ``h`` [s] after this one (see :meth:`_fresh`); with a
+        correlation time ``tau > 0`` the noise is an Ornstein-Uhlenbeck process,
+        ``eps' = rho eps + sqrt(1 - rho^2) xi``, ``rho = exp(-h / tau)``, ``xi`` fresh draws:
+        each step's draw is still a standard normal (a posterior draw), but it moves by
+        ``sqrt(2 (1 - rho))`` of its spread per step instead of ``sqrt(2)``."""
+        if not (self.tau and h):
+            self._fresh()
+            return
+        rho = math.exp(-h / self.tau)
+        old = self._noise.copy()
+        self._fresh()
+        self._noise *= math.sqrt(1.0 - rho * rho)
+        self._noise += rho * old
+
+    def _fresh(self) -> None:
         """Draw the noise of the next step: ``eps ~ N(0, I)`` in antithetic pairs.
 
         Draw ``N/2 + i`` uses ``-eps`` of draw ``i`` (an odd ``N`` keeps its last draw
@@ -226,8 +290,11 @@ class DeepLearner:
         draws = config.mc_samples if self.arch.bayesian else 1
         self.features = DeepFeatures(self.net.inference(), config.features + 1,
                                      self.net.noise_widths(), draws,
-                                     np.random.default_rng([config.seed, NOISE_STREAM]))
+                                     np.random.default_rng([config.seed, NOISE_STREAM]),
+                                     config.draw_correlation_time)
         self._W = np.zeros(self.features.size)
+        #: The adaptation gain's normalisation ``g`` (module docstring): 1 until the first swap.
+        self.gain = 1.0
         #: The run's start time [s]: rounds fall due at origin + n train_interval.
         self.origin = 0.0
         self._next_round = 1  # a round is due once t - origin >= _next_round * train_interval
@@ -352,6 +419,7 @@ class DeepLearner:
             "features": self.features.get_state(),
             "trainer": self.trainer.get_state(),
             "W": self._W.copy(),
+            "gain": self.gain,
             "next_round": self._next_round,
             "apply_at": self._apply_at,
             "train_count": self._train_count,
@@ -375,6 +443,7 @@ class DeepLearner:
         self.features.set_state(state["features"])
         self.trainer.set_state(state["trainer"])
         self._W = state["W"].copy()
+        self.gain = float(state["gain"])
         self._next_round = int(state["next_round"])
         self._apply_at = None if state["apply_at"] is None else float(state["apply_at"])
         self._train_count = int(state["train_count"])
@@ -410,6 +479,8 @@ class DeepLearner:
             new = result.net.inference()
             W = refit_head(self.features.network, new, self.features.noises,
                            self.buffer.data_x, self.buffer.y, x, self._W)
+            gain = self.gain * gain_ratio(self.features.network, new, self.features.noises,
+                                          self.buffer.data_x, x)
             if not np.isfinite(W).all():
                 error = f"the refitted output weights are not finite (state x = {x})"
         if W is None or error is not None:
@@ -419,6 +490,7 @@ class DeepLearner:
             return None
         self.net, self.optimizer = result.net, result.optimizer
         self.features.set_network(new)
+        self.gain = gain
         self._W = self._into_ball(W)
         self._train_count += 1
         self._train_loss = result.loss

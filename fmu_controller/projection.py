@@ -43,32 +43,42 @@ def project(theta: np.ndarray, y: np.ndarray, theta_max: float, eps: float) -> n
 
 
 def integrate_projected(theta: np.ndarray, y: np.ndarray, h: float, theta_max: float,
-                        eps: float) -> np.ndarray:
-    """Integrate ``theta_dot = Proj(theta, y)`` over ``h`` seconds with ``y`` held constant.
+                        eps: float, leak: float = 0.0) -> np.ndarray:
+    """Integrate ``theta_dot = Proj(theta, y - leak theta)`` over ``h`` seconds with ``y`` and
+    ``leak`` [1/s] held constant (``leak > 0``: the sigma- or e-modification of the law).
 
-    Inside the inner ball the flow is the straight line ``theta + h y``, and
-    since ``f`` is convex, the line is exact whenever both of its ends are in
-    the inner ball.  Otherwise RK4 substeps of length at most
-    ``0.1 eps theta_max / |y|`` follow the curved flow; a final radial clamp
-    removes the remaining integration error so that ``|theta| <= theta_max``
-    holds exactly after every step.  A non-finite ``y`` gives a non-finite
-    result, which :meth:`~fmu_controller.controller.AdaptiveController.advance` refuses.
+    Inside the inner ball the flow is the straight line ``theta + h y``
+    (with a leak, ``theta + (1 - e^{-leak h}) (y / leak - theta)``, which also
+    runs along a straight segment, toward ``y / leak``), and since ``f`` is
+    convex, it is exact whenever both of its ends are in the inner ball.
+    Otherwise RK4 substeps of length at most ``0.1 eps theta_max / |y|``
+    (and ``0.1 / leak``) follow the curved flow; a final radial clamp removes
+    the remaining integration error so that ``|theta| <= theta_max`` holds
+    exactly after every step.  A non-finite ``y`` gives a non-finite result,
+    which :meth:`~fmu_controller.controller.AdaptiveController.advance` refuses.
     """
-    end = theta + h * y
+    if leak:
+        end = theta + (-math.expm1(-leak * h)) * (y / leak - theta)
+    else:
+        end = theta + h * y
     inner = theta_max ** 2 / (1.0 + eps)
     if float(theta @ theta) <= inner and float(end @ end) <= inner:
         return end
-    speed = float(np.linalg.norm(y))
+    speed = float(np.linalg.norm(y)) + leak * theta_max
     if not math.isfinite(speed):  # a non-finite y: ``end`` is not finite and the step is refused
         return end
-    n = min(200, max(1, math.ceil(h * speed / (0.1 * eps * theta_max))))
+    n = min(200, max(1, math.ceil(h * speed / (0.1 * eps * theta_max)), math.ceil(h * leak / 0.1)))
     dt = h / n
     th = theta.copy()
+
+    def rate(w: np.ndarray) -> np.ndarray:
+        return project(w, y - leak * w if leak else y, theta_max, eps)
+
     for _ in range(n):
-        k1 = project(th, y, theta_max, eps)
-        k2 = project(th + 0.5 * dt * k1, y, theta_max, eps)
-        k3 = project(th + 0.5 * dt * k2, y, theta_max, eps)
-        k4 = project(th + dt * k3, y, theta_max, eps)
+        k1 = rate(th)
+        k2 = rate(th + 0.5 * dt * k1)
+        k3 = rate(th + 0.5 * dt * k2)
+        k4 = rate(th + dt * k3)
         th = th + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     norm = float(np.linalg.norm(th))
     if norm > theta_max:

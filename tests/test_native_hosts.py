@@ -131,6 +131,40 @@ def test_every_fmu_runs_in_fmusim_and_equals_fmpy(hosts, fmus, fmus3, version, r
         assert native["train_count"][-1] == 1
 
 
+#: Pseudo-control hedging in fmusim: the controller clips its command to 1 rad/s^2 and hedges
+#: with the measured actuator output, which the input file gives as a delayed, clipped command.
+HEDGED = {"mode": "mrac", "hedging": "measured", "delta_a_limit": "1.0", "delta_a_rate_limit": "20"}
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_the_controller_hedges_in_fmusim_as_in_fmpy(hosts, fmus, fmus3, version, tmp_path):
+    fmu = by_version(fmus, fmus3, version)["controller"]
+    n, stop = 400, 4.0
+    t = np.arange(n + 1) * H
+    inputs = np.zeros(n + 1, dtype=[("time", "f8"), ("phi", "f8"), ("p", "f8"), ("r", "f8"),
+                                    ("delta_a_applied", "f8")])
+    inputs["time"] = t
+    inputs["phi"], inputs["p"], inputs["r"] = 0.3 * np.sin(t), 0.3 * np.cos(t), (t >= 2.0) * 1.0
+    inputs["delta_a_applied"] = np.clip(0.8 * np.sin(2 * (t - 0.03)), -0.7, 0.7)
+    cmd = [str(native_hosts.fmusim()), "--interface-type", "cs", "--stop-time", repr(stop),
+           "--output-interval", repr(H), "--output-file", str(tmp_path / "out.csv"),
+           "--input-file", str(write_csv(tmp_path / "in.csv", inputs))]
+    for name, value in HEDGED.items():
+        cmd += ["--start-value", name, value]
+    done = subprocess.run([*cmd, str(fmu)], env=clean_env(), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    native = read_csv(tmp_path / "out.csv")
+    names = ["delta_a", "delta_a_cmd", "hedge", "phi_m", "p_m", "e_phi", "W_norm"]
+    start = {k: (float(v) if k != "hedging" and k != "mode" else v) for k, v in HEDGED.items()}
+    reference = fmpy.simulate_fmu(str(fmu), stop_time=stop, output_interval=H, input=inputs,
+                                  start_values=start, output=names)
+    assert len(native) == len(reference) == n + 1
+    for name in names:  # fmusim writes 16 significant digits
+        np.testing.assert_allclose(native[name], reference[name], rtol=1e-14, atol=1e-14, err_msg=name)
+    assert np.abs(native["delta_a"]).max() <= 1.0 < np.abs(native["delta_a_cmd"]).max()
+    assert np.abs(native["hedge"]).max() > 0.3
+
+
 # ---------------------------------------------------------------- FMI Library: the closed loop
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("mode", ["mrac", "sdmrac"])
