@@ -10,10 +10,12 @@ told nothing and hedges with the plant's ``delta_a_applied``; with
 sets no controller parameter at all (a controller without hedging).  Prints
 a Markdown table: per cell the number of diverged runs and the mean RMS
 ``e_phi`` against the unhedged reference model [rad] over the others, or the
-earliest divergence time.
+earliest divergence time (baseline and MRAC run once: the seed changes
+nothing for them).
 
     python benchmarks/actuator_limits.py [--hedging model] [--seeds 1] [--contenders ...]
                                          [--actuators 3.0/20/0,2.75/20/0.02] [--out DIR]
+                                         [--set NAME=VALUE ...]
 
 An actuator is written ``LIMIT/RATE/DELAY`` (rad/s^2, rad/s^3, s; 0 = none).
 Runs are stored in ``--out`` (default: a temporary folder), so a second call
@@ -29,9 +31,11 @@ from pathlib import Path
 import numpy as np
 
 from cosim.build import DEFAULT_BUILD_DIR, build_all
+from cosim.cli_types import setting
 from cosim.experiments.execute import execute
 from cosim.experiments.spec import make_spec
 from cosim.experiments.store import RunStore
+from fmu_controller.modes import DETERMINISTIC_MODES
 
 #: The actuators of issue 18's table: (limit [rad/s^2], rate limit [rad/s^3], delay [s]).
 ISSUE_ACTUATORS = ((3.5, 20.0, 0.0), (3.0, 20.0, 0.0), (3.0, 15.0, 0.0), (2.75, 20.0, 0.0))
@@ -91,7 +95,11 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--set", action="append", type=setting, default=[], metavar="NAME=VALUE",
+                    help="controller parameter for every contender (repeatable), e.g. "
+                         "learning_rate=0.0003")
     args = ap.parse_args()
+    extra = dict(args.set)
     names = args.contenders.split(",")
     unknown = [n for n in names if n not in CONTENDERS]
     if unknown:
@@ -104,9 +112,10 @@ def main() -> None:
         plant = {"delta_a_limit": limit, "delta_a_rate_limit": rate, "delta_a_delay": delay}
         for name in names:
             mode, fixed = CONTENDERS[name]
-            ctrl = {**fixed, **controller_values(args.hedging, limit, rate, delay)}
+            ctrl = {**fixed, **extra, **controller_values(args.hedging, limit, rate, delay)}
+            runs = seeds[:1] if mode in DETERMINISTIC_MODES else seeds  # the seed changes nothing
             cells[act, name] = [make_spec(mode, seed, args.scenario, controller=ctrl, plant=plant)
-                                for seed in seeds]
+                                for seed in runs]
     specs = [s for group in cells.values() for s in group]
     with tempfile.TemporaryDirectory(prefix="sdmrac-actuators-") as tmp:
         store = RunStore(args.out or Path(tmp))

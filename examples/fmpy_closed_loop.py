@@ -9,7 +9,9 @@ roll angle tracks the reference model.
 
 Stepping order (Gauss-Seidel, controller first), at every t_k = k h:
 
-1. set the controller's inputs phi, p (from the plant) and r(t_k);
+1. set the controller's inputs phi, p and delta_a_applied (from the plant;
+   the last is the actuator's output, used by ``--set hedging=measured``)
+   and r(t_k);
 2. read its output delta_a (it depends directly on those inputs) and set it
    as the plant's input, held over [t_k, t_k + h];
 3. doStep(t_k, h) on the controller (it adapts with the inputs of t_k), then
@@ -147,9 +149,9 @@ def simulate(plant_fmu: str, controller_fmu: str, controller_params: dict[str, o
         n = round(stop / h)
         for k in range(n + 1):
             t = k * h
-            phi, p, delta = plant.get("phi", "p", "Delta")
+            phi, p, delta, applied = plant.get("phi", "p", "Delta", "delta_a_applied")
             r = command(t)
-            controller.set(phi=phi, p=p, r=r)
+            controller.set(phi=phi, p=p, r=r, delta_a_applied=applied)  # applied: for hedging
             delta_a, phi_m, u_ad = controller.get("delta_a", "phi_m", "u_ad")
             plant.set(delta_a=delta_a)
             rows.append(dict(t=t, r=r, phi=phi, p=p, delta_a=delta_a, phi_m=phi_m, u_ad=u_ad, Delta=delta))

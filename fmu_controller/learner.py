@@ -109,10 +109,13 @@ unstable 2.4 Hz mode (eigenvalue 1.0065 per step, ``s = +0.65 +- 15j``):
 the adaptive loop's lightly damped mode, at three times the gain, lost what
 damping it had to the one-step delay of the sampled law.  ``|W|`` then grew
 to the projection bound 20 and the command chattered at 2.3 rad/s^2 per
-step.  With ``g``: DMRAC's chatter is 0.019-0.029 rad/s^2 per step over
-seeds 0..4 with ``|W|`` at most 3.2; S-DMRAC's is 0.11-0.12, of which its
-mean estimate's is 0.023-0.031 (the rest is its one draw per step, see
-``draw_correlation_time``).  Between swaps ``g`` is constant, so the
+step.  With ``g``, over seeds 0..4: DMRAC's chatter is 0.019-0.029 rad/s^2
+per step with ``|W|`` at most 3.2 (RMS ``e_phi`` 0.025-0.064 rad);
+S-DMRAC's 0.051-0.059 with ``|W|`` at most 2.9 (RMS 0.018-0.042), 0.11-0.12
+with fresh draws every step, of which its mean estimate's part is only
+0.023-0.031 (see ``draw_correlation_time`` above).  On the paper's plant
+the gain costs little: RMS ``e_phi`` 0.0039-0.0042 rad for both deep
+modes (seeds 0..2, against 0.0038 without it), chatter unchanged.  Between swaps ``g`` is constant, so the
 Lyapunov argument is that of a constant gain, and a swap is a switch like
 any other (the training interval is the dwell time).  The two causes
 suspected before were measured too: ``W`` was scaled into the ball only
