@@ -12,6 +12,23 @@ step; this module supplies the features and learns them between steps:
   agree) and redrawn after every step, in antithetic pairs.  The controller uses the mean of the
   draws in ``W_dot`` and draw 1 in ``u_ad``.  For ``dmrac`` the features are
   deterministic (one draw).
+
+  In time, the noise of consecutive steps is an Ornstein-Uhlenbeck process
+  with the correlation time ``draw_correlation_time`` (0.05 s): every
+  step's draw is still a standard normal, so a posterior draw, but it moves
+  by ``sqrt(2 (1 - exp(-h / tau)))`` of its spread per step (0.60 at ``h =
+  0.01 s``) instead of ``sqrt(2)``.  The paper draws "for every x(t)",
+  which in continuous time cannot mean white noise; fresh draws at every
+  communication point (``draw_correlation_time = 0``, the earlier
+  behaviour) put white noise at the host's step rate into the command, so
+  the dither the actuator sees changed with the host's step size.  Measured
+  (``Gamma = 100``, learning rate 3e-4, in-process, seeds 0 and 1): on the
+  non-wing-rock plant the chatter of S-DMRAC's command falls from 0.110 /
+  0.116 rad/s^2 per step (its mean estimate's part 0.031 / 0.025; the rest
+  is the draw, spread 0.06-0.07) to 0.059 / 0.056, RMS ``e_phi`` 0.0177 /
+  0.0421 rad against 0.0163 / 0.0315; on the paper plant 0.036 -> 0.021
+  at RMS 0.0042 -> 0.0043 rad (seed 0).  With 0.1 s the chatter falls
+  further (0.044 / 0.043) at the same tracking.
 - :meth:`DeepLearner.observe` offers a data point ``(x, y)`` to the kernel
   buffer every step, and every ``train_interval`` seconds of simulated time
   runs a training round (:mod:`fmu_controller.training_schedule`).
@@ -21,8 +38,8 @@ what the targets are made):
 
 - ``measured`` (default): ``y`` is ``Delta`` estimated from the measurements,
   the time average over the last ``target_window`` seconds of
-  ``p_dot - delta_a`` (see :meth:`DeepLearner._measured_point`), at the mean
-  state of the window.  With exact measurements it is exact to the window's
+  ``p_dot - a``, ``a`` the applied input (see :meth:`DeepLearner._measured_point`), at
+  the mean state of the window.  With exact measurements it is exact to the window's
   averaging (0.001 rad/s^2 RMS at the buffer points of the paper run).  The
   buffer averages every sample its nearest point explains into that point
   (``merge = "mean"`` of :mod:`fmu_controller.buffer`), which averages
@@ -50,10 +67,12 @@ in the buffer, give 0.05x-0.15x (DMRAC) and 0.11x-0.28x (S-DMRAC) over
 100-1000 steps and 1-10 s intervals, with RMS ``e_phi`` flat within 5 %
 (docs/design.md, "Training").  A
 window of 0.1 s keeps sensor noise of std ``s`` on ``p`` down to
-``s sqrt(2) / 0.1 s`` in a target; the commanded ``delta_a`` is taken as the
-applied one, so actuator limits or delays the controller is not told of bias
-the targets (``mrgen`` does not see the actuator either, but does not learn
-the bias into the features).
+``s sqrt(2) / 0.1 s`` in a target.  The input in the targets is the one the
+actuator applied, as the hedging knows it (:mod:`fmu_controller.hedging`):
+the actuator model's mean over each step with ``hedging = model``, the
+measured path with ``measured``; with ``off`` it is the command ``delta_a``,
+so actuator limits or delays bias the targets (``mrgen`` does not see the
+actuator, and does not learn such a bias into the features).
 
 Swapping in a trained network (:mod:`fmu_controller.head_refit`): the round
 starts with the head set to the current ``W`` and fits head and inner layers
@@ -69,6 +88,40 @@ the dwell time between two switches of the basis.  The refit is a function
 of the learner's state (buffer, noise of the step, ``W``), so a restored
 state swaps identically.  A refit that is not finite (a non-finite state)
 rejects the round.
+
+The adaptation gain at a swap.  The law the controller integrates is
+``W_dot = Proj(Gamma g Phibar e^T P B)``: ``g`` is 1 until the first swap
+and is then scaled at each swap by ``n_old / n_new``, the ratio of the mean
+squared norm ``n = mean_j |Phibar(x_j)|^2`` of the old and new features over
+the buffer points and the current state (:func:`~fmu_controller.head_refit.gain_ratio`).
+The loop the adaptation closes has the gain ``Gamma g |Phibar(x)|^2`` (for
+features held fixed it is ``z_dot = Gamma |Phibar|^2 e^T P B`` with ``z =
+Phibar^T W~``), so this keeps it where the data are when the features
+change, as the refit keeps the estimate: ``Gamma`` means the same before and
+after a swap, and a ``Gamma`` tuned on one plant carries over to another.
+Without it, training grows the features' norm by an amount that depends on
+the plant and the seed, and with it the effective gain.  Measured on the
+non-wing-rock plant (``U_sin = 2``, ``U_bump = 3``, ``Gamma = 100``,
+learning rate 3e-4, seed 0, DMRAC): at the swap at 25 s ``|Phibar(x)|^2``
+at the current state went from 2.1 to 6.9, and the linearised closed loop
+(plant, reference model and ``W`` over one step, features frozen) got an
+unstable 2.4 Hz mode (eigenvalue 1.0065 per step, ``s = +0.65 +- 15j``):
+the adaptive loop's lightly damped mode, at three times the gain, lost what
+damping it had to the one-step delay of the sampled law.  ``|W|`` then grew
+to the projection bound 20 and the command chattered at 2.3 rad/s^2 per
+step.  With ``g``, over seeds 0..4: DMRAC's chatter is 0.019-0.029 rad/s^2
+per step with ``|W|`` at most 3.2 (RMS ``e_phi`` 0.025-0.064 rad);
+S-DMRAC's 0.051-0.059 with ``|W|`` at most 2.9 (RMS 0.018-0.042), 0.11-0.12
+with fresh draws every step, of which its mean estimate's part is only
+0.023-0.031 (see ``draw_correlation_time`` above).  On the paper's plant
+the gain costs little: RMS ``e_phi`` 0.0039-0.0042 rad for both deep
+modes (seeds 0..2, against 0.0038 without it), chatter unchanged.  Between swaps ``g`` is constant, so the
+Lyapunov argument is that of a constant gain, and a swap is a switch like
+any other (the training interval is the dwell time).  The two causes
+suspected before were measured too: ``W`` was scaled into the ball only
+after the loop had gone unstable (``|W|`` was 2.2 when the oscillation
+began), and the gradient of the estimate at the current state was as wrong
+before the swap as after (``d(u_ad - Delta)/d phi`` 5.7 before, 6.7 after).
 
 When a round is swapped in: ``sync`` at the step that starts it (at
 ``t = t_0 + n train_interval``, ``t_0`` the run's start time :attr:`DeepLearner.origin`).
@@ -110,7 +163,7 @@ from typing import Any
 import numpy as np
 from .buffer import KernelBuffer
 from .config import ControllerConfig
-from .head_refit import refit_head
+from .head_refit import gain_ratio, refit_head
 from .network import Architecture, FeatureNetwork, NumpyFeatures
 from .training_schedule import RoundResult, Trainer
 from .training_round import Adam, training_rng
@@ -140,9 +193,10 @@ class DeepFeatures:
     """Basis of the deep modes: ``features(phi, p)`` is ``(draws, k + 1)``, last column 1."""
 
     def __init__(self, net: NumpyFeatures, size: int, noise_widths: tuple[int, ...], draws: int,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, tau: float = 0.0) -> None:
         self.size = size
         self.draws = draws
+        self.tau = tau
         self._net = net
         self._rng = rng
         # Row i holds draw i's noise of every layer, so the rows drawn (the first half, and
@@ -154,7 +208,7 @@ class DeepFeatures:
             self.noises.append(self._noise[:, offset:offset + width])
             offset += width
         self._x = np.empty((1, 2))
-        self.resample()
+        self._fresh()
 
     @property
     def network(self) -> NumpyFeatures:
@@ -170,7 +224,22 @@ class DeepFeatures:
         x[0, 0], x[0, 1] = phi, p
         return self._net.basis_draws(x, self.noises)
 
-    def resample(self) -> None:
+    def resample(self, h: float = 0.0) -> None:
+        """Draw the noise of the next step, ``h`` [s] after this one (see :meth:`_fresh`); with a
+        correlation time ``tau > 0`` the noise is an Ornstein-Uhlenbeck process,
+        ``eps' = rho eps + sqrt(1 - rho^2) xi``, ``rho = exp(-h / tau)``, ``xi`` fresh draws:
+        each step's draw is still a standard normal (a posterior draw), but it moves by
+        ``sqrt(2 (1 - rho))`` of its spread per step instead of ``sqrt(2)``."""
+        if not (self.tau and h):
+            self._fresh()
+            return
+        rho = math.exp(-h / self.tau)
+        old = self._noise.copy()
+        self._fresh()
+        self._noise *= math.sqrt(1.0 - rho * rho)
+        self._noise += rho * old
+
+    def _fresh(self) -> None:
         """Draw the noise of the next step: ``eps ~ N(0, I)`` in antithetic pairs.
 
         Draw ``N/2 + i`` uses ``-eps`` of draw ``i`` (an odd ``N`` keeps its last draw
@@ -231,8 +300,11 @@ class DeepLearner:
         draws = config.mc_samples if self.arch.bayesian else 1
         self.features = DeepFeatures(self.net.inference(), config.features + 1,
                                      self.net.noise_widths(), draws,
-                                     np.random.default_rng([config.seed, NOISE_STREAM]))
+                                     np.random.default_rng([config.seed, NOISE_STREAM]),
+                                     config.draw_correlation_time)
         self._W = np.zeros(self.features.size)
+        #: The adaptation gain's normalisation ``g`` (module docstring): 1 until the first swap.
+        self.gain = 1.0
         #: The run's start time [s]: rounds fall due at origin + n train_interval.
         self.origin = 0.0
         self._next_round = 1  # a round is due once t - origin >= _next_round * train_interval
@@ -253,14 +325,21 @@ class DeepLearner:
         return W
 
     def observe(self, t: float, x: np.ndarray, target: float, W: np.ndarray,
-                command: float = 0.0, h: float = 0.0) -> np.ndarray | None:
-        """Record the step of length ``h`` [s] from the state ``x`` with the command ``command``
-        [rad/s^2], ending at ``t`` [s]; return new ``W`` if trained features were swapped in.
+                command: float = 0.0, h: float = 0.0,
+                revised: float | None = None) -> np.ndarray | None:
+        """Record the step of length ``h`` [s] from the state ``x`` with the input ``command``
+        [rad/s^2] applied on average over it, ending at ``t`` [s]; return new ``W`` if trained
+        features were swapped in.
 
         ``target`` is the MRGeN target of the step (stored with ``targets = mrgen``); with
-        ``targets = measured`` the point comes from :meth:`_measured_point`.
+        ``targets = measured`` the point comes from :meth:`_measured_point`.  ``revised``, if
+        given, replaces the input of the previous step (``hedging = measured``: what the
+        actuator applied is known one step later).
         """
         self._W = np.array(W, dtype=float)
+        if revised is not None and self._window:
+            x_prev, _, h_prev = self._window[-1]
+            self._window[-1] = (x_prev, float(revised), h_prev)
         point = self._measured_point(x, command, h) if self.config.targets == "measured" else (
             x, target)
         if point is None:
@@ -351,6 +430,7 @@ class DeepLearner:
             "features": self.features.get_state(),
             "trainer": self.trainer.get_state(),
             "W": self._W.copy(),
+            "gain": self.gain,
             "next_round": self._next_round,
             "apply_at": self._apply_at,
             "train_count": self._train_count,
@@ -374,6 +454,7 @@ class DeepLearner:
         self.features.set_state(state["features"])
         self.trainer.set_state(state["trainer"])
         self._W = state["W"].copy()
+        self.gain = float(state["gain"])
         self._next_round = int(state["next_round"])
         self._apply_at = None if state["apply_at"] is None else float(state["apply_at"])
         self._train_count = int(state["train_count"])
@@ -410,6 +491,8 @@ class DeepLearner:
             new = result.net.inference()
             W = refit_head(self.features.network, new, self.features.noises,
                            self.buffer.data_x, self.buffer.y, x, self._W)
+            gain = self.gain * gain_ratio(self.features.network, new, self.features.noises,
+                                          self.buffer.data_x, x)
             if not np.isfinite(W).all():
                 error = f"the refitted output weights are not finite (state x = {x})"
         if W is None or error is not None:
@@ -419,6 +502,7 @@ class DeepLearner:
             return None
         self.net, self.optimizer = result.net, result.optimizer
         self.features.set_network(new)
+        self.gain = gain
         self._W = self._into_ball(W)
         self._train_count += 1
         self._train_loss = result.loss
@@ -432,8 +516,9 @@ class DeepLearner:
         """The measured data point ``(x, y)`` of the last ``target_window`` seconds, or ``None``
         while the window is not yet full; then the oldest step leaves the window.
 
-        Over steps ``i = 0 .. n-1`` of lengths ``h_i`` with the commands ``u_i`` held,
-        ``p_n - p_0 = sum_i h_i (u_i + mean Delta over step i)``, so
+        Over steps ``i = 0 .. n-1`` of lengths ``h_i`` with the actuator's output averaging
+        ``u_i`` over step ``i`` (the command itself without hedging, see
+        :mod:`fmu_controller.hedging`), ``p_n - p_0 = sum_i h_i (u_i + mean Delta over step i)``, so
         ``y = (p_n - p_0) / T - sum_i h_i u_i / T`` (``T = sum_i h_i``) is the time average of
         ``Delta`` over the window [rad/s^2], exact whatever ``Delta`` is; it is assigned to the
         mean of the window's states ``x_0 .. x_n``.  Sensor noise of std ``s`` on ``p`` adds
