@@ -338,8 +338,8 @@ class DeepLearner:
         """
         self._W = np.array(W, dtype=float)
         if revised is not None and self._window:
-            x_prev, _, h_prev = self._window[-1]
-            self._window[-1] = (x_prev, float(revised), h_prev)
+            phi_prev, p_prev, _, h_prev = self._window[-1]
+            self._window[-1] = (phi_prev, p_prev, float(revised), h_prev)
         point = self._measured_point(x, command, h) if self.config.targets == "measured" else (
             x, target)
         if point is None:

@@ -92,19 +92,36 @@ def test_a_write_that_fails_at_the_end_keeps_the_results_and_says_where(fmus, tm
     assert json.load(open(os.path.join(found.group(1), "metadata.json")))["stop_time"] == 1.0
 
 
+def _recorded_columns(fmus, tmp_path) -> int:
+    """The values a communication point records (time, command.r and every output), counted in
+    the CSV of a short run: the estimate must cover what the run really stores."""
+    out = tmp_path / "short"
+    assert cli.main(["run", "--mode", "mrac", "--stop-time", "0.05", "--build-dir",
+                     str(fmus["plant"].parent), "--out", str(out)]) == 0
+    with open(out / "results.csv") as fh:
+        return len(fh.readline().split(","))
+
+
 def test_a_run_too_long_for_memory_is_refused_up_front_with_the_option_that_helps(
         fmus, capsys, monkeypatch, tmp_path):
-    monkeypatch.setattr(master, "available_memory", lambda: 8 * 2 ** 30)
+    columns = _recorded_columns(fmus, tmp_path)
+    capsys.readouterr()
+    available = 8 * 2 ** 30
+    monkeypatch.setattr(master, "available_memory", lambda: available)
     monkeypatch.setattr(master.CoSimulation, "_step", lambda *a, **k: pytest.fail("it stepped"))
     code = cli.main(["run", "--mode", "mrac", "--stop-time", "1e6", "--build-dir",
                      str(fmus["plant"].parent), "--out", str(tmp_path / "long")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1, err
-    n_rows, columns = 10 ** 8 + 1, 54  # h = 0.01 s; time, command.r and 52 outputs
-    assert err[0] == (f"sdmrac: error: recording {n_rows} communication points of {columns} values "
-                      f"needs {8 * n_rows * columns / 2 ** 30:.1f} GiB of memory, more than half of "
-                      f"the 8.0 GiB available: record one point in 11 (record_every = 11, "
-                      f"--record-every 11 on the command line: 3.7 GiB), or shorten the run")
+    n_steps = 10 ** 8  # h = 0.01 s
+    need = lambda every: 8 * master.recorded_rows(n_steps, every) * columns  # noqa: E731 [B]
+    every = next(e for e in range(1, 100) if need(e) <= available // 2)
+    assert every > 1
+    assert err[0] == (f"sdmrac: error: recording {n_steps + 1} communication points of {columns} "
+                      f"values needs {need(1) / 2 ** 30:.1f} GiB of memory, more than half of "
+                      f"the 8.0 GiB available: record one point in {every} (record_every = "
+                      f"{every}, --record-every {every} on the command line: "
+                      f"{need(every) / 2 ** 30:.1f} GiB), or shorten the run")
     assert not (tmp_path / "long").exists()
 
 

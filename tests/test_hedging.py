@@ -223,13 +223,15 @@ def test_measured_hedging_equals_the_model_when_the_model_is_the_actuator():
 
 def test_hedged_training_targets_are_the_true_uncertainty_under_saturation():
     """Measured targets take the input the actuator applied: under saturation they stay the true
-    Delta at the buffer points (RMS and largest error); taking the command as applied (hedging
-    off) biases them where the actuator saturated."""
+    Delta at the buffer points (RMS and largest error), with the actuator's model and with its
+    measured output (which revises the last step's input one step later); taking the command as
+    applied (hedging off) biases them where the actuator saturated."""
     actuator = Actuator(3.0, 20.0)
     errors = {}
-    for hedging in ("model", "off"):
+    for hedging in ("model", "measured", "off"):
+        told = {"delta_a_rate_limit": actuator.rate} if hedging == "measured" else _told(actuator)
         params = {"mode": "dmrac", "Gamma": 10.0, "hidden_sizes": "16,16", "features": 6,
-                  "hedging": hedging, **_told(actuator)}
+                  "hedging": hedging, **told}
         _, _, info = _run(params, actuator, stop_time=45.0,
                           probe=lambda core, data: (core.learner.buffer.data_x.copy(),
                                                     core.learner.buffer.y.copy()))
@@ -239,3 +241,5 @@ def test_hedged_training_targets_are_the_true_uncertainty_under_saturation():
     (rms_model, max_model), (rms_off, max_off) = errors["model"], errors["off"]
     assert max_model < 0.005 and rms_model < 0.002  # measured: 0.0024, 0.0013 rad/s^2
     assert max_off > 10 * max_model and rms_off > 10 * rms_model  # 0.084, 0.023
+    rms_measured, max_measured = errors["measured"]
+    assert max_measured < 0.005 and rms_measured < 0.002
