@@ -11,11 +11,12 @@ sets no controller parameter at all (a controller without hedging).  Prints
 a Markdown table: per cell the number of diverged runs and the mean RMS
 ``e_phi`` against the unhedged reference model [rad] over the others, or the
 earliest divergence time (baseline and MRAC run once: the seed changes
-nothing for them).
+nothing for them).  ``--markdown FILE`` also writes the table to ``FILE``, headed by
+the command that wrote it (the tables ``docs/hedging.md`` links).
 
     python benchmarks/actuator_limits.py [--hedging model] [--seeds 1] [--contenders ...]
                                          [--actuators 3.0/20/0,2.75/20/0.02] [--out DIR]
-                                         [--set NAME=VALUE ...]
+                                         [--set NAME=VALUE ...] [--markdown FILE]
 
 An actuator is written ``LIMIT/RATE/DELAY`` (rad/s^2, rad/s^3, s; 0 = none).
 Runs are stored in ``--out`` (default: a temporary folder), so a second call
@@ -25,6 +26,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import shlex
+import sys
 import tempfile
 from pathlib import Path
 
@@ -95,6 +98,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--markdown", type=Path, default=None, help="also write the table to this file")
     ap.add_argument("--set", action="append", type=setting, default=[], metavar="NAME=VALUE",
                     help="controller parameter for every contender (repeatable), e.g. "
                          "learning_rate=0.0003")
@@ -120,16 +124,22 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="sdmrac-actuators-") as tmp:
         store = RunStore(args.out or Path(tmp))
         execute(specs, store, fmus, workers=args.workers)
-        print(f"hedging = {args.hedging}; seeds {seeds}; cell: diverged runs / runs, then mean RMS "
-              f"e_phi against the unhedged reference [rad] of the others (or the earliest divergence)")
-        print("| actuator | " + " | ".join(names) + " |")
-        print("|---|" + "---|" * len(names))
+        lines = [f"hedging = {args.hedging}; seeds {seeds}; cell: diverged runs / runs, then mean "
+                 f"RMS e_phi against the unhedged reference [rad] of the others (or the earliest "
+                 f"divergence)", "",
+                 "| actuator | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
         for act in args.actuators:
-            row = []
-            for name in names:
-                entries = [store.entry(s) for s in cells[act, name]]
-                row.append(_cell(entries))
-            print(f"| {describe(act)} | " + " | ".join(row) + " |", flush=True)
+            row = [_cell([store.entry(s) for s in cells[act, name]]) for name in names]
+            lines.append(f"| {describe(act)} | " + " | ".join(row) + " |")
+    print("\n".join(lines))
+    if args.markdown:
+        argv = sys.argv[1:]
+        if "--out" in argv:  # the run cache's folder says nothing about the table
+            del argv[argv.index("--out"):argv.index("--out") + 2]
+        command = shlex.join(["python", "benchmarks/actuator_limits.py", *argv])
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(f"Written by `{command}`.\n\n" + "\n".join(lines) + "\n")
+        print(f"wrote {args.markdown}")
 
 
 def _cell(entries) -> str:

@@ -1,4 +1,4 @@
-"""``docs/fmi-reference.md`` against the FMUs: every FMI function, every refusal, its status.
+"""``docs/fmi-statuses.md`` against the FMUs: every FMI function, every refusal, its status.
 
 Each row of the two tables ("Function | Refused when | Status | Message") is
 driven here through fmpy, for every function the row names, on the built
@@ -27,7 +27,7 @@ from tests.fmi_driver import STATUS, Driven
 
 pytestmark = pytest.mark.skipif(loader_unavailable() is not None, reason=str(loader_unavailable()))
 
-DOC = Path(__file__).resolve().parent.parent / "docs" / "fmi-reference.md"
+DOC = Path(__file__).resolve().parent.parent / "docs" / "fmi-statuses.md"
 H = 0.01
 #: Rows this test does not drive, and why.
 NOT_DRIVEN = {
