@@ -172,3 +172,11 @@ def sources_digest(roles: tuple[str, ...] = ("plant", "controller")) -> str:
     packages = sorted({p for role in roles for p in RECIPES[role].packages}, key=lambda p: p.name)
     text = "".join(f"{p.name} {package_digest(p)}\n" for p in packages)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def written_by(command: str) -> str:
+    """The first line of a committed Markdown output: the command that wrote it and the FMU
+    sources it ran (:func:`sources_digest`); ``tests/test_docs_current.py`` compares it with
+    the sources of the tree, so a stale copy in ``docs/`` fails the tests."""
+    return (f"<!-- written by `{command}` with the FMUs of sources {sources_digest()}; "
+            f"regenerate, do not edit -->")

@@ -60,6 +60,7 @@ from matplotlib import ticker
 
 from fmu_controller.modes import BASIS_TABLE, DEEP_MODES, DEFAULT_BASIS, MODE_TABLE, mode_info, mode_label
 
+from ..build import written_by
 from ..plots import plt, save_figure
 from ..results import atomic_write_text
 from .aggregate import csv_number, format_number, markdown_table, mean_pm_std, summarize, write_csv_rows
@@ -188,6 +189,11 @@ class CompareDesign:
                 for s in self.runs(n, pt, "noise", self.tuning_seeds)]
 
 
+def _stamped(lines: Sequence[str]) -> str:
+    """A Markdown output's text, headed by the command and the FMU sources that wrote it."""
+    return "\n".join([written_by("sdmrac compare"), "", *lines]) + "\n"
+
+
 def _entries(store: RunStore, specs: Sequence[RunSpec]) -> list[Mapping[str, Any]]:
     return [store.entry(s) or {"key": s.key, "status": "failed", "error": "no stored run", "metrics": {}}
             for s in specs]
@@ -257,7 +263,7 @@ def _tuning_outputs(design: CompareDesign, store: RunStore, out: Path,
                             "mean chatter [rad/s^2 per step]", "feasible", ""], md),
             "Chosen per mode:", ""]
     text += [f"- {CONTENDERS[n].label}: {point_text(s.point)} ({s.reason})" for n, s in selections.items()]
-    written.append(atomic_write_text(out / "tuning.md", "\n".join(text) + "\n"))
+    written.append(atomic_write_text(out / "tuning.md", _stamped(text)))
     return written
 
 
@@ -294,7 +300,7 @@ def _heldout_outputs(design: CompareDesign, store: RunStore, out: Path,
                             *(h for _, h in HELDOUT)], md),
             "Conditions:", ""]
     text += [f"- `{c}`: {CONDITIONS[c].description}" for c in design.conditions]
-    written.append(atomic_write_text(out / "heldout.md", "\n".join(text) + "\n"))
+    written.append(atomic_write_text(out / "heldout.md", _stamped(text)))
     return written
 
 
@@ -338,7 +344,7 @@ def _actuator_outputs(design: CompareDesign, store: RunStore, out: Path,
             "and hedges with that model; measured: it is told nothing and hedges with the plant's "
             "delta_a_applied; off: no hedging (the controller before hedging).", "",
             markdown_table(["actuator", "mode", *(f"hedging = {v}" for v in HEDGING_VARIANTS)], md)]
-    written.append(atomic_write_text(out / "actuators.md", "\n".join(text) + "\n"))
+    written.append(atomic_write_text(out / "actuators.md", _stamped(text)))
     return written
 
 
@@ -368,7 +374,7 @@ def _claims_outputs(design: CompareDesign, store: RunStore, out: Path,
             "(verdicts.py: Welch t-tests over seeds, paired for claim 4, p < 0.05).", "",
             markdown_table(["condition", *(f"claim {c}" for c in claims)], md), "Claims:", ""]
     text += [f"- {v.claim}: {v.statement}; {v.measure}" for v in first]
-    written = [atomic_write_text(out / "claims.md", "\n".join(text) + "\n"),
+    written = [atomic_write_text(out / "claims.md", _stamped(text)),
                atomic_write_text(out / "claims.json", json.dumps(
                    {cond: [v.as_dict() for v in vs] for cond, vs in verdicts.items()}, indent=1) + "\n")]
     return written, verdicts

@@ -29,7 +29,7 @@ from typing import Any, Mapping
 
 from fmu_controller.modes import MODES, mode_info, mode_label
 
-from ..build import sources_digest
+from ..build import written_by
 from ..results import atomic_write_text
 from .aggregate import QUANTITIES, csv_number, markdown_table, mean_pm_std, summarize, write_csv_rows
 from .divergence import Divergence, outcome_lines
@@ -131,11 +131,8 @@ def _mode_runs(store: RunStore, design: PaperDesign, mode: str, color: str) -> R
 
 
 def stamp() -> str:
-    """The first line of the Markdown outputs: which command wrote them, from which FMU sources
-    (:func:`cosim.build.sources_digest`; ``tests/test_docs_current.py`` compares it with the
-    sources of the committed copy in ``docs/paper/``)."""
-    return (f"<!-- written by `sdmrac paper` with the FMUs of sources {sources_digest()}; "
-            f"regenerate, do not edit -->")
+    """The first line of the Markdown outputs (:func:`cosim.build.written_by`)."""
+    return written_by("sdmrac paper")
 
 
 def write_outputs(design: PaperDesign, store: RunStore,
