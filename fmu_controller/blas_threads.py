@@ -3,8 +3,7 @@
 Why: the controller's matrices are small (a ``(10, 100) @ (100, 200)`` product
 per step, minibatches of 100 in a training round), so a second BLAS thread
 gains nothing, and on a busy machine OpenBLAS's spinning worker threads fight
-the host's own work: a 30 s ``sdmrac`` run through a plain fmpy script took
-4-5x as long with numpy's default threads.  The FMU runs inside the host's
+the host's own work (measured: docs/design.md, "Threads").  The FMU runs inside the host's
 process and shares its numpy, so it cannot choose the threads at import time
 (``OPENBLAS_NUM_THREADS`` is read once, before the host imported numpy).
 
@@ -17,12 +16,11 @@ or a host calling them from several threads): the first entry saves and
 sets, the last exit restores.
 
 Cost: ``threadpoolctl.threadpool_limits(1)`` re-scans the loaded libraries
-at every use (about 1 ms here, 20 doSteps' worth); the libraries are found
+at every use, which costs as much as many doSteps; the libraries are found
 once per process instead, together with each OpenBLAS library's C functions
-that read and set its thread count, so entering and leaving costs 0.3 us with
-the host at one thread (the ``sdmrac`` tools) and 2 us at two threads,
-against 6 us through threadpoolctl's properties (``benchmarks/blas_threads.py``).
-Other BLAS libraries (MKL, BLIS, OpenBLAS on OpenMP) go through threadpoolctl.
+that read and set its thread count, so entering and leaving costs a few
+microseconds (``benchmarks/blas_threads.py``; measured: docs/performance.md,
+"Controller step").  Other BLAS libraries (MKL, BLIS, OpenBLAS on OpenMP) go through threadpoolctl.
 
 Without ``threadpoolctl`` installed the callbacks run with the host's threads
 and :func:`limiting_available` says so (the FMU logs a warning).

@@ -18,23 +18,10 @@ Kokotovic 1983), ``gamma mu |s|`` (``e``, Narendra and Annaswamy 1987),
 with ``sigma`` or ``mu`` = ``modification_gain``.  Both pull ``W`` toward 0,
 so they bound it without persistent excitation, at the price of a bias in
 the estimate: ``W`` settles where ``Phi s = sigma W`` (or ``mu |s| W``),
-which needs a standing tracking error.  Measured (in-process, ``Gamma =
-100``, learning rate 3e-4, seeds 0..4 unless said): before the deep modes'
-gain was kept at the swaps (``g``), sigma- and e-modification cut DMRAC's
-chatter on the non-wing-rock plant from 2.3 rad/s^2 per step to 0.23-0.84
-(seed 0; e at ``mu = 1`` reached 0.23, but with RMS ``e_phi`` 0.136 against
-0.052 rad) and never to 0.1: the cause was the gain, not the parameter drift
-they address.  With ``g``, on that plant, sigma at 1e-3 lowers DMRAC's mean
-RMS ``e_phi`` from 0.043 to 0.033 rad (worst seed 0.064 -> 0.044) and e at
-``mu = 0.1`` S-DMRAC's from 0.025 to 0.018 (worst 0.042 -> 0.022), at the
-same or lower chatter (DMRAC 0.018-0.020, S-DMRAC 0.045-0.054); e at 0.1
-does nothing for DMRAC there (0.042).  On the paper's plant they cost what
-the bias predicts: DMRAC's RMS ``e_phi`` 0.0041 -> 0.0057 (sigma 1e-3) and
-0.0053 (e 0.1), seed 0.  On the scaled Elzebda plant neither helps
-consistently (DMRAC, seeds 0 and 1: none 0.074 / 0.065 rad, e 0.1 0.076 /
-0.040, e 0.3 0.034 / 0.052, sigma 1e-3 0.053 / 0.053, sigma 3e-3 0.098 /
-0.100).  So they are there for a plant far from the nominal one, off by
-default: the paper's law, and the tuned comparison, are without them.
+which needs a standing tracking error.  They can help on a plant far from the
+nominal one and cost tracking on the paper's, so they are off by default: the
+paper's law, and the tuned comparison, are without them (measured:
+docs/design.md, "Robust modification").
 
 The reference model is moved back by the hedge ``nu_h = u_cmd - a(t)``, the
 part of the command the actuator does not deliver (:mod:`fmu_controller.hedging`,

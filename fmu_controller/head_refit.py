@@ -33,47 +33,14 @@ rad/s^2.
 Fitting the stored targets rather than the current estimate on the buffer
 (the first version of this refit) is what lets training improve the model
 over the visited region: with the current estimate as the target every swap
-handed the adaptive law's forgetting on to the new model.  Measured on the
-paper run (seed 0, defaults with ``targets = measured``, before the buffer
-averaged the samples it does not admit): with ``rho`` = 0.3
-/ 0.03 / 0.003 the final model error is 0.057 / 0.064 / 0.020 rad/s^2 for
-DMRAC and 0.057 / 0.038 / 0.057 for S-DMRAC, the largest step change of
-``u_ad_mean`` about the same (0.029-0.031 DMRAC); ``rho`` stays 0.3, chosen
-for the first version as follows.
-
-Choice of the design and of ``rho`` (paper scenario, h = 0.01 s, defaults,
-seeds 0..4, in-process loop; the largest step-to-step change of
-``u_ad_mean`` at the swap steps, S-DMRAC / DMRAC, in rad/s^2):
-
-- trained head (the previous design): 0.65 / 1.10; keeping the old ``W``
-  with the new features: 0.36 / 0.57;
-- a first refit with the current state as a row weighted like 10 buffers
-  instead of the constraint (seed 0): ``rho = 1e-4 .. 1e-3`` is
-  ill-conditioned for DMRAC (``|W'|`` reached 26, beyond ``W_max``; jumps up
-  to 2.5); posterior-mean features (noise 0) instead of the step's draws
-  changed the S-DMRAC figures by less than 0.003 (seeds 0..4);
-- the refit with the constraint, fitting the mean features only:
-  ``rho = 0.1`` gives 0.034 / 0.019 (whole run 0.107 / 0.100, ``|W|`` up to
-  2.3), ``rho = 0.3`` 0.036 / 0.006 (whole run 0.106 / 0.045), ``rho = 1``
-  0.064 / 0.007 (whole run 0.111 / 0.054); so ``rho = 0.3``.  With more
-  training it left S-DMRAC jumps at the swaps (seed 1): 0.51 at 1000
-  training steps, 1.51 with a 1 s training interval;
-- this refit (every draw fitted, ``rho = 0.3``; the same as the previous
-  one for DMRAC): 0.033 / 0.006, whole run 0.086-0.108 / 0.031-0.045; seed 1
-  at 1000 steps 0.12, at a 1 s interval 0.23, at 300 steps 0.064 and at 2 s
-  0.049 (DMRAC at most 0.027 in all of these).  RMS ``e_phi`` is 0.0242 /
-  0.0231 rad against 0.0327 / 0.0297 with the trained head.  The remaining
-  S-DMRAC change at a swap is mostly the next step's fresh feature draws;
-  the whole-run maxima of S-DMRAC (0.108 on seed 3 at t = 82 s, 0.32 at 300
-  steps) are not at swaps: they are the Monte-Carlo spread of the 5-draw
-  mean, which grows as training widens the posterior.
-
-A blend of the two models over a window only spreads the jump: to bring the
-measured 1.1 rad/s^2 under 0.1 it needs a window of at least 0.11 s (longer
-for larger jumps: 1.9 at 500 training steps), two networks in the state and
-in every step of the window, and it still ends at the trained head's
-estimate fitted to stale targets; the refit needs neither (its cost per
-swap is in docs/design.md).
+handed the adaptive law's forgetting on to the new model.  The constraint
+replaced a heavily weighted row at ``x_now``, which was ill-conditioned for
+small ``rho``; ``rho = 0.3`` was chosen by the step change of
+``u_ad_mean`` at the swaps against the trained head as the new ``W`` (the
+previous design, up to 1.1 rad/s^2 at a swap) and against other ``rho``.  A
+blend of the old and new models over a window would only spread the jump,
+at the cost of two networks in the state (measured, with the refit's cost
+per swap: docs/design.md, "Swapping in a trained network").
 
 The caller keeps ``W'`` inside the projection ball ``|W| <= W_max``
 (scaling it onto the sphere if needed) so the Lyapunov argument of the

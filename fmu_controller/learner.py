@@ -19,16 +19,10 @@ step; this module supplies the features and learns them between steps:
   by ``sqrt(2 (1 - exp(-h / tau)))`` of its spread per step (0.60 at ``h =
   0.01 s``) instead of ``sqrt(2)``.  The paper draws "for every x(t)",
   which in continuous time cannot mean white noise; fresh draws at every
-  communication point (``draw_correlation_time = 0``, the earlier
-  behaviour) put white noise at the host's step rate into the command, so
-  the dither the actuator sees changed with the host's step size.  Measured
-  (``Gamma = 100``, learning rate 3e-4, in-process, seeds 0 and 1): on the
-  non-wing-rock plant the chatter of S-DMRAC's command falls from 0.110 /
-  0.116 rad/s^2 per step (its mean estimate's part 0.031 / 0.025; the rest
-  is the draw, spread 0.06-0.07) to 0.059 / 0.056, RMS ``e_phi`` 0.0177 /
-  0.0421 rad against 0.0163 / 0.0315; on the paper plant 0.036 -> 0.021
-  at RMS 0.0042 -> 0.0043 rad (seed 0).  With 0.1 s the chatter falls
-  further (0.044 / 0.043) at the same tracking.
+  communication point (``draw_correlation_time = 0``) put white noise at the
+  host's step rate into the command, so the dither the actuator saw changed
+  with the host's step size (measured: docs/design.md, "Draw correlation in
+  time").
 - :meth:`DeepLearner.observe` offers a data point ``(x, y)`` to the kernel
   buffer every step, and every ``train_interval`` seconds of simulated time
   runs a training round (:mod:`fmu_controller.training_schedule`).
@@ -39,36 +33,20 @@ what the targets are made):
 - ``measured`` (default): ``y`` is ``Delta`` estimated from the measurements,
   the time average over the last ``target_window`` seconds of
   ``p_dot - a``, ``a`` the applied input (see :meth:`DeepLearner._measured_point`), at
-  the mean state of the window.  With exact measurements it is exact to the window's
-  averaging (0.001 rad/s^2 RMS at the buffer points of the paper run).  The
-  buffer averages every sample its nearest point explains into that point
-  (``merge = "mean"`` of :mod:`fmu_controller.buffer`), which averages
-  sensor noise down: with noise of 0.01 rad / 0.05 rad/s (seeds 1, 2,
-  through the FMUs) RMS ``e_phi`` of S-DMRAC is 0.0252 / 0.0251 rad with the
-  averaging and 0.0280 / 0.0286 without, and without noise the final model
-  error falls from 0.059 to 0.041 rad/s^2 (seed 0);
+  the mean state of the window.  A window of 0.1 s keeps sensor noise of std
+  ``s`` on ``p`` down to ``s sqrt(2) / 0.1 s`` in a target, and the buffer
+  averages every sample its nearest point explains into that point
+  (``merge = "mean"`` of :mod:`fmu_controller.buffer`), which averages it
+  down further;
 - ``mrgen``: the paper's MRGeN target ``y_k = W^T mean_i Phi_i(x_k)`` (the
-  network's own estimate of ``Delta``, Joshi et al. 2019), stored at admission
-  (replacing it by the latest estimate near the point, tried, made RMS
-  ``e_phi`` worse under the same noise: 0.0298 / 0.0310 against 0.0260 /
-  0.0254).
+  network's own estimate of ``Delta``, Joshi et al. 2019), stored at admission.
 
-Why ``measured`` (paper scenario, h = 0.01 s, seeds 0 and 1, in-process
-loop; ``benchmarks/learning_curves.py``): the error of the final model over
-the visited states (RMS of ``u_ad_mean - Delta``) against the untrained
-controller's.  With MRGeN targets the stored targets are 0.24-0.44 rad/s^2
-RMS away from ``Delta`` (the first ones are stored while ``W`` is near 0,
-where ``Delta`` is about 1), so training on them cannot beat the estimate it
-learns from: DMRAC reached 0.53x / 0.22x / 0.39x at 100 / 300 / 1000 steps,
-S-DMRAC 0.51x at 100 and worse than untrained at 1000.  Refreshing a stored
-MRGeN target whenever the trajectory passed its point again (tried) took
-S-DMRAC to 0.26x at 100 steps but not past 300.  Measured targets, averaged
-in the buffer, give 0.05x-0.15x (DMRAC) and 0.11x-0.28x (S-DMRAC) over
-100-1000 steps and 1-10 s intervals, with RMS ``e_phi`` flat within 5 %
-(docs/design.md, "Training").  A
-window of 0.1 s keeps sensor noise of std ``s`` on ``p`` down to
-``s sqrt(2) / 0.1 s`` in a target.  The input in the targets is the one the
-actuator applied, as the hedging knows it (:mod:`fmu_controller.hedging`):
+Why ``measured``: a MRGeN target is as wrong as ``W`` was when it was stored
+(the first ones while ``W`` is near 0), so training on it cannot beat the
+estimate it learns from; measured targets let the trained model's error fall
+well below the untrained one's at the same tracking (measured: docs/design.md,
+"Data and training targets" and "Training").  The input in the targets is the
+one the actuator applied, as the hedging knows it (:mod:`fmu_controller.hedging`):
 the actuator model's mean over each step with ``hedging = model``, the
 measured path with ``measured``; with ``off`` it is the command ``delta_a``,
 so actuator limits or delays bias the targets (``mrgen`` does not see the
@@ -80,14 +58,13 @@ to the stored targets.  The new inner layers become the features, and the
 new ``W`` is a ridge least-squares refit of the output weights to the stored
 targets, constrained so that the mean estimate at the current state does not
 change: the model remembers the buffer's data, and ``u_ad_mean`` does not
-jump (the previous design, the trained head itself, made it jump by up to
-1.1 rad/s^2 at a swap).  ``W_new`` is then scaled into the projection ball
-``|W| <= W_max`` if needed, because the MRAC law's projection (and its
-Lyapunov argument) assumes ``W`` starts inside it; the training interval is
-the dwell time between two switches of the basis.  The refit is a function
-of the learner's state (buffer, noise of the step, ``W``), so a restored
-state swaps identically.  A refit that is not finite (a non-finite state)
-rejects the round.
+jump (as it did with the trained head itself as the new ``W``).  ``W_new`` is
+then scaled into the projection ball ``|W| <= W_max`` if needed, because the
+MRAC law's projection (and its Lyapunov argument) assumes ``W`` starts inside
+it; the training interval is the dwell time between two switches of the
+basis.  The refit is a function of the learner's state (buffer, noise of the
+step, ``W``), so a restored state swaps identically.  A refit that is not
+finite (a non-finite state) rejects the round.
 
 The adaptation gain at a swap.  The law the controller integrates is
 ``W_dot = Proj(Gamma g Phibar e^T P B)``: ``g`` is 1 until the first swap
@@ -100,28 +77,10 @@ Phibar^T W~``), so this keeps it where the data are when the features
 change, as the refit keeps the estimate: ``Gamma`` means the same before and
 after a swap, and a ``Gamma`` tuned on one plant carries over to another.
 Without it, training grows the features' norm by an amount that depends on
-the plant and the seed, and with it the effective gain.  Measured on the
-non-wing-rock plant (``U_sin = 2``, ``U_bump = 3``, ``Gamma = 100``,
-learning rate 3e-4, seed 0, DMRAC): at the swap at 25 s ``|Phibar(x)|^2``
-at the current state went from 2.1 to 6.9, and the linearised closed loop
-(plant, reference model and ``W`` over one step, features frozen) got an
-unstable 2.4 Hz mode (eigenvalue 1.0065 per step, ``s = +0.65 +- 15j``):
-the adaptive loop's lightly damped mode, at three times the gain, lost what
-damping it had to the one-step delay of the sampled law.  ``|W|`` then grew
-to the projection bound 20 and the command chattered at 2.3 rad/s^2 per
-step.  With ``g``, over seeds 0..4: DMRAC's chatter is 0.019-0.029 rad/s^2
-per step with ``|W|`` at most 3.2 (RMS ``e_phi`` 0.025-0.064 rad);
-S-DMRAC's 0.051-0.059 with ``|W|`` at most 2.9 (RMS 0.018-0.042), 0.11-0.12
-with fresh draws every step, of which its mean estimate's part is only
-0.023-0.031 (see ``draw_correlation_time`` above).  On the paper's plant
-the gain costs little: RMS ``e_phi`` 0.0039-0.0042 rad for both deep
-modes (seeds 0..2, against 0.0038 without it), chatter unchanged.  Between swaps ``g`` is constant, so the
-Lyapunov argument is that of a constant gain, and a swap is a switch like
-any other (the training interval is the dwell time).  The two causes
-suspected before were measured too: ``W`` was scaled into the ball only
-after the loop had gone unstable (``|W|`` was 2.2 when the oscillation
-began), and the gradient of the estimate at the current state was as wrong
-before the swap as after (``d(u_ad - Delta)/d phi`` 5.7 before, 6.7 after).
+the plant and the seed, and with it the effective gain, until the sampled
+adaptive loop can go unstable (measured: docs/design.md, "The adaptation gain
+at a swap").  Between swaps ``g`` is constant, so the Lyapunov argument is
+that of a constant gain, and a swap is a switch like any other.
 
 When a round is swapped in: ``sync`` at the step that starts it (at
 ``t = t_0 + n train_interval``, ``t_0`` the run's start time :attr:`DeepLearner.origin`).
@@ -132,20 +91,12 @@ controller's behaviour does not depend on the host's speed or load (a seed gives
 numbers on every host), no round is lost, and a swap-in never costs more than the ``sync``
 trainer's round.  A round that falls due while
 another is in flight (``train_lag > train_interval``) is skipped, which also
-depends on simulated time only.
-
-The adaptation made while an ``async`` round was in flight is kept: the
-refit at ``t'`` maps the current ``W(t')`` onto the new features, so nothing
-of the ``train_lag`` seconds of learning is thrown away.  (With the trained
-head as the new ``W`` it took the carry-over ``head + W(t') - W(t)``;
-without any carry-over RMS ``e_phi`` rose to 0.0364 at ``train_lag`` = 1 s
-and 0.0795 at 5 s, seed 0.)
-
-Why no free-running variant (swap in whenever the worker is done): its
-results depend on the host's speed (a busy host applied 1 of 20 rounds where
-a quiet one applied 8), so runs cannot be reproduced; a real-time host gets
+depends on simulated time only.  The adaptation made while an ``async`` round
+was in flight is kept: the refit at ``t'`` maps the current ``W(t')`` onto the
+new features.  There is no free-running variant (swap in whenever the worker
+is done): its results would depend on the host's speed; a real-time host gets
 the same never-waiting behaviour from a ``train_lag`` above a round's wall
-time, with reproducible results.
+time (measured: docs/design.md, "Asynchronous training").
 
 Randomness comes only from ``config.seed``: the numpy ``Generator`` of
 :func:`~fmu_controller.training_round.training_rng` ``(seed, 0)`` initialises the
@@ -246,9 +197,8 @@ class DeepFeatures:
         independent), so only ``ceil(N/2)`` rows are drawn.  Every draw is still a draw of
         the posterior (``-eps`` has the distribution of ``eps``), so ``u_ad`` (draw 1) and
         the mean are unchanged in expectation, but the odd part of the features' response to
-        the noise cancels in the mean: on the paper run (seed 0) the largest step change of
-        ``u_ad_mean`` falls from 0.075 to 0.032 rad/s^2 with the default training and from
-        0.34 to 0.22 with 1000 training steps.
+        the noise cancels in the mean, which roughly halves the largest step change of
+        ``u_ad_mean`` (measured: docs/design.md, "Training", step changes).
         """
         if not self.noises:
             return

@@ -22,16 +22,10 @@ drawn from it mostly repeat points.  For ``dmrac`` the repeats only add
 sampling noise to the exact gradient of the buffer; for ``sdmrac`` each point
 then gets one draw of the weight noise per step, the estimator of Blundell et
 al. 2015, instead of ``batch_size / M`` of them.  Both estimate the same
-loss, and a round costs ``M / batch_size`` of the matrix products.  Paper
-run, in-process, mean of seeds 0 and 1 (``benchmarks/learning_curves.py``;
-RMS ``e_phi`` [rad] / largest step change of ``u_ad_mean`` [rad/s^2] / final
-model error over the untrained one's), drawn with replacement -> whole buffer:
-S-DMRAC at 100 training steps 0.0226 / 0.032 / 0.15 -> 0.0226 / 0.032 / 0.15,
-at 300 0.0227 / 0.080 / 0.20 -> 0.0227 / 0.093 / 0.17, at 1000
-0.0225 / 0.29 / 0.27 -> 0.0226 / 0.33 / 0.24; DMRAC at 100
-0.0225 / 0.029 / 0.15 -> 0.0225 / 0.029 / 0.13, at 300
-0.0228 / 0.030 / 0.08 -> 0.0228 / 0.029 / 0.06, at 1000
-0.0234 / 0.037 / 0.05 -> 0.0236 / 0.032 / 0.04.
+loss, and a round costs ``M / batch_size`` of the matrix products; RMS
+``e_phi`` stays within 1 % and the final model error is the same or lower
+(measured:
+docs/design.md, "Training", whole buffer or drawn minibatches).
 
 The randomness of round ``n`` (minibatches and the noise of the local
 reparameterisation) comes from a numpy ``Generator`` seeded from

@@ -38,10 +38,8 @@ def lower_priority() -> str:
 
     A round that the worker has not finished by its swap-in is computed by the step itself
     (:mod:`fmu_controller.training_schedule`), so the worker need not compete for the CPU;
-    at the host's priority it did, and on a busy 2-core machine the steps then lost more
-    time than the training saved: the 100 s paper run took 7.2 s with the trainer in a
-    worker at the host's priority, 6.6-6.8 s with ``SCHED_IDLE`` and 6.0-6.2 s with the
-    ``sync`` trainer (load 6; with no round at all the worker's start alone cost 0.4 s).
+    at the host's priority it did, and on a busy machine the steps then lost more time
+    than the training saved (measured: docs/performance.md, "The asynchronous trainer").
     On a machine with a free core the worker runs as fast at any priority.
     """
     try:

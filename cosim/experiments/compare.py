@@ -27,17 +27,12 @@ Protocol (printed into every output):
    S-DMRAC against DMRAC, each with its tuned point) judged again in every
    condition.  Nothing is tuned to make a claim pass.
 
-:data:`CHATTER_BOUND` was chosen from measurements on the tuning set (seed
-100, 100 s, chatter without the command steps, :mod:`.metrics`): the
-baseline's chatter, the rate at which any controller must move to follow the
-reference model, is 0.0136 rad/s^2 per step; oracle MRAC adds little on top
-(0.0137 / 0.0140 / 0.0148 at Gamma = 10 / 30 / 100), nor does DMRAC (0.0139 /
-0.0156 at 30 / 100), while RBF-MRAC at Gamma = 100 reaches 0.0315 and
-S-DMRAC's one feature draw per step 0.038 at Gamma = 30 and 2.0 at Gamma =
-100 (learning rate 0.001).  The bound is 3x the baseline's, 0.04 rad/s^2 per
-step (an RMS command rate of 4 rad/s^3 at h = 0.01 s): it admits every
-smooth adaptation and the Monte-Carlo noise S-DMRAC has by design, and
-refuses a loop whose command shakes.
+:data:`CHATTER_BOUND`, 0.04 rad/s^2 per step (an RMS command rate of 4
+rad/s^3 at h = 0.01 s), is 3x the baseline's chatter on the tuning set, the
+rate at which any controller must move to follow the reference model: it
+admits every smooth adaptation and the Monte-Carlo noise S-DMRAC has by
+design, and refuses a loop whose command shakes (measured: docs/compare.md,
+"Protocol").
 
 Outputs (besides the store's ``runs/`` and ``index.json``): ``tuning.md`` /
 ``tuning.csv``, ``heldout.md`` / ``heldout.csv``, ``actuators.md`` /

@@ -14,52 +14,34 @@ come in three variants that differ only in the controller's hedging
 * ``<actuator>_off``: it is told nothing and does not hedge (the controller
   before hedging existed).
 
-The measured values that chose the numbers (oracle MRAC at
-Gamma = 10 unless said, paper scenario, seed 0; the deep modes' values were
-measured with the earlier MRGeN-target training):
+The conditions (the measurements that chose their numbers are in
+docs/compare.md, "Conditions"):
 
 * ``paper``: the tuning set, the paper's scenario and plant, no noise.
 * ``steps``: the ``steps`` command scenario (six steps of varied size and
   sign over 120 s).
-* ``noise``: sensor noise of std 0.01 rad on ``phi`` and 0.05 rad/s on ``p``
-  (the values of issue 12's measurement); the plant's noise seed is the
-  run's seed (see :func:`plant_values`).
+* ``noise``: sensor noise of std 0.01 rad on ``phi`` and 0.05 rad/s on ``p``;
+  the plant's noise seed is the run's seed (see :func:`plant_values`).
 * ``saturation_*``: ``|delta_a| <= 3 rad/s^2`` and ``|d delta_a / dt| <= 20
-  rad/s^3``.  Unlimited, the command reaches 5.45 rad/s^2 and jumps by 4
-  rad/s^2 in one step (400 rad/s^3) at every command change, so both limits
-  act; with them oracle MRAC still tracks (RMS e_phi 0.040 vs 0.027 rad) and
-  the baseline stays bounded (0.337 vs 0.325), while 2 rad/s^2 and 10 rad/s^3
-  made the baseline and MRAC diverge (infeasible).
-  Without hedging, oracle MRAC at Gamma = 100 winds up (RMS 0.060 rad,
-  ``|W|`` 18) and RBF-MRAC and the deep modes diverge (measured before hedging).
+  rad/s^3``: both limits act on the paper's command, and oracle MRAC and the
+  baseline still track.
 * ``saturation_tight``: 2.75 rad/s^2 and 20 rad/s^3, where the baseline
-  diverges (25 s) and so do unhedged oracle MRAC at Gamma = 100 (27 s),
-  RBF-MRAC and DMRAC; hedged oracle MRAC tracks within 0.04 rad.
-* ``rate_limit``: 10 rad/s^3 alone (a command step of 4 rad/s^2 takes 0.4
-  s): unhedged oracle MRAC at Gamma = 100 diverges at 23 s, hedged it tracks
-  within 0.031 rad (5 rad/s^3 is infeasible for every controller here).
-* ``delay``: a transport delay of 0.05 s (5 steps): unhedged oracle MRAC at
-  Gamma = 100 diverges at 24 s, hedged (model or measured, which agree bit
-  for bit for a whole-step delay) it tracks within 0.010 rad.
+  diverges.
+* ``rate_limit``: 10 rad/s^3 alone.
+* ``delay``: a transport delay of 0.05 s (5 steps).
 * ``chowdhary``: Chowdhary & Johnson's concurrent-learning wing rock,
   ``W* = [0.8, 0.2314, 0.6918, -0.6245, 0.0095, 0.0214]``.
 * ``elzebda``: Elzebda, Nayfeh & Mook (1989, J. Aircraft 26(8)) at 25 deg
   angle of attack as scaled by Cho, Shin, Kim & Tsourdos (2018, IEEE TAC
-  63(3)), ``W* = [0, -18.59521, 15.162375, -62.45153, 9.54708, 21.45291]``.
-  At the paper's command it is close to infeasible for this loop: the
-  baseline, RBF-MRAC (Gamma = 100), DMRAC (Gamma = 100) and S-DMRAC (Gamma =
-  10) diverge within 0.1 s, oracle MRAC survives with commands up to 1.7e3
-  rad/s^2 (Gamma = 10) or 88 rad/s^2 (Gamma = 100).  It is kept (a divergence
-  is a result), and beside it:
+  63(3)), ``W* = [0, -18.59521, 15.162375, -62.45153, 9.54708, 21.45291]``;
+  close to infeasible for this loop at the paper's command, kept because a
+  divergence is a result, and beside it:
 * ``elzebda_tenth``: the same coefficients times 0.1 (our choice, not from
-  the literature): open loop still strongly unstable (``W2 = 1.52 /s``), but
-  oracle MRAC (0.049) and RBF-MRAC (0.042) track with commands of about 6
-  rad/s^2.
+  the literature): still strongly unstable in open loop, but trackable.
 * ``non_wing_rock``: ``W = 0`` plus the plant's extra term ``U_sin sin(2
   phi) cos(p) + U_bump exp(-((phi - 0.5)^2 + p^2) / (2 0.3^2))`` with
   ``U_sin = 2``, ``U_bump = 3`` rad/s^2 (:mod:`fmu_plant.wing_rock`), outside
-  the oracle basis: baseline 0.65, oracle MRAC 0.118, RBF-MRAC 0.040, S-DMRAC
-  0.095 rad.
+  the oracle basis.
 """
 from __future__ import annotations
 
