@@ -111,6 +111,16 @@ def test_the_documented_example_sweep_file_is_valid():
     assert {dict(s.plant)["max_step"] for s in plan.specs} == {0.005}
 
 
+def test_the_non_wing_rock_sweep_file_is_the_compare_condition_at_gamma_100():
+    from cosim.experiments.conditions import get_condition
+
+    plan = load_sweep(Path(__file__).resolve().parent.parent / "docs" / "sweep-non-wing-rock.toml")
+    assert sorted((s.mode, s.seed) for s in plan.specs) == [
+        (m, k) for m in ("dmrac", "sdmrac") for k in range(5)]
+    assert {dict(s.controller)["Gamma"] for s in plan.specs} == {100.0}
+    assert {s.plant for s in plan.specs} == {tuple(sorted(get_condition("non_wing_rock").plant))}
+
+
 def test_a_diverging_point_is_a_result_not_a_failure(fmus, tmp_path, sdmrac, capsys):
     sweep = tmp_path / "scale.toml"
     sweep.write_text('modes = ["baseline"]\nW_scale = [1.0, 2.0]\nstop_time = 30.0\n')
