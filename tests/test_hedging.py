@@ -194,6 +194,7 @@ CASES = {
 }
 
 
+@pytest.mark.slow  # 100 s closed loops, three per actuator
 @pytest.mark.parametrize("case", list(CASES))
 def test_each_actuator_is_hedged_with_the_model_and_with_the_measurement(case):
     actuator, bound, unhedged = CASES[case]

@@ -13,6 +13,8 @@ from fmu_common.actuator import Actuator
 from fmu_common.scenarios import get_scenario
 from tests.fmi_driver import INIT_ERROR, Driven
 
+pytestmark = pytest.mark.slow  # co-simulations through the FMUs
+
 PAPER = get_scenario("paper")
 H = 0.01
 #: An actuator that acts on the paper run: a position and rate limit and a delay of 3 steps.
