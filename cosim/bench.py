@@ -46,6 +46,7 @@ import numpy as np
 
 from fmu_common.scenarios import get_scenario
 from fmu_controller.config import ControllerConfig
+from fmu_controller.modes import mode_info
 
 from .bench_floor import measure_floors
 from .bench_loop import stats_us
@@ -62,7 +63,7 @@ def network_spec(controller: Mapping[str, Any]) -> dict[str, Any] | None:
     config = ControllerConfig.from_values(dict(controller))
     if not config.deep:
         return None
-    bayesian = config.mode == "sdmrac"
+    bayesian = mode_info(config.mode).bayesian
     return {"widths": [2, *config.hidden_layers(), config.features], "bayesian": bayesian,
             "draws": config.mc_samples if bayesian else 1, "precision": config.training_precision,
             "batch_size": config.batch_size, "train_steps": config.train_steps,
