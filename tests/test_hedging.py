@@ -14,6 +14,7 @@ from fmu_common.scenarios import get_scenario
 from fmu_controller.config import ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_controller.hedging import hedge_pieces
+from fmu_controller.modes import MODES, mode_info
 from fmu_controller.reference_model import ReferenceModel
 from fmu_plant import wing_rock
 
@@ -150,12 +151,14 @@ def _told(actuator: Actuator) -> dict:
             "delta_a_delay": actuator.delay}
 
 
-def test_defaults_and_hedging_off_are_bit_identical_without_an_actuator():
-    for mode in ("baseline", "mrac"):
-        default, _ = run_inprocess(PAPER, H, {"mode": mode}, stop_time=30.0)
-        for hedging in ("off", "measured", "model"):
-            other, _ = run_inprocess(PAPER, H, {"mode": mode, "hedging": hedging}, stop_time=30.0)
-            assert np.array_equal(default, other), (mode, hedging)
+@pytest.mark.parametrize("mode", MODES)
+def test_defaults_and_hedging_off_are_bit_identical_without_an_actuator(mode):
+    """Deep modes over 12 s: two training rounds swapped in (train_interval 5 s)."""
+    stop = 12.0 if mode_info(mode).deep else 30.0
+    default, _ = run_inprocess(PAPER, H, {"mode": mode}, stop_time=stop)
+    for hedging in ("off", "measured", "model"):
+        other, _ = run_inprocess(PAPER, H, {"mode": mode, "hedging": hedging}, stop_time=stop)
+        assert np.array_equal(default, other), (mode, hedging)
 
 
 def test_a_limit_that_is_never_reached_changes_nothing():
