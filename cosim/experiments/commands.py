@@ -105,7 +105,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         print(f"tuned {name}: {point_text(sel.point)} ({sel.reason})")
     for cond, verdicts in outcome.verdicts.items():
         print(f"claims in {cond}: " + "; ".join(f"{v.claim} {v.status}" for v in verdicts))
-    executed = len(outcome.tuning_report.executed) + len(outcome.report.executed)
+    # a tuning run is executed again in the second phase if the FMUs changed in between
+    executed = len(set(outcome.tuning_report.executed) | set(outcome.report.executed))
     code = _report(outcome.failures, outcome.diverged, outcome.n_runs, outcome.written, args.out,
                    executed, outcome.n_runs - executed)
     print(f"{outcome.n_runs} runs in the comparison, wall time {outcome.elapsed_s:.0f} s")
