@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -35,6 +36,11 @@ from .bench import ROOT, loop_spec, median_run, run_loop
 
 #: Whole commands that can be timed, with the options each revision's ``sdmrac`` gets.
 COMMANDS: dict[str, tuple[str, ...]] = {"paper": ("paper",), "compare": ("compare",)}
+#: ``sdmrac compare``'s held-out conditions from before the actuator conditions (an older
+#: revision's ``saturation`` is this tree's ``saturation_off``: the controller not told, not
+#: hedging).  Against a revision without them this tree's compare runs only these, so both
+#: time the same protocol on the same plants.
+PRE_ACTUATOR_CONDITIONS = "paper,steps,noise,saturation_off,chowdhary,elzebda,elzebda_tenth,non_wing_rock"
 TRAINERS = ("sync", "async")
 
 
@@ -100,15 +106,28 @@ def build(tree: Path, build_dir: Path) -> dict[str, Path]:
     return fmus
 
 
-def time_command(tree: Path, build_dir: Path, command: str, out: Path) -> float:
-    """Wall time [s] of ``sdmrac COMMAND --out OUT --build-dir BUILD_DIR`` in ``tree``."""
+def time_command(tree: Path, build_dir: Path, command: str, out: Path,
+                 extra: tuple[str, ...] = ()) -> tuple[float, int | None]:
+    """Wall time [s] of ``sdmrac COMMAND --out OUT --build-dir BUILD_DIR [EXTRA]`` in ``tree``,
+    and the number of runs it reports (``None`` if it prints none)."""
     started = time.perf_counter()
-    proc = _sdmrac(tree, *COMMANDS[command], "--out", str(out), "--build-dir", str(build_dir))
+    proc = _sdmrac(tree, *COMMANDS[command], "--out", str(out), "--build-dir", str(build_dir),
+                   *extra)
     wall = time.perf_counter() - started
     if proc.returncode != 0:
         raise CompareError(f"sdmrac {command} of {tree} failed: "
                            f"{(proc.stderr or proc.stdout).strip().splitlines()[-1:]}")
-    return wall
+    found = re.search(r"^(\d+) runs in the comparison|^(\d+) run\(s\): ", proc.stdout, re.M)
+    return wall, (int(found.group(1) or found.group(2)) if found else None)
+
+
+def command_options(command: str, before_tree: Path) -> dict[str, tuple[str, ...]]:
+    """Extra options per side: this tree's ``compare`` on :data:`PRE_ACTUATOR_CONDITIONS` when
+    the other revision has no actuator conditions."""
+    conditions = before_tree / "cosim" / "experiments" / "conditions.py"
+    if command == "compare" and "saturation_off" not in conditions.read_text():
+        return {"before": (), "after": ("--conditions", PRE_ACTUATOR_CONDITIONS)}
+    return {"before": (), "after": ()}
 
 
 def _orders(repeat: int) -> Iterator[tuple[int, tuple[str, str]]]:
@@ -154,15 +173,20 @@ def compare(rev: str, fmus: Mapping[str, Path], controller: Mapping[str, Any],
                     report[side]["loop"][t]["best_wall_s"] = min(r["wall_s"] for r in rs)
             for command in commands:
                 walls: dict[str, list[float]] = {"before": [], "after": []}
+                counts: dict[str, int | None] = {}
+                extra = command_options(command, tree)
                 for r, order in _orders(command_repeat):
                     for side in order:
                         progress(f"sdmrac {command}, run {r + 1}/{command_repeat}: {side}")
                         out = tmp / f"{command}-{side}-{r}"
-                        walls[side].append(time_command(trees[side], build_dirs[side], command,
-                                                        out))
+                        wall, counts[side] = time_command(trees[side], build_dirs[side], command,
+                                                          out, extra[side])
+                        walls[side].append(wall)
                         shutil.rmtree(out, ignore_errors=True)
                 for side in walls:
                     report[side].setdefault("commands", {})[command] = walls[side]
+                    report[side].setdefault("command_runs", {})[command] = counts[side]
+                    report[side].setdefault("command_options", {})[command] = list(extra[side])
     report["machine"]["load_after"] = os.getloadavg()
     return report
 
@@ -233,7 +257,11 @@ def format_compare(report: dict[str, Any], command_line: str = "") -> str:
                      f"| {_speedup(lb['best_wall_s'], la['best_wall_s'])} |")
     for command in b.get("commands", {}):
         wb, wa = b["commands"][command], a["commands"][command]
-        lines.append(f"| `sdmrac {command}`: best of {len(wb)} (all runs) | {min(wb):.1f} "
+        nb, na = (s.get("command_runs", {}).get(command) for s in (b, a))
+        options = " ".join(a.get("command_options", {}).get(command, []))
+        label = f"`sdmrac {command}`" + (f" (`{options}` for {rev_a})" if options else "")
+        runs = f", {nb} / {na} runs" if nb and na else ""
+        lines.append(f"| {label}: best of {len(wb)} (all runs){runs} | {min(wb):.1f} "
                      f"({', '.join(f'{w:.1f}' for w in wb)}) | {min(wa):.1f} "
                      f"({', '.join(f'{w:.1f}' for w in wa)}) | {_speedup(min(wb), min(wa))} |")
     lines += ["", f"Training rounds: {rev_b} {b['loop']['sync']['train_rounds']} (sync) / "

@@ -66,3 +66,22 @@ def test_the_floors_grow_with_the_work_they_stand_for():
 def test_a_round_uses_the_whole_buffer_while_it_fits_a_batch():
     assert [training_rows(m, 100, True) for m in (3, 100, 101, 500)] == [3, 100, 100, 100]
     assert training_rows(3, 100, False) == 100  # the rule before the whole buffer
+
+
+def test_compare_against_a_revision_without_actuator_conditions_times_the_shared_ones(tmp_path):
+    """``sdmrac compare`` of this tree runs the older revision's conditions (its ``saturation``
+    is ``saturation_off`` here), and only against such a revision."""
+    from cosim import bench_compare
+    from cosim.experiments.conditions import CONDITIONS
+
+    old = tmp_path / "old" / "cosim" / "experiments"
+    old.mkdir(parents=True)
+    (old / "conditions.py").write_text('Condition("saturation", ...)\n')
+    options = bench_compare.command_options("compare", tmp_path / "old")
+    assert options["before"] == ()
+    flag, names = options["after"]
+    assert flag == "--conditions" and set(names.split(",")) <= set(CONDITIONS)
+    assert "saturation_off" in names.split(",") and len(names.split(",")) == 8
+    (old / "conditions.py").write_text('"saturation_off"\n')
+    assert bench_compare.command_options("compare", tmp_path / "old") == {"before": (), "after": ()}
+    assert bench_compare.command_options("paper", tmp_path / "old") == {"before": (), "after": ()}
