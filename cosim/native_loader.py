@@ -64,11 +64,29 @@ def loader_unavailable() -> str | None:
     return None
 
 
-def loader_digest(interpreter: str = sys.executable) -> str:
+def recorded_interpreter(executable: str = sys.executable) -> str:
+    """The Python an FMU records for native hosts: ``executable`` with the symbolic links
+    inside its own folder followed (a venv's ``python`` -> ``python3``), so ``python -m``
+    and a console script (``#!.../python3``) build the same FMU; a link that leaves the folder
+    is kept, since a venv's interpreter finds its ``pyvenv.cfg`` beside the link."""
+    path = Path(executable)
+    for _ in range(8):  # a link cycle is a broken venv; stop rather than loop
+        if not path.is_symlink():
+            break
+        target = Path(os.readlink(path))
+        following = target if target.is_absolute() else path.parent / target
+        if following.parent != path.parent:
+            break
+        path = following
+    return str(path)
+
+
+def loader_digest(interpreter: str | None = None) -> str:
     """What a build of the loader depends on: its source, the compiler and the recorded Python."""
     h = hashlib.sha256()
     for source in SOURCES:
         h.update(source.read_bytes())
+    interpreter = interpreter or recorded_interpreter()
     h.update(f"{compiler()}\n{_FLAGS}\n{START_TIME_VR}\n{interpreter}\n".encode())
     return h.hexdigest()
 
@@ -109,7 +127,7 @@ def exported_functions(library: Path) -> set[str]:
             if len(fields) == 3 and fields[1] == "T" and fields[2].startswith("fmi")}
 
 
-def install_loader(fmu: Path, fmi_version: int, interpreter: str = sys.executable) -> None:
+def install_loader(fmu: Path, fmi_version: int, interpreter: str | None = None) -> None:
     """Rewrite ``fmu`` in place: the loader as its Linux binary, pythonfmu's binary beside it.
 
     Raises :class:`LoaderError` if the loader cannot be built or does not export every FMI
@@ -131,7 +149,8 @@ def install_loader(fmu: Path, fmi_version: int, interpreter: str = sys.executabl
         if missing:
             raise LoaderError(f"the loader does not forward {sorted(missing)} of {fmu.name}'s binary")
         replaced = {binary: loader.read_bytes(), folder + WRAPPED_NAME: original.read_bytes(),
-                    f"resources/{INTERPRETER_FILE}": f"{interpreter}\n".encode()}
+                    f"resources/{INTERPRETER_FILE}":
+                        f"{interpreter or recorded_interpreter()}\n".encode()}
         rewritten = Path(tmp) / fmu.name
         with zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as z:
             for info, data in entries:

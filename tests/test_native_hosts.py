@@ -9,6 +9,7 @@ any host.
 """
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -20,7 +21,7 @@ import numpy as np
 import pytest
 
 from cosim.native_loader import (INTERPRETER_FILE, PLATFORM_FOLDER, PYTHON_VARIABLE, WRAPPED_NAME,
-                                 exported_functions, loader_unavailable)
+                                 exported_functions, loader_unavailable, recorded_interpreter)
 from cosim.system import closed_loop
 from fmu_common.scenarios import get_scenario
 from tests import native_hosts
@@ -70,7 +71,8 @@ def test_linux_binary_is_the_loader_and_links_no_python(fmus, fmus3, version, ro
     assert "_Py_NoneStruct" in wrapped_undefined  # pythonfmu's own binary, which needs Python
     assert exported_functions(loader) == exported_functions(wrapped)  # every FMI function
     recorded = (tmp_path / "resources" / INTERPRETER_FILE).read_text().strip()
-    assert recorded == sys.executable
+    assert recorded == recorded_interpreter() and os.path.samefile(recorded, sys.executable)
+
 
 
 def test_windows_binaries_are_left_as_pythonfmu_built_them(fmus, fmus3):
