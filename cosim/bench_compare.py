@@ -130,6 +130,22 @@ def command_options(command: str, before_tree: Path) -> dict[str, tuple[str, ...
     return {"before": (), "after": ()}
 
 
+def declared_connections(spec: dict[str, Any]) -> dict[str, Any]:
+    """``spec`` with only the connections whose both ends the FMUs of ``spec`` declare: an older
+    revision's FMUs lack variables this tree connects (``delta_a_applied`` before hedging), and
+    its own loop did not connect them."""
+    import fmpy
+
+    names = {role: {v.name for v in fmpy.read_model_description(path).modelVariables}
+             for role, path in spec["fmus"].items()}
+
+    def declared(end: str) -> bool:
+        role, _, variable = end.partition(".")
+        return role not in names or variable in names[role]  # e.g. command.r, fed by the master
+
+    return {**spec, "connections": [c for c in spec["connections"] if all(map(declared, c))]}
+
+
 def _orders(repeat: int) -> Iterator[tuple[int, tuple[str, str]]]:
     for r in range(repeat):
         yield r, (("before", "after") if r % 2 == 0 else ("after", "before"))
@@ -163,8 +179,10 @@ def compare(rev: str, fmus: Mapping[str, Path], controller: Mapping[str, Any],
                     for side in order:
                         spec = loop_spec(built[side], scenario, step,
                                          {**controller, "trainer": trainer})
-                        if side == "before" and spec["network"] is not None:
-                            spec["network"]["whole_buffer"] = None  # its minibatch rule unknown
+                        if side == "before":
+                            spec = declared_connections(spec)
+                            if spec["network"] is not None:
+                                spec["network"]["whole_buffer"] = None  # its minibatch rule unknown
                         progress(f"run {r + 1}/{repeat}, trainer {trainer}: {side}")
                         runs[side][trainer].append(run_loop(spec))
             for side in runs:

@@ -85,3 +85,16 @@ def test_compare_against_a_revision_without_actuator_conditions_times_the_shared
     (old / "conditions.py").write_text('"saturation_off"\n')
     assert bench_compare.command_options("compare", tmp_path / "old") == {"before": (), "after": ()}
     assert bench_compare.command_options("paper", tmp_path / "old") == {"before": (), "after": ()}
+
+
+def test_an_older_revisions_loop_connects_only_what_its_fmus_declare(fmus):
+    """47cdbf7's controller has no ``delta_a_applied``: its loop leaves that connection out, and
+    keeps the command fed by the master."""
+    from cosim import bench_compare
+    from cosim.bench import loop_spec
+
+    spec = loop_spec(fmus, "paper", 0.01, {"mode": "mrac"})
+    assert bench_compare.declared_connections(spec) == spec  # this tree declares every end
+    renamed = {**spec, "connections": [*spec["connections"], ["plant.phi", "controller.nothing"]]}
+    kept = bench_compare.declared_connections(renamed)["connections"]
+    assert kept == spec["connections"] and ["command.r", "controller.r"] in kept
