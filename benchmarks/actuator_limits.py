@@ -38,6 +38,7 @@ from cosim.cli_types import setting
 from cosim.experiments.execute import execute
 from cosim.experiments.spec import make_spec
 from cosim.experiments.store import RunStore
+from cosim.results import atomic_write_text
 from fmu_controller.modes import DETERMINISTIC_MODES
 
 #: The actuators of issue 18's table: (limit [rad/s^2], rate limit [rad/s^3], delay [s]).
@@ -138,7 +139,7 @@ def main() -> None:
             del argv[argv.index("--out"):argv.index("--out") + 2]
         command = shlex.join(["python", "benchmarks/actuator_limits.py", *argv])
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
-        args.markdown.write_text(f"Written by `{command}`.\n\n" + "\n".join(lines) + "\n")
+        atomic_write_text(args.markdown, f"Written by `{command}`.\n\n" + "\n".join(lines) + "\n")
         print(f"wrote {args.markdown}")
 
 

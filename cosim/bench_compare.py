@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
+from .archive import read_model_description
 from .bench import ROOT, loop_spec, median_run, run_loop
 
 #: Whole commands that can be timed, with the options each revision's ``sdmrac`` gets.
@@ -134,9 +135,7 @@ def declared_connections(spec: dict[str, Any]) -> dict[str, Any]:
     """``spec`` with only the connections whose both ends the FMUs of ``spec`` declare: an older
     revision's FMUs lack variables this tree connects (``delta_a_applied`` before hedging), and
     its own loop did not connect them."""
-    import fmpy
-
-    names = {role: {v.name for v in fmpy.read_model_description(path).modelVariables}
+    names = {role: {v.name for v in read_model_description(path).modelVariables}
              for role, path in spec["fmus"].items()}
 
     def declared(end: str) -> bool:
