@@ -7,14 +7,17 @@ Control law (the design's sign convention; the paper writes ``k = -Kx``)::
     u_ad  = W^T Phi_1(x)                              (a draw of the features)
     u_ad_mean = W^T mean_i(Phi_i(x)),  u_ad_std = std_i(W^T Phi_i(x))  (sample std, N - 1)
     e     = x - x_m                                   (x_m: the hedged reference model)
-    W_dot = Proj(gamma mean_i(Phi_i(x)) s - c W, W),  s = e^T P B,  B = [0, 1]^T
-    gamma = Gamma g                                   (g = 1 but in the deep modes)
+    W_dot = Proj_D(Gamma D (mean_i(Phi_i(x)) s - c W)),  s = e^T P B,  B = [0, 1]^T
+    D     = diag(g, ..., g, 1)                        (D = I but in the deep modes)
 
-``g`` keeps the adaptive loop's gain when trained features are swapped in
-(the deep modes; :mod:`fmu_controller.learner`, "The adaptation gain at a
-swap").  ``c`` [1/s] is the robust modification, ``modification``: 0
-(``none``, the paper's law), ``gamma sigma`` (``sigma``, Ioannou and
-Kokotovic 1983), ``gamma mu |s|`` (``e``, Narendra and Annaswamy 1987),
+``D`` scales the gain of the learned features by ``g`` and keeps ``Gamma``
+for the constant feature, so that swapping in trained features does not
+raise the adaptive loop's gain (the deep modes; :mod:`fmu_controller.learner`,
+"The adaptation gain at a swap"); ``Proj_D`` is the projection in ``D``'s
+metric (:mod:`fmu_controller.projection`).  ``c`` [1/s] is the robust
+modification, ``modification``: 0 (``none``, the paper's law), ``Gamma
+sigma`` (``sigma``, Ioannou and Kokotovic 1983), ``Gamma mu |s|`` (``e``,
+Narendra and Annaswamy 1987),
 with ``sigma`` or ``mu`` = ``modification_gain``.  Both pull ``W`` toward 0,
 so they bound it without persistent excitation, at the price of a bias in
 the estimate: ``W`` settles where ``Phi s = sigma W`` (or ``mu |s| W``),
@@ -189,9 +192,14 @@ class AdaptiveController:
         if self.basis is not None:
             e, pb = ev.e, self._pb
             s = float(e[0]) * pb[0] + float(e[1]) * pb[1]  # e^T P B
-            gamma = c.Gamma * self.learner.gain if self.learner is not None else c.Gamma
-            y = (gamma * s) * ev.phi_mean
-            W = integrate_projected(W, y, h, c.W_max, c.proj_eps, self._leak(gamma, s))
+            leak = self._leak(c.Gamma, s)
+            if self.learner is None:
+                y = (c.Gamma * s) * ev.phi_mean
+                W = integrate_projected(W, y, h, c.W_max, c.proj_eps, leak)
+            else:
+                d = self.learner.gain_scale  # D of the module docstring
+                y = (c.Gamma * s) * (d * ev.phi_mean)
+                W = integrate_projected(W, y, h, c.W_max, c.proj_eps, leak, d)
         try:
             x_m, applied_mean, hedging = self.hedging.step(
                 self.ref, ev.x_m, r, ev.delta_a_cmd, ev.delta_a, self.time, h, applied)
@@ -217,8 +225,9 @@ class AdaptiveController:
         return None
 
     def _leak(self, gamma: float, s: float) -> float:
-        """The robust modification's ``c`` [1/s] in ``W_dot = Proj(gamma Phi s - c W)``, ``s =
-        e^T P B``: ``gamma sigma`` (sigma-modification), ``gamma mu |s|`` (e-modification), 0."""
+        """The robust modification's ``c`` [1/s] in ``W_dot = Proj(gamma Phi s - c W)`` (with
+        ``D``: ``Proj_D(D (gamma Phi s - c W))``), ``s = e^T P B``: ``gamma sigma``
+        (sigma-modification), ``gamma mu |s|`` (e-modification), 0."""
         c = self.config
         if c.modification == "sigma":
             return gamma * c.modification_gain

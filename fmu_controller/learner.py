@@ -67,20 +67,28 @@ step, ``W``), so a restored state swaps identically.  A refit that is not
 finite (a non-finite state) rejects the round.
 
 The adaptation gain at a swap.  The law the controller integrates is
-``W_dot = Proj(Gamma g Phibar e^T P B)``: ``g`` is 1 until the first swap
-and is then scaled at each swap by ``n_old / n_new``, the ratio of the mean
-squared norm ``n = mean_j |Phibar(x_j)|^2`` of the old and new features over
-the buffer points and the current state (:func:`~fmu_controller.head_refit.gain_ratio`).
-The loop the adaptation closes has the gain ``Gamma g |Phibar(x)|^2`` (for
-features held fixed it is ``z_dot = Gamma |Phibar|^2 e^T P B`` with ``z =
-Phibar^T W~``), so this keeps it where the data are when the features
-change, as the refit keeps the estimate: ``Gamma`` means the same before and
-after a swap, and a ``Gamma`` tuned on one plant carries over to another.
-Without it, training grows the features' norm by an amount that depends on
-the plant and the seed, and with it the effective gain, until the sampled
-adaptive loop can go unstable (measured: docs/design.md, "The adaptation gain
-at a swap").  Between swaps ``g`` is constant, so the Lyapunov argument is
-that of a constant gain, and a swap is a switch like any other.
+``W_dot = Proj_D(Gamma D Phibar e^T P B)`` with ``D = diag(g, ..., g, 1)``:
+the learned features adapt at ``Gamma g``, the constant feature at
+``Gamma``.  ``g`` is 1 until the first swap and is then scaled at each swap
+by ``n_old / n_new``, the ratio of the mean squared norm ``n = mean_j
+|Phibar(x_j)|^2`` of the old and new features over the buffer points and the
+current state (:func:`~fmu_controller.head_refit.gain_ratio`).  For features
+held fixed the loop the adaptation closes is ``z_dot = Gamma Phibar^T D
+Phibar e^T P B`` with ``z = Phibar^T W~``, of gain ``Gamma (g |h|^2 + 1)``
+(``Phibar = [h, 1]``).  Training grows the learned features' norm by an
+amount that depends on the plant and the seed, and without ``g`` the
+effective gain with it, until the sampled adaptive loop can go unstable
+(measured: docs/design.md, "The adaptation gain at a swap").  With ``g``
+the learned features' part ``g |h|^2`` stays below the whole loop gain
+before the first swap, ``n_0``, and the loop gain below ``Gamma (n_0 + 1)``
+wherever the data are: ``Gamma`` means the same before and after a swap, and
+a ``Gamma`` tuned on one plant carries over to another.  The constant
+feature is the same function before and after every swap, so its gain is
+not scaled: scaling it as well (the first version of this rule) slowed the
+adaptation of the estimate's offset by ``g``, down to 0.07-0.13 with more
+or more frequent rounds, and made more training worse (measured:
+docs/design.md).  Between swaps ``D`` is constant, so the Lyapunov argument
+is that of a constant gain matrix, and a swap is a switch like any other.
 
 When a round is swapped in: ``sync`` at the step that starts it (at
 ``t = t_0 + n train_interval``, ``t_0`` the run's start time :attr:`DeepLearner.origin`).
@@ -255,6 +263,8 @@ class DeepLearner:
         self._W = np.zeros(self.features.size)
         #: The adaptation gain's normalisation ``g`` (module docstring): 1 until the first swap.
         self.gain = 1.0
+        #: ``D = diag(g, ..., g, 1)``, the law's per-feature gain scale (module docstring).
+        self.gain_scale = np.ones(self.features.size)
         #: The run's start time [s]: rounds fall due at origin + n train_interval.
         self.origin = 0.0
         self._next_round = 1  # a round is due once t - origin >= _next_round * train_interval
@@ -404,7 +414,7 @@ class DeepLearner:
         self.features.set_state(state["features"])
         self.trainer.set_state(state["trainer"])
         self._W = state["W"].copy()
-        self.gain = float(state["gain"])
+        self._set_gain(float(state["gain"]))
         self._next_round = int(state["next_round"])
         self._apply_at = None if state["apply_at"] is None else float(state["apply_at"])
         self._train_count = int(state["train_count"])
@@ -452,7 +462,7 @@ class DeepLearner:
             return None
         self.net, self.optimizer = result.net, result.optimizer
         self.features.set_network(new)
-        self.gain = gain
+        self._set_gain(gain)
         self._W = self._into_ball(W)
         self._train_count += 1
         self._train_loss = result.loss
@@ -460,6 +470,11 @@ class DeepLearner:
                                f"{result.loss:.4g}, {self.config.train_steps} steps, buffer "
                                f"{result.points} points"))
         return self._W.copy()
+
+    def _set_gain(self, gain: float) -> None:
+        self.gain = gain
+        self.gain_scale = np.full(self.features.size, gain)
+        self.gain_scale[-1] = 1.0  # the constant feature keeps Gamma
 
     def _measured_point(self, x: np.ndarray, command: float,
                         h: float) -> tuple[np.ndarray, float] | None:

@@ -122,3 +122,37 @@ def test_projected_flow_matches_scipy():
     sol = solve_ivp(lambda t, th: project(th, y, W_MAX, EPS), (0, 0.2), theta0, method="DOP853",
                     rtol=1e-12, atol=1e-12)
     assert integrate_projected(theta0, y, 0.2, W_MAX, EPS) == pytest.approx(sol.y[:, -1], abs=1e-6)
+
+
+def test_the_weighted_projection_keeps_the_ball_and_the_weighted_lyapunov_inequality():
+    """Proj_D (a diagonal gain D): theta^T Proj_D = (1 - f) theta^T y on the outward side, so the
+    ball is invariant, and (theta - theta*)^T D^-1 (Proj_D(theta, y) - y) <= 0."""
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        d = rng.uniform(0.05, 1.0, 4)
+        theta = rng.standard_normal(4)
+        theta *= rng.uniform(0.9, 1.0) * W_MAX / np.linalg.norm(theta)
+        star = rng.standard_normal(4)
+        star *= rng.uniform(0, 1) * W_MAX / np.sqrt(1 + EPS) / np.linalg.norm(star)
+        y = d * rng.standard_normal(4)
+        out = project(theta, y, W_MAX, EPS, d)
+        f = projection_function(theta, W_MAX, EPS)
+        if f > 0 and theta @ y > 0:
+            assert theta @ out == pytest.approx((1 - f) * (theta @ y), rel=1e-9, abs=1e-12)
+        assert (theta - star) @ ((out - y) / d) <= 1e-12
+    assert np.array_equal(project(theta, y, W_MAX, EPS, np.ones(4)), project(theta, y, W_MAX, EPS))
+
+
+def test_the_weighted_projected_flow_matches_scipy():
+    theta0, d = np.array([1.8, 0.5, -0.2]), np.array([0.2, 0.2, 1.0])
+    y = d * np.array([30.0, -10.0, 20.0])
+    for c in (0.0, 3.0):
+        sol = solve_ivp(lambda t, th: project(th, y - c * d * th, W_MAX, EPS, d), (0, 0.2), theta0,
+                        method="DOP853", rtol=1e-12, atol=1e-12)
+        got = integrate_projected(theta0, y, 0.2, W_MAX, EPS, c, d)
+        assert got == pytest.approx(sol.y[:, -1], abs=1e-6)
+        assert np.linalg.norm(got) <= W_MAX
+    # inside the inner ball: each component relaxes at its own rate c d_i (closed form)
+    W0, c, h = np.array([0.3, -0.2, 0.1]), 4.0, 0.05
+    want = W0 + (1 - np.exp(-c * d * h)) * (y / (c * d) - W0)
+    assert integrate_projected(W0, y, h, 20.0, EPS, c, d) == pytest.approx(want, abs=1e-15)

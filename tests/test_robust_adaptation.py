@@ -58,6 +58,25 @@ def test_a_swap_keeps_the_adaptive_loops_gain_where_the_data_are(mode):
     core.close()
 
 
+@pytest.mark.parametrize("mode", ["dmrac", "sdmrac"])
+def test_after_a_swap_the_learned_features_adapt_at_gamma_g_and_the_constant_at_gamma(mode):
+    """One step of the law after swaps, by hand: W(h) - W = h Gamma s D Phibar with D =
+    diag(g, ..., g, 1), inside the projection's inner ball."""
+    gamma = 7.0
+    core = build_controller(ControllerConfig(mode=mode, Gamma=gamma, **SMALL))
+    for k in range(250):
+        assert core.advance(0.3 + 0.001 * k, 0.1, 0.2, H) is None
+    g = core.learner.gain
+    assert core.learner.stats()["train_count"] >= 2 and 0.0 < g < 1.0
+    ev = core.evaluate(0.2, -0.1, 0.0)
+    W0, s = core.W.copy(), float(ev.e @ core.PB)
+    assert core.advance(0.2, -0.1, 0.0, H) is None
+    step = (core.W - W0) / (H * gamma * s)
+    assert step[:-1] == pytest.approx(g * ev.phi_mean[:-1], rel=1e-9)
+    assert step[-1] == pytest.approx(ev.phi_mean[-1], rel=1e-9) and ev.phi_mean[-1] == 1.0
+    core.close()
+
+
 def test_the_gain_is_part_of_the_learner_state():
     a = build_controller(ControllerConfig(mode="dmrac", **SMALL))
     run = lambda core, n: [core.advance(0.3, 0.1, 0.0, H) for _ in range(n)]  # noqa: E731
