@@ -79,10 +79,11 @@ Phibar e^T P B`` with ``z = Phibar^T W~``, of gain ``Gamma (g |h|^2 + 1)``
 amount that depends on the plant and the seed, and without ``g`` the
 effective gain with it, until the sampled adaptive loop can go unstable
 (measured: docs/design.md, "The adaptation gain at a swap").  With ``g``
-the learned features' part ``g |h|^2`` stays below the whole loop gain
-before the first swap, ``n_0``, and the loop gain below ``Gamma (n_0 + 1)``
-wherever the data are: ``Gamma`` means the same before and after a swap, and
-a ``Gamma`` tuned on one plant carries over to another.  The constant
+(the product of the ratios, about ``n_0 / n``) the learned features' part
+``Gamma g |h|^2`` stays below ``Gamma n_0``, the whole loop gain before the
+first swap, and the loop gain below ``Gamma (n_0 + 1)``, over the data of
+each swap: ``Gamma`` means the same before and after a swap, and a
+``Gamma`` tuned on one plant carries over to another.  The constant
 feature is the same function before and after every swap, so its gain is
 not scaled: scaling it as well (the first version of this rule) slowed the
 adaptation of the estimate's offset by ``g``, down to 0.07-0.13 with more
