@@ -192,14 +192,9 @@ class AdaptiveController:
         if self.basis is not None:
             e, pb = ev.e, self._pb
             s = float(e[0]) * pb[0] + float(e[1]) * pb[1]  # e^T P B
-            leak = self._leak(c.Gamma, s)
-            if self.learner is None:
-                y = (c.Gamma * s) * ev.phi_mean
-                W = integrate_projected(W, y, h, c.W_max, c.proj_eps, leak)
-            else:
-                d = self.learner.gain_scale  # D of the module docstring
-                y = (c.Gamma * s) * (d * ev.phi_mean)
-                W = integrate_projected(W, y, h, c.W_max, c.proj_eps, leak, d)
+            d = None if self.learner is None else self.learner.gain_scale  # D (docstring)
+            y = (c.Gamma * s) * (ev.phi_mean if d is None else d * ev.phi_mean)
+            W = integrate_projected(W, y, h, c.W_max, c.proj_eps, self._leak(c.Gamma, s), d)
         try:
             x_m, applied_mean, hedging = self.hedging.step(
                 self.ref, ev.x_m, r, ev.delta_a_cmd, ev.delta_a, self.time, h, applied)

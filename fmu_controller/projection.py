@@ -87,10 +87,11 @@ def integrate_projected(theta: np.ndarray, y: np.ndarray, h: float, theta_max: f
     inner = theta_max ** 2 / (1.0 + eps)
     if float(theta @ theta) <= inner and float(end @ end) <= inner:
         return end
-    speed = float(np.linalg.norm(y)) + leak * theta_max * (1.0 if d is None else float(d.max()))
+    d_max = 1.0 if d is None else float(d.max())
+    speed = float(np.linalg.norm(y)) + leak * theta_max * d_max
     if not math.isfinite(speed):  # a non-finite y: ``end`` is not finite and the step is refused
         return end
-    fastest = leak * (1.0 if d is None else float(d.max()))
+    fastest = leak * d_max  # the largest relaxation rate of the leak [1/s]
     n = min(200, max(1, math.ceil(h * speed / (0.1 * eps * theta_max)), math.ceil(h * fastest / 0.1)))
     dt = h / n
     th = theta.copy()
