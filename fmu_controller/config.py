@@ -153,6 +153,11 @@ class ControllerConfig:
     modification_gain: float = _param(
         0.01, "sigma [1] or mu [s/rad] of the robust modification (modification = sigma or e)",
         min=0.0, max=1e6)
+    swap_error_ratio: float = _param(
+        0.5, "Deep modes: a training round that falls due waits while the tracking error "
+        "|e| = |x - x_m| is above this multiple of its RMS over the last train_interval (a "
+        "transient), so that trained features are not swapped in while the error rises; it "
+        "waits at most one train_interval (0: rounds start when due)", min=0.0, max=1e6)
 
     def __post_init__(self) -> None:
         for f in fields(self):

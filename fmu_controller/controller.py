@@ -211,7 +211,8 @@ class AdaptiveController:
         if self.learner is not None:
             target = float(ev.phi_mean @ self.W)
             new_w = self.learner.observe(self.time, ev.x, target, self.W, applied_mean, h,
-                                         ev.applied_before)
+                                         ev.applied_before,
+                                         math.hypot(float(ev.e[0]), float(ev.e[1])))
             if new_w is not None:
                 self.W = new_w
         if self.basis is not None and self.basis.draws > 1:

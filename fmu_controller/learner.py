@@ -91,8 +91,26 @@ or more frequent rounds, and made more training worse (measured:
 docs/design.md).  Between swaps ``D`` is constant, so the Lyapunov argument
 is that of a constant gain matrix, and a swap is a switch like any other.
 
-When a round is swapped in: ``sync`` at the step that starts it (at
-``t = t_0 + n train_interval``, ``t_0`` the run's start time :attr:`DeepLearner.origin`).
+When a round starts: it falls due at the first communication point ``t >= t_0 + n
+train_interval`` (``t_0`` the run's start time :attr:`DeepLearner.origin`) and starts there
+if the tracking error ``|e| = |x - x_m|`` (the norm of ``(phi - phi_m, p - p_m)``) is at
+most ``swap_error_ratio`` (0.5) times its RMS over the last ``train_interval``
+(:meth:`DeepLearner._settled`); otherwise at the first later point where it is, and at the
+latest one ``train_interval`` after it fell due, whatever the error.  Why: a swap is a
+switch of the adaptive system, and the error of a switched system needs time between
+switches to decay.  With a round every second, four swaps landed in each command step's
+transient and doubled its tracking error (RMS ``e_phi`` over the run +12 % for both deep
+modes against a round every 5 s); waiting until the error has fallen to half its recent
+RMS brings that to +5 % (``sdmrac``) and -2 % (``dmrac``).  At the default interval the
+paper run tracks as before (RMS ``e_phi`` 0.0233 / 0.0232 rad); ``dmrac``'s rounds start
+when due, ``sdmrac``'s when due or up to 0.3 s later, where its settled error, which the
+feature draws keep noisy, first dips below half its RMS (measured: docs/design.md, "Swaps
+during transients").  The threshold is relative, so a plant whose error is larger all the time
+is not kept from training: an absolute one (``|e| <= 0.02``) deferred two of the 20 rounds
+on the non-wing-rock plant and cost it 11-13 % RMS.  The decision depends on the state
+only, so it is as deterministic as the rest.
+
+When a round is swapped in: ``sync`` at the step that starts it.
 ``async`` at the first communication point ``t' >= t + train_lag`` (and ``t' > t``) in
 *simulated* time; if the worker has not answered by then, the step computes the round
 itself (the same numbers, see :mod:`fmu_controller.training_schedule`): so the
@@ -137,7 +155,7 @@ CLOSE_TIMEOUT = 5.0
 STATE_TIMEOUT = 120.0
 #: Relative tolerance on the simulated time when a training round falls due.
 _TIME_TOL = 1e-9
-STATE_VERSION = 6
+STATE_VERSION = 7
 
 
 def check_save_target(path: str) -> None:
@@ -276,6 +294,8 @@ class DeepLearner:
         self._bad_data_reported = False
         #: (phi, p, u, h) of the recent steps, plain floats (the sums of the window are short)
         self._window: list[tuple[float, float, float, float]] = []
+        #: The weighted mean of |e|^2 of :meth:`_settled`: the zero-started average and its weight.
+        self._e2_ema = self._e2_weight = 0.0
         self._closed = False
 
     # ------------------------------------------------------------------ controller interface
@@ -286,11 +306,12 @@ class DeepLearner:
         return W
 
     def observe(self, t: float, x: np.ndarray, target: float, W: np.ndarray,
-                command: float = 0.0, h: float = 0.0,
-                revised: float | None = None) -> np.ndarray | None:
+                command: float = 0.0, h: float = 0.0, revised: float | None = None,
+                tracking_error: float = 0.0) -> np.ndarray | None:
         """Record the step of length ``h`` [s] from the state ``x`` with the input ``command``
         [rad/s^2] applied on average over it, ending at ``t`` [s]; return new ``W`` if trained
-        features were swapped in.
+        features were swapped in.  ``tracking_error`` is ``|x - x_m|`` at ``x``, which a due
+        round waits on (``swap_error_ratio``, module docstring).
 
         ``target`` is the MRGeN target of the step (stored with ``targets = mrgen``); with
         ``targets = measured`` the point comes from :meth:`_measured_point`.  ``revised``, if
@@ -319,10 +340,35 @@ class DeepLearner:
             new_w = self._finish(self.trainer.collect(), t, x)  # computed here if still running
         interval = self.config.train_interval
         elapsed = t_tol - self.origin
-        if elapsed >= self._next_round * interval:
-            self._next_round = math.floor(elapsed / interval) + 1
+        due = self._next_round * interval
+        settled = self._settled(tracking_error, h)
+        if elapsed >= due and (settled or elapsed >= due + interval):
+            if self.buffer.size and elapsed - h >= due:  # it waited (module docstring)
+                why = "the tracking error settled" if settled else "one train_interval"
+                self._messages.append(("info", f"training round due at t = "
+                                       f"{self.origin + due:g} s starts at t = {t:g} s, after "
+                                       f"{why} (|e| = {tracking_error:.3g})"))
+            self._next_round = max(self._next_round, math.floor(elapsed / interval)) + 1
             new_w = self._start_round(t, x, new_w) if self.buffer.size else new_w
         return new_w
+
+    def _settled(self, error: float, h: float) -> bool:
+        """Whether ``|e|^2 = error^2`` is at most ``swap_error_ratio^2`` times its mean over the
+        steps before this one, then take this step into the mean.
+
+        The mean is exponentially weighted with the time constant ``train_interval``
+        (weight ``a = 1 - exp(-h / train_interval)`` for a step of ``h`` seconds) and
+        normalised by the sum of its weights, so it is unbiased from the first step on.
+        Before any step (no weight) the error counts as settled.
+        """
+        ratio, e2 = self.config.swap_error_ratio, error * error
+        settled = (not ratio or self._e2_weight <= 0.0
+                   or e2 <= ratio * ratio * self._e2_ema / self._e2_weight)
+        if h > 0.0:
+            a = -math.expm1(-h / self.config.train_interval)
+            self._e2_ema += a * (e2 - self._e2_ema)
+            self._e2_weight += a * (1.0 - self._e2_weight)
+        return settled
 
     def set_config(self, config: ControllerConfig) -> None:
         """Take the controller's retuned configuration (:meth:`AdaptiveController.retune`), here
@@ -392,6 +438,7 @@ class DeepLearner:
             "trainer": self.trainer.get_state(),
             "W": self._W.copy(),
             "gain": self.gain,
+            "e2_mean": [self._e2_ema, self._e2_weight],
             "next_round": self._next_round,
             "apply_at": self._apply_at,
             "train_count": self._train_count,
@@ -416,6 +463,7 @@ class DeepLearner:
         self.trainer.set_state(state["trainer"])
         self._W = state["W"].copy()
         self._set_gain(float(state["gain"]))
+        self._e2_ema, self._e2_weight = (float(v) for v in state["e2_mean"])
         self._next_round = int(state["next_round"])
         self._apply_at = None if state["apply_at"] is None else float(state["apply_at"])
         self._train_count = int(state["train_count"])

@@ -130,7 +130,8 @@ def test_u_ad_mean_changes_by_at_most_0_1_per_step_through_six_swaps(mode):
 
 @pytest.mark.parametrize("mode", DEEP_MODES)
 def test_w_stays_in_the_projection_ball_through_swaps(mode):
-    data, info = run_inprocess(PAPER, 0.01, {"mode": mode, "seed": 0, "W_max": 0.5},
+    data, info = run_inprocess(PAPER, 0.01, {"mode": mode, "seed": 0, "W_max": 0.5,
+                                             "swap_error_ratio": 0.0},  # rounds start when due
                                stop_time=30.0)
     assert info["train_count"] == 6
     norms = data["controller.W_norm"]

@@ -1,6 +1,7 @@
 """DeepLearner: features, file round trip, determinism, state, rejected rounds, async trainer."""
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -221,16 +222,20 @@ def _closed_loop(core, k0: int, k1: int, phi: float, p: float, h: float = 0.01):
 
 @pytest.mark.parametrize("mode", DEEP_MODES)
 def test_set_state_of_get_state_reproduces_the_future_exactly(mode):
-    """Through the FMU state codec (plain data only), with training rounds in the future window."""
+    """Through the FMU state codec (plain data only), with training rounds in the future window,
+    some of which wait for the tracking error of the step's transient to settle."""
     config = ControllerConfig.from_values({**SMALL, "mode": mode, "train_interval": 1.0})
     a = build_controller(config)
     _, phi, p = _closed_loop(a, 0, 2150, *PAPER.x0)  # into the +1 rad step
     blob = encode_state(a.get_state())
+    rounds_before = a.learner.stats()["train_count"]
+    a.drain_messages()
     future_a, _, _ = _closed_loop(a, 2150, 2600, phi, p)
     b = build_controller(config)
     b.set_state(decode_state(blob))
     future_b, _, _ = _closed_loop(b, 2150, 2600, phi, p)
-    assert a.learner.stats()["train_count"] >= 25
+    assert rounds_before >= 10 and a.learner.stats()["train_count"] >= rounds_before + 3
+    assert any("after the tracking error settled" in text for _, text in a.drain_messages())
     assert a.learner.stats() == b.learner.stats()
     assert future_a.tobytes() == future_b.tobytes()
 
@@ -281,8 +286,68 @@ def test_new_w_is_scaled_into_the_projection_ball():
     assert swapped and all(np.linalg.norm(w) <= 0.05 * (1 + 1e-12) for w in swapped)
 
 
+def _observe_errors(learner: DeepLearner, errors, h: float = 0.01) -> list[float]:
+    """Observe one step per entry of ``errors`` (the tracking error |e| at its start) at a fixed
+    state; return the times at which a round was swapped in."""
+    W, swaps = np.full(learner.features.size, 0.1), []
+    for i, error in enumerate(errors):
+        t = round((i + 1) * h, 10)
+        if learner.observe(t, np.array([0.1 * i % 1.0, 0.3]), 1.0, W, h=h,
+                           tracking_error=error) is not None:
+            swaps.append(t)
+    return swaps
+
+
+def test_a_due_round_waits_while_the_tracking_error_rises_above_its_recent_rms():
+    """Rounds due at t = 1 s: |e| = 0.01 before, 0.05 from t = 0.9 s to 1.2 s (a transient),
+    0.01 after.  The round waits until |e| is back at or below its RMS over the last interval,
+    which the 0.05 stretch has raised: the step ending at 1.21 s, whose error (0.01) is the
+    first below it."""
+    learner = _learner(mode="dmrac", train_interval=1.0)
+    errors = [0.05 if 0.9 <= i * 0.01 < 1.2 - 1e-9 else 0.01 for i in range(150)]
+    assert _observe_errors(learner, errors) == [1.21]
+    info = [text for level, text in learner.drain_messages() if level == "info"]
+    assert any("due at t = 1 s starts at t = 1.21 s, after the tracking error settled" in m
+               for m in info), info
+
+
+def test_a_round_waits_at_most_one_train_interval_and_the_schedule_keeps_its_grid():
+    """An error that grows all the time: the round due at t = 1 s starts at t = 2 s; the next
+    falls due at t = 3 s and starts there once the error falls (ratio 1)."""
+    learner = _learner(mode="dmrac", train_interval=1.0)
+    errors = [math.exp(i * 0.01) for i in range(300)] + [0.1] * 20
+    assert _observe_errors(learner, errors) == [2.0, 3.01]
+    info = [text for level, text in learner.drain_messages() if level == "info"]
+    assert any("due at t = 1 s starts at t = 2 s, after one train_interval" in m for m in info)
+
+
+def test_with_swap_error_ratio_0_rounds_start_when_due_whatever_the_error():
+    learner = _learner(mode="dmrac", train_interval=1.0, swap_error_ratio=0.0)
+    errors = [math.exp(i * 0.01) for i in range(210)]
+    assert _observe_errors(learner, errors) == [1.0, 2.0]
+
+
+def test_the_settling_test_uses_the_weighted_mean_of_the_earlier_errors():
+    """:meth:`DeepLearner._settled` against the weighted mean computed directly: weights
+    ``a_i prod_(j > i) (1 - a_j)``, ``a_i = 1 - exp(-h_i / T)``, normalised, over steps of
+    random lengths."""
+    learner = _learner(mode="dmrac", train_interval=0.7, swap_error_ratio=1.3)
+    rng = np.random.default_rng(3)
+    hs, errors = rng.uniform(0.001, 0.2, 60), rng.uniform(0.0, 1.0, 60)
+    for k in range(60):
+        if k:
+            a = 1.0 - np.exp(-hs[:k] / 0.7)
+            weights = a * np.array([np.prod(1.0 - a[i + 1:k]) for i in range(k)])
+            mean = float(weights @ errors[:k] ** 2 / weights.sum())
+            expected = errors[k] ** 2 <= 1.3 ** 2 * mean
+        else:
+            expected = True  # no earlier step
+        assert learner._settled(float(errors[k]), float(hs[k])) == expected
+
+
 def test_round_with_a_nan_target_is_rejected_counted_and_control_continues():
-    config = ControllerConfig.from_values({**SMALL, "mode": "sdmrac", "train_interval": 1.0})
+    config = ControllerConfig.from_values({**SMALL, "mode": "sdmrac", "train_interval": 1.0,
+                                           "swap_error_ratio": 0.0})  # rounds start when due
     core = build_controller(config)
     _, phi, p = _closed_loop(core, 0, 150, *PAPER.x0)  # one accepted round at t = 1 s
     assert core.learner_stats()["train_count"] == 1
@@ -368,7 +433,8 @@ def test_exception_in_the_async_thread_is_a_rejected_round(monkeypatch, thread_t
 
 
 # ------------------------------------------------------------------ async: deterministic swap-in
-ASYNC = {**SMALL, "mode": "sdmrac", "trainer": "async", "train_interval": 1.0, "train_lag": 0.5}
+ASYNC = {**SMALL, "mode": "sdmrac", "trainer": "async", "train_interval": 1.0, "train_lag": 0.5,
+         "swap_error_ratio": 0.0}  # rounds start when due
 
 
 class HeldRounds:

@@ -18,7 +18,8 @@ from fmu_controller.projection import integrate_projected, project
 PAPER = get_scenario("paper")
 H = 0.01
 W_MAX, EPS = 2.0, 0.1
-SMALL = {"hidden_sizes": "16,16", "features": 6, "train_interval": 1.0}
+SMALL = {"hidden_sizes": "16,16", "features": 6, "train_interval": 1.0,
+         "swap_error_ratio": 0.0}  # every round starts when due (the gain is what is tested)
 
 
 # ---------------------------------------------------------------- the gain at a swap
