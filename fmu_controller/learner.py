@@ -96,7 +96,10 @@ train_interval`` (``t_0`` the run's start time :attr:`DeepLearner.origin`) and s
 if the tracking error ``|e| = |x - x_m|`` (the norm of ``(phi - phi_m, p - p_m)``) is at
 most ``swap_error_ratio`` (0.5) times its RMS over the last ``train_interval``
 (:meth:`DeepLearner._settled`); otherwise at the first later point where it is, and at the
-latest one ``train_interval`` after it fell due, whatever the error.  Why: a swap is a
+latest one ``train_interval`` after it fell due, whatever the error.  With ``async`` it
+also waits for the round in flight to be swapped in (a round that started late is swapped
+in late, after the next one fell due); one still in flight a ``train_interval`` after the
+next fell due makes that one skipped, as below.  Why: a swap is a
 switch of the adaptive system, and the error of a switched system needs time between
 switches to decay.  With a round every second, four swaps landed in each command step's
 transient and doubled its tracking error (RMS ``e_phi`` over the run +12 % for both deep
@@ -342,9 +345,10 @@ class DeepLearner:
         elapsed = t_tol - self.origin
         due = self._next_round * interval
         settled = self._settled(tracking_error, h)
-        if elapsed >= due and (settled or elapsed >= due + interval):
+        ready = settled and self._apply_at is None  # and no async round is in flight
+        if elapsed >= due and (ready or elapsed >= due + interval):
             if self.buffer.size and elapsed - h >= due:  # it waited (module docstring)
-                why = "the tracking error settled" if settled else "one train_interval"
+                why = "the tracking error settled" if ready else "one train_interval"
                 self._messages.append(("info", f"training round due at t = "
                                        f"{self.origin + due:g} s starts at t = {t:g} s, after "
                                        f"{why} (|e| = {tracking_error:.3g})"))

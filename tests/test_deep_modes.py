@@ -58,13 +58,18 @@ def test_buffer_respects_its_budget(runs):
 
 
 def test_async_trainer_swaps_every_round_in_train_lag_later_with_comparable_tracking(runs):
-    """Rounds start every 5 s and are swapped in train_lag = 5 s later in simulated time, on any
-    host: the 19 rounds started at 5 .. 95 s arrive at 10 .. 100 s (the one at 100 s is too late)."""
+    """Rounds fall due every 5 s, start when due or a little later (once the tracking error has
+    settled and the previous round is in), and are swapped in train_lag = 5 s after they
+    started, in simulated time, on any host: the k-th arrives within a second after 5 + 5 k s
+    (the rounds due at 95 s and 100 s may arrive too late)."""
     a, s = runs["async"], runs["sdmrac"]
     count = a["controller.train_count"]
     arrived = a["time"][1:][np.diff(count) > 0]
-    np.testing.assert_allclose(arrived, np.arange(10.0, 100.5, 5.0), rtol=0, atol=1e-9)
-    assert count[-1] == 19 and a["controller.train_rejected"][-1] == 0
+    due_plus_lag = np.arange(10.0, 10.0 + 5.0 * arrived.size - 1e-9, 5.0)
+    assert arrived.size >= 18 and np.all(arrived >= due_plus_lag - 1e-9)
+    assert np.all(arrived < due_plus_lag + 1.0), arrived
+    assert np.any(arrived > due_plus_lag + 1e-9)  # some rounds did wait
+    assert count[-1] == arrived.size and a["controller.train_rejected"][-1] == 0
     assert rms(a["controller.e_phi"]) < 1.5 * rms(s["controller.e_phi"])
 
 
@@ -72,7 +77,7 @@ def test_async_fmu_equals_the_inprocess_core(runs):
     data, info = run_inprocess(PAPER, H, {"mode": "sdmrac", "trainer": "async"})
     for col in ("plant.phi", "controller.u_ad", "controller.u_ad_std", "controller.W_norm"):
         assert np.array_equal(runs["async"][col], data[col]), col
-    assert info["train_count"] == runs["async"]["controller.train_count"][-1] == 19
+    assert info["train_count"] == runs["async"]["controller.train_count"][-1] >= 18
 
 
 def test_same_seed_gives_bit_identical_cosimulations(fmus, runs):

@@ -403,6 +403,23 @@ def thread_trainer(monkeypatch):
     monkeypatch.setattr(training_worker, "python_executable", lambda: None)
 
 
+def test_an_async_round_that_started_late_delays_the_next_instead_of_skipping_it(thread_trainer):
+    """train_lag = train_interval = 1 s.  The round due at 1 s waits for the error to settle and
+    starts at 1.21 s, so it is swapped in at 2.21 s, after the next fell due at 2 s: that one
+    waits for the swap-in and starts there (before, it was skipped as falling due while a round
+    was in flight), and so on."""
+    learner = _learner(mode="dmrac", trainer="async", train_interval=1.0, train_lag=1.0)
+    errors = [0.05 if 0.9 <= i * 0.01 < 1.2 - 1e-9 else (0.01 if i < 90 else 0.001)
+              for i in range(450)]
+    try:
+        assert _observe_errors(learner, errors) == [2.21, 3.21, 4.21]
+        texts = [text for _, text in learner.drain_messages()]
+        assert not any("skipped" in text for text in texts)
+        assert any("due at t = 2 s starts at t = 2.21 s" in text for text in texts)
+    finally:
+        learner.close()
+
+
 def test_async_round_shortens_the_switch_interval_only_while_it_runs(thread_trainer):
     """The training thread and the stepping thread share the GIL; see _FastThreadSwitching."""
     before = sys.getswitchinterval()
@@ -543,8 +560,9 @@ def test_a_lag_above_the_interval_skips_the_rounds_due_meanwhile_and_warns():
     assert len(warnings) == 1 and "train_lag = 0.45 s exceeds train_interval = 0.2 s" in warnings[0]
     _feed(learner, 130)  # rounds due at 0.2, 0.4, ..., 1.2 s
     info = [text for level, text in learner.drain_messages() if level == "info"]
-    # Started at 0.2 s (in at 0.65 s) and 0.8 s (in at 1.25 s); 0.4, 0.6, 1.0 and 1.2 s skipped.
-    assert sum("skipped" in text for text in info) == 4
+    # Started at 0.2 s (in at 0.65 s) and 0.8 s (in at 1.25 s).  The rounds due at 0.4 and
+    # 1.0 s wait one interval for the swap-in and are then skipped, with those of 0.6 and 1.2 s.
+    assert sum("skipped" in text for text in info) == 2
     applied = [text for text in info if "applied at" in text]
     assert len(applied) == 2 and "at t = 0.2 s (applied at t = 0.65 s)" in applied[0]
     assert "at t = 0.8 s (applied at t = 1.25 s)" in applied[1]
