@@ -104,7 +104,10 @@ def fmusim_inputs(role: str, n: int) -> np.ndarray | None:
     return table
 
 
-START_VALUES = {"controller": {"mode": "sdmrac"}, "plant": {}, "command": {"scenario": "paper"}}
+# The controller's round due at 5 s starts when due (it would wait for the open loop's error
+# to settle, past the end of the run): the test compares the hosts, not the schedule.
+START_VALUES = {"controller": {"mode": "sdmrac", "swap_error_ratio": 0.0}, "plant": {},
+                "command": {"scenario": "paper"}}
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -117,7 +120,7 @@ def test_every_fmu_runs_in_fmusim_and_equals_fmpy(hosts, fmus, fmus3, version, r
     cmd = [str(native_hosts.fmusim()), "--interface-type", "cs", "--stop-time", repr(stop),
            "--output-interval", repr(H), "--output-file", str(tmp_path / "out.csv")]
     for name, value in START_VALUES[role].items():
-        cmd += ["--start-value", name, value]
+        cmd += ["--start-value", name, str(value)]
     if inputs is not None:
         cmd += ["--input-file", str(write_csv(tmp_path / "in.csv", inputs))]
     done = subprocess.run([*cmd, str(fmu)], env=clean_env(), capture_output=True, text=True, timeout=300)
@@ -152,7 +155,7 @@ def test_the_controller_hedges_in_fmusim_as_in_fmpy(hosts, fmus, fmus3, version,
            "--output-interval", repr(H), "--output-file", str(tmp_path / "out.csv"),
            "--input-file", str(write_csv(tmp_path / "in.csv", inputs))]
     for name, value in HEDGED.items():
-        cmd += ["--start-value", name, value]
+        cmd += ["--start-value", name, str(value)]
     done = subprocess.run([*cmd, str(fmu)], env=clean_env(), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
     native = read_csv(tmp_path / "out.csv")
