@@ -316,15 +316,18 @@ def run_summary(data: np.ndarray, title: str, step: float, algorithm: str, wall_
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
-    from .ssp import export_ssp
+    from .ssp import default_name, export_ssp, name_problem
 
+    if args.name is not None and name_problem(args.name):
+        raise UsageError(f"--name {name_problem(args.name)}")
     scenario, controller, plant, step, stop = _loop(args)
     mode = controller.pop("mode")
     if Path(args.out).is_dir():
         raise UsageError(f"--out {args.out}: is a folder; give the SSP file to write, e.g. "
                          f"{Path(args.out) / 'loop.ssp'}")
     _output_folder(Path(args.out).parent, Path(args.out))
-    path = export_ssp(args.out, mode, scenario, controller, plant, _build(args), step, stop_time=stop)
+    path = export_ssp(args.out, mode, scenario, controller, plant, _build(args), step, stop_time=stop,
+                      name=args.name or default_name(scenario))
     print(f"wrote {path}")
     return 0
 
@@ -402,6 +405,8 @@ def make_parser() -> argparse.ArgumentParser:
     with_build_dir(p)
     with_loop(p)
     p.add_argument("--out", type=Path, required=True, metavar="FILE.ssp", help="archive to write")
+    p.add_argument("--name", default=None, help="name of the system in the SSD (default "
+                   "sdmrac_SCENARIO); letters, digits and underscores, starting with a letter")
     p.set_defaults(func=cmd_export_ssp)
     p = sub.add_parser("bench", help="where the time of one run goes: FMI co-simulation vs the "
                        "same cores in-process, side by side")

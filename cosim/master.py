@@ -55,6 +55,7 @@ from fmu_common.errors import SdmracError
 
 from . import fmi_direct
 from .archive import read_model_description, safe_extract
+from .names import fmu_values
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
@@ -223,7 +224,20 @@ class CoSimulation:
         #: Each FMU's modelDescription, read once (every run reuses it).
         self.model_descriptions = {name: _model_description(path)
                                    for name, path in self.paths.items()}
+        #: ``parameters`` as each FMU takes them (choices as codes where it declares numbers).
+        self.fmu_parameters = self._typed_parameters()
         self._check_names()
+
+    def _typed_parameters(self) -> dict[str, dict[str, Any]]:
+        out = {}
+        for inst, values in self.parameters.items():
+            md = self.model_descriptions.get(inst)
+            declared = {v.name: v.type for v in md.modelVariables} if md is not None else {}
+            try:
+                out[inst] = fmu_values(values, declared)
+            except ValueError as exc:
+                raise MasterError(f"instance '{inst}': {exc}") from None
+        return out
 
     # ------------------------------------------------------------------ checks
     def _check_names(self) -> None:
@@ -256,7 +270,7 @@ class CoSimulation:
             if dst in seen:
                 raise MasterError(f"input '{dst}' is connected twice ('{seen[dst]}' and '{src}')")
             seen[dst] = src
-        for inst, values in self.parameters.items():
+        for inst, values in self.fmu_parameters.items():
             if inst not in variables:
                 raise MasterError(f"parameters given for unknown instance '{inst}'")
             for var in values:
@@ -270,7 +284,7 @@ class CoSimulation:
         for inst, vs in variables.items():
             for v in vs.values():
                 ref = f"{inst}.{v.name}"
-                if v.causality == "input" and ref not in seen and v.name not in self.parameters.get(inst, {}):
+                if v.causality == "input" and ref not in seen and v.name not in self.fmu_parameters.get(inst, {}):
                     raise MasterError(f"input '{ref}' is not connected and has no value")
 
     # ------------------------------------------------------------------ logging
@@ -454,7 +468,7 @@ class CoSimulation:
 
     def _apply_parameters(self, inst: _Instance) -> None:
         groups: dict[str, tuple[list[int], list[Any]]] = {}
-        for var, value in self.parameters.get(inst.name, {}).items():
+        for var, value in self.fmu_parameters.get(inst.name, {}).items():
             v = inst.variable(var)
             vrs, vals = groups.setdefault(v.type, ([], []))
             vrs.append(v.valueReference)

@@ -8,8 +8,18 @@ connections, and the parameter values as inline ``ssd:ParameterBindings``.
 The ``ssd:DefaultExperiment`` carries start and stop time and the OSP
 ``FixedStepAlgorithm`` annotation with the step size: libcosim reads its step
 size only from there and crashes (segfault) on an SSD without it when no
-step size is passed.  libcosim looks the elements up by their literal
-prefixes, so exactly ``ssd:``, ``ssc:``, ``ssv:`` and ``osp:`` are written.
+step size is passed.  OMSimulator ignores that one and takes its master and
+step from its own ``org.openmodelica`` annotation on the ``ssd:System``
+(``oms:SimulationInformation/oms:FixedStepMaster``, the ``oms-ma`` master);
+both are written.  libcosim and OMSimulator look the elements up by their
+literal prefixes, so exactly ``ssd:``, ``ssc:``, ``ssv:``, ``osp:`` and
+``oms:`` are written.  Every name in the SSD (system, components, connectors)
+is an identifier, :data:`IDENTIFIER`: OMSimulator refuses others and aborts.
+
+Parameter values are given as users give them (choices by name,
+``hidden_sizes`` as text) and written as each FMU declares them
+(:func:`cosim.names.fmu_values`): a choice as its Integer code, so the
+binding carries the FMU's type and every host applies it.
 
 Every component's ``ssv:ParameterSet`` is named :data:`PARAMETER_SET`:
 libcosim applies each component's first binding by default, but ecos applies
@@ -34,6 +44,7 @@ from __future__ import annotations
 
 import atexit
 import io
+import re
 import shutil
 import tempfile
 import zipfile
@@ -50,6 +61,7 @@ from fmu_common.errors import SdmracError
 from fmu_common.scenarios import Scenario
 
 from .archive import safe_extract
+from .names import fmu_values
 from .results import atomic_write_bytes
 from .system import CONNECTIONS, FMU_ORDER, loop_parameters
 
@@ -58,6 +70,7 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 for _prefix, _uri in NS.items():
     register_namespace(_prefix, _uri)
@@ -70,6 +83,21 @@ MAX_SSD_BYTES = 16 * 1024 ** 2
 _FMU_TYPE = "application/x-fmu-sharedlibrary"
 _VALUE_TYPES = ("Real", "Integer", "Boolean", "String")
 _VALUE_TAGS = {f"{{{NS['ssv']}}}{t}" for t in _VALUE_TYPES}
+#: What a name in an exported SSD must match (OMSimulator's rule for its names).
+IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+IDENTIFIER_RULE = "a letter followed by letters, digits or underscores ([A-Za-z][A-Za-z0-9_]*)"
+
+
+def default_name(scenario: Scenario) -> str:
+    """The system name of an exported loop of ``scenario``: ``sdmrac_paper``."""
+    return f"sdmrac_{scenario.name}"
+
+
+def name_problem(name: str) -> str | None:
+    """Why ``name`` cannot name something in an exported SSD, or ``None``."""
+    if IDENTIFIER.fullmatch(name):
+        return None
+    return f"{name!r} is not a valid SSP name: it must be {IDENTIFIER_RULE}"
 
 
 class SspError(SdmracError, ValueError):
@@ -104,15 +132,20 @@ def _xml_value(type_: str, value: Any) -> str:
 def export_ssp(path: str | Path, mode: str, scenario: Scenario,
                controller_params: Mapping[str, Any], plant_params: Mapping[str, Any],
                fmus: Mapping[str, str | Path], step_size: float,
-               stop_time: float | None = None) -> Path:
+               stop_time: float | None = None, name: str | None = None) -> Path:
     """Write the closed loop of ``scenario`` with controller ``mode`` as an SSP archive.
 
     ``controller_params`` and ``plant_params`` are extra parameter values by
     variable name (as for :func:`cosim.system.closed_loop`); ``fmus`` maps the
     roles ``command``, ``controller`` and ``plant`` to FMU files;
-    ``stop_time`` defaults to the scenario's horizon.  The archive is written
-    atomically; returns its path.
+    ``stop_time`` defaults to the scenario's horizon; ``name`` (the system's, default
+    :func:`default_name`) must be an identifier (:func:`name_problem`).  The archive is
+    written atomically; returns its path.
     """
+    name = default_name(scenario) if name is None else name
+    problem = name_problem(name)
+    if problem:
+        raise SspError(problem)
     if not (step_size > 0):
         raise SspError(f"step size {step_size!r} must be a positive number")
     missing = [role for role in FMU_ORDER if role not in fmus]
@@ -124,7 +157,7 @@ def export_ssp(path: str | Path, mode: str, scenario: Scenario,
             raise SspError(f"FMU of {role} not found: {fmu}")
     parameters = loop_parameters(scenario, {"mode": mode, **controller_params}, plant_params)
     stop = scenario.stop_time if stop_time is None else stop_time
-    ssd = _ssd(paths, parameters, start=0.0, stop=stop, step=step_size, name=f"sdmrac-{scenario.name}")
+    ssd = _ssd(paths, parameters, start=0.0, stop=stop, step=step_size, name=name)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr(SSD_NAME, ssd)
@@ -145,7 +178,10 @@ def _ssd(paths: Mapping[str, Path], parameters: Mapping[str, Mapping[str, Any]],
         comp = SubElement(elements, _q("ssd:Component"), name=role, type=_FMU_TYPE,
                           source=f"resources/{fmu.name}")
         connectors = SubElement(comp, _q("ssd:Connectors"))
-        values = parameters.get(role, {})
+        try:
+            values = fmu_values(parameters.get(role, {}), {n: v.type for n, v in variables.items()})
+        except ValueError as exc:
+            raise SspError(f"{role}: {exc}") from None
         for v in md.modelVariables:
             if v.causality in ("input", "output") or v.name in values:
                 SubElement(SubElement(connectors, _q("ssd:Connector"), name=v.name, kind=v.causality),
@@ -173,6 +209,14 @@ def _ssd(paths: Mapping[str, Path], parameters: Mapping[str, Mapping[str, Any]],
         (se, sc), (ee, ec) = src.split(".", 1), dst.split(".", 1)
         SubElement(connections, _q("ssd:Connection"), startElement=se, startConnector=sc,
                    endElement=ee, endConnector=ec)
+    oms = SubElement(SubElement(system, _q("ssd:Annotations")), _q("ssc:Annotation"),
+                     type="org.openmodelica")
+    SubElement(SubElement(SubElement(oms, _q("oms:Annotations")), _q("oms:SimulationInformation")),
+               _q("oms:FixedStepMaster"), description="oms-ma", stepSize=repr(float(step)))
+    for el in root.iter():
+        problem = name_problem(el.get("name")) if el.get("name") is not None else None
+        if problem:
+            raise SspError(f"{_local(el.tag)} {problem}")
     experiment = SubElement(root, _q("ssd:DefaultExperiment"), startTime=repr(float(start)),
                             stopTime=repr(float(stop)))
     annotation = SubElement(SubElement(experiment, _q("ssd:Annotations")), _q("ssc:Annotation"),

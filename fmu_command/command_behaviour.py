@@ -1,7 +1,8 @@
 """The command FMU's behaviour, for FMI 2.0 and FMI 3.0 alike (no pythonfmu import).
 
 The output ``r`` [rad] is ``Scenario.command(t - scenario_start)`` of the
-scenario named by the String parameter ``scenario`` -- the same definition the
+scenario chosen by the Integer parameter ``scenario`` (the code of its name,
+:data:`SCENARIO`; every FMI host can set an Integer) -- the same definition the
 master feeds from its ``command.r`` source, so a system with this FMU in place
 of the source computes the same numbers.  ``scenario_start`` [s] (default 0)
 moves the scenario on the host's time axis: a run that starts at
@@ -40,12 +41,17 @@ MAX_COMMUNICATION_STEP = 1000.0
 VARIABLES: tuple[Variable, ...] = (
     Variable("r", "Real", "output", "Reference command r(t) of the chosen scenario for the "
              "roll angle", unit="rad"),
-    Variable("scenario", "String", "parameter", "Scenario whose command r(t) is produced: "
-             + "; ".join(f"{s.name}: {s.description}" for s in SCENARIOS.values()),
-             start="paper", choices=tuple(SCENARIOS)),
+    Variable("scenario", "Integer", "parameter", "Scenario whose command r(t) is produced: "
+             + "; ".join(f"{s.name}: {s.description}" for s in SCENARIOS.values())
+             + ". Codes: " + ", ".join(f"{code} = {name}" for code, name in enumerate(SCENARIOS)),
+             start=list(SCENARIOS).index("paper"), min=0, max=len(SCENARIOS) - 1,
+             choices=tuple(SCENARIOS)),
     Variable("scenario_start", "Real", "parameter", "Time at which the scenario begins: "
              "r(t) = r_scenario(t - scenario_start)", start=0.0, unit="s", min=-1e12, max=1e12),
 )
+
+#: The ``scenario`` parameter: its codes are the positions of the names in ``SCENARIOS``.
+SCENARIO = VARIABLES[1]
 
 
 class ScenarioCommandBehaviour(SlaveCore):
@@ -64,8 +70,9 @@ class ScenarioCommandBehaviour(SlaveCore):
         self.mark_outputs_stale()
 
     def compute_outputs(self) -> None:
-        scenario = SCENARIOS.get(self.values["scenario"])
-        if scenario is not None:  # an unknown name is reported at initialization; r holds
+        code = self.values["scenario"]
+        if SCENARIO.check(code) is None:  # a bad code is reported at initialization; r holds
+            scenario = SCENARIOS[SCENARIO.name_of(code)]
             self.values["r"] = scenario.command(self.time - self.values["scenario_start"])
 
     def do_step(self, current_time: float, step_size: float) -> bool:

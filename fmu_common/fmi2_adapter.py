@@ -9,7 +9,10 @@ What pythonfmu 0.7.0 leaves out and this class adds to the modelDescription:
 
 * units, ``min``/``max`` and ``UnitDefinitions``;
 * a complete ``ModelStructure``: outputs with their direct input
-  dependencies, and ``InitialUnknowns``.
+  dependencies, and ``InitialUnknowns`` with the inputs and parameters each
+  depends on at initialisation (:func:`fmu_common.variables.initial_dependencies`;
+  without the attribute, FMI 2.0 makes an initial unknown depend on every input,
+  which hosts such as OMSimulator report as an algebraic loop).
 
 Every ``fmi2Get*``/``fmi2Set*`` call takes the core's checked fast path
 (:meth:`SlaveCore._get`, :meth:`SlaveCore._set`); the FMI state machine and
@@ -26,7 +29,7 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 
 from .host_protocol import HostProtocol
 from .slave_core import Getter, Setter, SlaveCore, range_attributes
-from .variables import UNITS, Variable
+from .variables import UNITS, Variable, initial_dependencies
 
 _PY_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
@@ -123,5 +126,6 @@ class DescribedSlave(HostProtocol, SlaveCore, Fmi2Slave):
             for v in outputs:
                 deps = " ".join(str(index[d]) for d in v.depends_on)
                 SubElement(out, "Unknown", index=str(index[v.name]), dependencies=deps)
-                SubElement(init, "Unknown", index=str(index[v.name]))
+                initial = " ".join(str(index[d]) for d in initial_dependencies(v, self.VARIABLES))
+                SubElement(init, "Unknown", index=str(index[v.name]), dependencies=initial)
         return root

@@ -19,7 +19,8 @@ asks for one).  What pythonfmu3 0.3.4 leaves out and this class adds:
 * ``min``/``max`` of Float64 and Int32 variables (units and
   ``UnitDefinitions`` are pythonfmu3's own ``unit``/``register_units``);
 * a complete ``ModelStructure``: ``Output`` with the value references of its
-  direct input dependencies, and ``InitialUnknown``;
+  direct input dependencies, and ``InitialUnknown`` with the inputs and
+  parameters each depends on at initialisation;
 * ``canHandleVariableCommunicationStepSize="true"``: pythonfmu3 writes the
   value of an unrelated option there (a leftover loop variable);
 * the model's ``author``, ``description`` and ``DefaultExperiment``, which
@@ -46,7 +47,7 @@ from pythonfmu3.enums import Fmi3Causality, Fmi3Initial, Fmi3Status, Fmi3Variabi
 
 from .host_protocol import HostProtocol
 from .slave_core import Getter, Setter, SlaveCore, range_attributes
-from .variables import UNITS, Variable
+from .variables import UNITS, Variable, initial_dependencies
 
 _PY_TYPES = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
 
@@ -139,5 +140,6 @@ class DescribedSlave3(HostProtocol, SlaveCore, Fmi3Slave):
             SubElement(structure, "Output", valueReference=vr_of[v.name],
                        dependencies=" ".join(vr_of[d] for d in v.depends_on))
         for v in outputs:
-            SubElement(structure, "InitialUnknown", valueReference=vr_of[v.name])
+            SubElement(structure, "InitialUnknown", valueReference=vr_of[v.name],
+                       dependencies=" ".join(vr_of[d] for d in initial_dependencies(v, self.VARIABLES)))
         return root

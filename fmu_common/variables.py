@@ -33,7 +33,16 @@ class Variable:
 
     ``depends_on`` lists, for an output, the inputs it depends on directly
     (within the same communication point); ``()`` means no direct feedthrough.
-    ``choices`` restricts a String parameter to a set of names.
+    ``initial_depends_on`` lists the inputs and parameters its value at
+    initialisation depends on (the modelDescription's ``InitialUnknowns``);
+    ``None`` means ``depends_on`` and every parameter of the FMU.
+
+    ``choices`` names the values of a choice: an Integer variable whose value
+    is the code of a name, its position in ``choices`` (``min`` 0, ``max``
+    ``len(choices) - 1``); :meth:`code_of` and :meth:`name_of` convert.  Names
+    are what users type; codes are what every FMI host can set (see
+    docs/fmu-reference.md).  A String variable with ``choices`` (the settings of
+    :mod:`fmu_controller.config`) takes the names themselves.
     """
 
     name: str
@@ -48,6 +57,7 @@ class Variable:
     initial: str | None = None
     depends_on: tuple[str, ...] = ()
     choices: tuple[str, ...] = field(default=())
+    initial_depends_on: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.type not in TYPES:
@@ -56,6 +66,31 @@ class Variable:
             raise ValueError(f"{self.name}: unknown causality {self.causality!r}")
         if self.unit is not None and self.unit not in UNITS:
             raise ValueError(f"{self.name}: unit {self.unit!r} has no definition")
+        if self.choices and self.type not in ("Integer", "String"):
+            raise ValueError(f"{self.name}: choices need an Integer (or String) variable")
+        if self.choices and self.type == "Integer" and (self.min, self.max) != (0, len(self.choices) - 1):
+            raise ValueError(f"{self.name}: the codes of its choices are 0..{len(self.choices) - 1}; "
+                             f"declare min=0, max={len(self.choices) - 1}")
+
+    @property
+    def choices_text(self) -> str:
+        """``"0 = baseline, 1 = mrac, ..."``: the codes of a choice, for descriptions and messages."""
+        return ", ".join(f"{code} = {name}" for code, name in enumerate(self.choices))
+
+    def code_of(self, name: str) -> int:
+        """The code of choice ``name``; ``ValueError`` listing the choices for another name."""
+        try:
+            return self.choices.index(name)
+        except ValueError:
+            raise ValueError(f"{self.name} = {name!r} is not valid; expected one of "
+                             f"{', '.join(self.choices)}") from None
+
+    def name_of(self, code: int) -> str:
+        """The choice of ``code``; ``ValueError`` naming the codes for another value."""
+        if isinstance(code, bool) or not isinstance(code, numbers.Integral) \
+                or not 0 <= code < len(self.choices):
+            raise ValueError(f"{self.name} = {code!r} is not valid; expected {self.range_text}")
+        return self.choices[code]
 
     @property
     def effective_variability(self) -> str:
@@ -71,8 +106,11 @@ class Variable:
     @property
     def range_text(self) -> str:
         """Human-readable valid range, used in error messages."""
-        if self.choices:
+        if self.choices and self.type == "String":
             return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.choices:
+            return f"one of the codes {self.choices_text}"
+
         def number(x: float) -> str:  # integers in full: [0, 2147483647], not [0, 2.14748e+09]
             return str(int(x)) if self.type == "Integer" else f"{x:g}"
 
@@ -107,3 +145,18 @@ class Variable:
 def by_name(variables: tuple[Variable, ...]) -> dict[str, Variable]:
     """Index a variable list by name."""
     return {v.name: v for v in variables}
+
+
+def initial_dependencies(output: Variable, variables: tuple[Variable, ...]) -> tuple[str, ...]:
+    """What ``output`` depends on at initialisation (the knowns of its ``InitialUnknowns``
+    entry: inputs and parameters, which have ``initial = exact``), in the order of
+    ``variables``: its ``initial_depends_on``, else its ``depends_on`` and every parameter."""
+    declared = output.initial_depends_on
+    if declared is None:
+        declared = (*output.depends_on, *(v.name for v in variables if v.causality == "parameter"))
+    known = {v.name: v for v in variables if v.causality in ("input", "parameter")}
+    unknown = [name for name in declared if name not in known]
+    if unknown:
+        raise ValueError(f"{output.name}: initial dependencies {unknown} are not inputs or parameters")
+    wanted = set(declared)
+    return tuple(v.name for v in variables if v.name in wanted)

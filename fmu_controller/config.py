@@ -1,15 +1,28 @@
 """Controller configuration: one typed object, and the FMU parameters it comes from.
 
-Each field of :class:`ControllerConfig` declares one controller parameter
-(type from its annotation, default, unit, valid range, description);
-:data:`PARAMETERS` is derived from the fields, in their order, as the FMU
-variables the controller FMU exposes.  :meth:`ControllerConfig.from_values`
-builds and checks a configuration from a ``{name: value}`` mapping, so the FMU,
-the in-process loop and the tests share one definition.
+Each field of :class:`ControllerConfig` declares one controller setting
+(type from its annotation, default, unit, valid range, description):
+:data:`SETTINGS` are the fields as variables, what users type (the command
+line, experiments, sweep files); :data:`PARAMETERS` are the FMU variables the
+controller FMU exposes, derived from the fields in their order, with two
+differences so that every FMI host can set them (OMSimulator drops String
+parameters, libcosim 0.11 drops Enumerations):
+
+* a choice (``mode``, ``basis``, ...) is an Integer code, its position in the
+  field's ``choices`` (:meth:`Variable.code_of`, :meth:`Variable.name_of`);
+* ``hidden_sizes`` is the Integer widths ``hidden_1`` .. ``hidden_4`` (0: no
+  layer); ``hidden_1`` takes its place, the others are appended at the end, so
+  the value references of the variables before them stay.
+
+:meth:`ControllerConfig.from_values` builds and checks a configuration from a
+``{name: value}`` mapping in either form, so the FMU, the in-process loop and
+the tests share one definition; :func:`cosim.names.fmu_values` turns settings
+into the parameter values of a controller FMU, by the types its
+modelDescription declares (an older build's String parameters take the names).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Mapping
 
 from fmu_common.errors import SdmracError
@@ -26,6 +39,10 @@ MODIFICATIONS = ("none", "sigma", "e")
 
 #: Number of ``W_i`` outputs of the FMU; entries beyond the basis size read 0.
 MAX_WEIGHTS = 32
+#: Hidden layers the FMU's parameters ``hidden_1`` .. ``hidden_4`` can describe, and their widths.
+MAX_HIDDEN_LAYERS = 4
+MAX_LAYER_WIDTH = 4096
+HIDDEN_NAMES = tuple(f"hidden_{i}" for i in range(1, MAX_HIDDEN_LAYERS + 1))
 
 
 class ConfigError(SdmracError, ValueError):
@@ -71,7 +88,7 @@ class ControllerConfig:
                               min=1e-6, max=100.0)
     hidden_sizes: str = _param(
         "100,200", "Deep features: comma-separated widths of the hidden layers before the "
-        "feature layer (each 1..4096)")
+        f"feature layer (each 1..{MAX_LAYER_WIDTH}, at most {MAX_HIDDEN_LAYERS} layers)")
     features: int = _param(10, "Deep features: width k of the feature layer (W has k + 1 "
                            "entries, the last for a constant feature)", min=1, max=MAX_WEIGHTS - 1)
     activation: str = _param("tanh", "Deep features: activation function", choices=ACTIVATIONS)
@@ -168,11 +185,25 @@ class ControllerConfig:
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> "ControllerConfig":
-        """Build from a ``{parameter: value}`` mapping; unknown names are an error."""
-        unknown = sorted(set(values) - set(_SPEC))
+        """Build from a ``{name: value}`` mapping of settings or of the FMU's parameters (codes
+        of choices, ``hidden_1`` .. ``hidden_4``; those not given take their start values);
+        unknown names and out-of-range codes are an error."""
+        unknown = sorted(set(values) - set(_SPEC) - set(HIDDEN_NAMES))
         if unknown:
             raise ConfigError(f"unknown controller parameter(s): {', '.join(unknown)}")
-        return cls(**{k: values[k] for k in values})
+        settings = {k: v for k, v in values.items() if k not in HIDDEN_NAMES}
+        if len(settings) < len(values):
+            if "hidden_sizes" in settings:
+                raise ConfigError("give hidden_sizes or hidden_1 .. hidden_4, not both")
+            settings["hidden_sizes"] = hidden_sizes_text(
+                [values.get(n, _FMU_SPEC[n].start) for n in HIDDEN_NAMES])
+        for name, value in settings.items():
+            if _SPEC[name].choices and not isinstance(value, str):
+                try:
+                    settings[name] = _FMU_SPEC[name].name_of(value)
+                except ValueError as exc:
+                    raise ConfigError(str(exc)) from None
+        return cls(**settings)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -187,9 +218,12 @@ class ControllerConfig:
         except ValueError:
             raise ConfigError(f"hidden_sizes = {self.hidden_sizes!r} is not a comma-separated "
                               f"list of integers") from None
-        if any(s < 1 or s > 4096 for s in sizes):
+        if any(s < 1 or s > MAX_LAYER_WIDTH for s in sizes):
             raise ConfigError(f"hidden_sizes = {self.hidden_sizes!r}: each layer width must be "
-                              f"in [1, 4096]")
+                              f"in [1, {MAX_LAYER_WIDTH}]")
+        if len(sizes) > MAX_HIDDEN_LAYERS:
+            raise ConfigError(f"hidden_sizes = {self.hidden_sizes!r}: at most "
+                              f"{MAX_HIDDEN_LAYERS} hidden layers")
         return sizes
 
     @property
@@ -209,13 +243,64 @@ class ControllerConfig:
                    abs(self.kr - wn2))
 
 
+def hidden_sizes_text(widths: list[int]) -> str:
+    """``hidden_sizes`` of the FMU's ``hidden_1`` .. ``hidden_4``: ``[100, 200, 0, 0]`` ->
+    ``"100,200"``; a layer after an absent one (0) is an error."""
+    for name, width in zip(HIDDEN_NAMES, widths):
+        problem = _FMU_SPEC[name].check(width)
+        if problem:
+            raise ConfigError(problem)
+    used = [int(w) for w in widths if w]
+    if any(widths[len(used):]):
+        raise ConfigError(f"{', '.join(f'{n} = {w}' for n, w in zip(HIDDEN_NAMES, widths))}: "
+                          f"a hidden layer follows an absent one (0); give the layers first")
+    return ",".join(str(w) for w in used)
+
+
+def hidden_parameters(hidden_sizes: str) -> dict[str, int]:
+    """The FMU's ``hidden_1`` .. ``hidden_4`` of a ``hidden_sizes`` text: ``"100,200"`` ->
+    ``{"hidden_1": 100, "hidden_2": 200, "hidden_3": 0, "hidden_4": 0}``."""
+    layers = ControllerConfig(hidden_sizes=hidden_sizes).hidden_layers()
+    return dict(zip(HIDDEN_NAMES, (*layers, *(0,) * (MAX_HIDDEN_LAYERS - len(layers)))))
+
+
 #: FMI type of a configuration field by its annotation.
 _FMI_TYPES = {"str": "String", "int": "Integer", "float": "Real"}
 
-#: The controller's FMU parameters, one per :class:`ControllerConfig` field, in field order.
-PARAMETERS: tuple[Variable, ...] = tuple(
+#: The controller's settings, one per :class:`ControllerConfig` field, in field order: what
+#: users type (choices by name, ``hidden_sizes`` as text).
+SETTINGS: tuple[Variable, ...] = tuple(
     Variable(f.name, _FMI_TYPES[str(f.type)], "parameter", f.metadata["description"],
              start=f.default, **{k: v for k, v in f.metadata.items() if k != "description"})
     for f in fields(ControllerConfig))
 
-_SPEC = {v.name: v for v in PARAMETERS}
+
+def _fmu_parameter(setting: Variable) -> tuple[Variable, ...]:
+    """The FMU parameter(s) of one setting (see the module docstring)."""
+    if setting.choices:
+        return (replace(setting, type="Integer", start=setting.code_of(setting.start), min=0,
+                        max=len(setting.choices) - 1,
+                        description=f"{setting.description}. Codes: {setting.choices_text}"),)
+    if setting.name == "hidden_sizes":
+        return (_hidden(1, _DEFAULT_WIDTHS[0]),)
+    return (setting,)
+
+
+def _hidden(layer: int, start: int) -> Variable:
+    return Variable(f"hidden_{layer}", "Integer", "parameter",
+                    f"Deep features: width of hidden layer {layer} before the feature layer "
+                    f"(0: no such layer, nor any after it)", start=start, min=0, max=MAX_LAYER_WIDTH)
+
+
+_SPEC = {v.name: v for v in SETTINGS}
+_DEFAULT_WIDTHS = ControllerConfig().hidden_layers()
+
+#: The controller's FMU parameters, one per :class:`ControllerConfig` field in field order
+#: (``hidden_sizes`` as ``hidden_1``), then ``hidden_2`` .. ``hidden_4``.
+PARAMETERS: tuple[Variable, ...] = (
+    *(p for s in SETTINGS for p in _fmu_parameter(s)),
+    *(_hidden(i, _DEFAULT_WIDTHS[i - 1] if i <= len(_DEFAULT_WIDTHS) else 0)
+      for i in range(2, MAX_HIDDEN_LAYERS + 1)),
+)
+
+_FMU_SPEC = {v.name: v for v in PARAMETERS}

@@ -42,13 +42,18 @@ _W_DESCRIPTIONS = (
     "bias", "roll-angle coefficient", "roll-rate coefficient",
     "|phi| p coefficient", "|p| p coefficient", "phi^3 coefficient")
 
+#: The parameters Delta depends on: W0..W5 and the extra terms (the initial dependencies of Delta).
+_WEIGHT_NAMES = (*(f"W{i}" for i in range(6)), "U_sin", "U_bump")
+
 VARIABLES: tuple[Variable, ...] = (
     Variable("delta_a", "Real", "input", "Aileron command as roll acceleration, held over the step",
              start=0.0, unit="rad/s2", min=-1e6, max=1e6),
-    Variable("phi", "Real", "output", "Measured roll angle: phi_true plus sensor noise", unit="rad"),
-    Variable("p", "Real", "output", "Measured roll rate: p_true plus sensor noise", unit="rad/s"),
+    Variable("phi", "Real", "output", "Measured roll angle: phi_true plus sensor noise", unit="rad",
+             initial_depends_on=("phi0", "sensor_noise_phi", "seed")),
+    Variable("p", "Real", "output", "Measured roll rate: p_true plus sensor noise", unit="rad/s",
+             initial_depends_on=("p0", "sensor_noise_p", "seed")),
     Variable("Delta", "Real", "output", "True model uncertainty Delta(phi, p) at the current state",
-             unit="rad/s2"),
+             unit="rad/s2", initial_depends_on=(*_WEIGHT_NAMES, "phi0", "p0")),
     *(Variable(f"W{i}", "Real", "parameter",
                f"Uncertainty weight W{i} ({_W_DESCRIPTIONS[i]}) of Delta = W0 + W1 phi + W2 p "
                f"+ W3 |phi| p + W4 |p| p + W5 phi^3",
@@ -62,13 +67,13 @@ VARIABLES: tuple[Variable, ...] = (
              start=wing_rock.DEFAULT_MAX_STEP, unit="s", min=1e-6, max=0.1),
     # Realistic conditions, all off by default (appended: the value references above stay).
     Variable("phi_true", "Real", "output", "True roll angle (without sensor noise)", unit="rad",
-             min=-wing_rock.PHI_LIMIT, max=wing_rock.PHI_LIMIT),
+             min=-wing_rock.PHI_LIMIT, max=wing_rock.PHI_LIMIT, initial_depends_on=("phi0",)),
     Variable("p_true", "Real", "output", "True roll rate (without sensor noise)", unit="rad/s",
-             min=-wing_rock.P_LIMIT, max=wing_rock.P_LIMIT),
+             min=-wing_rock.P_LIMIT, max=wing_rock.P_LIMIT, initial_depends_on=("p0",)),
     Variable("delta_a_applied", "Real", "output",
              "Actuator output at the communication point (after delay, position and rate limit): "
              "the value at the end of the step just taken; 0 before the first step",
-             unit="rad/s2"),
+             unit="rad/s2", initial_depends_on=()),
     Variable("sensor_noise_phi", "Real", "parameter",
              "Standard deviation of the Gaussian noise on the measured phi, one draw per "
              "communication point (0: none)", start=0.0, unit="rad", min=0.0, max=1.0),

@@ -9,6 +9,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi3 import FMU3Slave
 
+from cosim.names import fmu_values
 from cosim.native_loader import loader_unavailable
 
 STATUS = ("ok", "warning", "discard", "error", "fatal")
@@ -83,7 +84,8 @@ class Driven:
             self.init_status = STATUS[exc.status]
 
     def set(self, **values: Any) -> None:
-        for name, value in values.items():
+        """Set by name; a choice may be given by name (set as the FMU's code)."""
+        for name, value in fmu_values(values, {n: v.type for n, v in self.vars.items()}).items():
             v = self.vars[name]
             getattr(self.fmu, f"set{_SUFFIX[v.type]}")([v.valueReference], [_CAST[v.type](value)])
 

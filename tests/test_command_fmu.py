@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from cosim.master import CoSimulation, SimulationError
+from cosim.master import CoSimulation, MasterError, SimulationError
 from cosim.system import CONNECTIONS, closed_loop
 from fmu_common.scenarios import SCENARIOS, get_scenario
 from tests.fmi_driver import Driven
@@ -58,11 +58,17 @@ def test_scenario_start_moves_the_scenario_on_the_hosts_time_axis(fmus, fmus3, v
     assert got == [PAPER.command(k * H) for k in range(n + 1)]
 
 
-def test_unknown_scenario_fails_initialization_with_the_valid_names(fmus):
-    sim = CoSimulation({"command": fmus["command"]}, parameters={"command": {"scenario": "nope"}})
+def test_unknown_scenario_name_is_refused_with_the_valid_names(fmus):
+    with pytest.raises(MasterError, match=r"instance 'command': scenario = 'nope' is not valid; "
+                                          r"expected one of paper, steps, regulation"):
+        CoSimulation({"command": fmus["command"]}, parameters={"command": {"scenario": "nope"}})
+
+
+def test_out_of_range_scenario_code_fails_initialization_with_the_codes(fmus):
+    sim = CoSimulation({"command": fmus["command"]}, parameters={"command": {"scenario": 3}})
     with pytest.raises(SimulationError, match=r"command failed .* during initialize: .*"
-                                              r"scenario = 'nope' is not valid; expected one of "
-                                              r"'paper', 'steps', 'regulation'"):
+                                              r"scenario = 3 is out of range; valid range one of the "
+                                              r"codes 0 = paper, 1 = steps, 2 = regulation"):
         sim.run(1.0, H)
 
 

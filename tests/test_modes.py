@@ -8,12 +8,12 @@ from cosim.experiments.compare import CONTENDERS
 from cosim.experiments.paper import MODE_LABELS, PAPER_MODES
 from cosim.inprocess import run_inprocess
 from fmu_common.scenarios import get_scenario
-from fmu_controller.config import PARAMETERS, ControllerConfig
+from fmu_controller.config import SETTINGS, ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_controller.modes import (BASES, DEEP_MODES, DETERMINISTIC_MODES, MODE_TABLE, MODES,
                                   mode_info, mode_label)
 
-_SPEC = {v.name: v for v in PARAMETERS}
+_SPEC = {v.name: v for v in SETTINGS}
 
 
 def test_the_fmu_parameters_offer_exactly_the_modes_and_bases_of_the_tables():

@@ -14,7 +14,9 @@ from cosim.master import CoSimulation
 from cosim.results import read_csv
 from cosim.ssp import NS, PARAMETER_SET, SSD_NAME, Experiment, SspError, export_ssp, load_ssp
 from cosim.system import CONNECTIONS, FMU_ORDER, closed_loop
+from fmu_command.command_behaviour import SCENARIO
 from fmu_common.scenarios import get_scenario
+from fmu_controller.config import PARAMETERS
 
 STEPS = get_scenario("steps")
 
@@ -37,9 +39,11 @@ def test_export_then_load_round_trips_connections_bindings_and_experiment(archiv
     assert {role: p.read_bytes() for role, p in loaded.items()} == \
         {role: fmus[role].read_bytes() for role in FMU_ORDER}
     assert connections == list(CONNECTIONS)
+    codes = {v.name: v for v in (*PARAMETERS, SCENARIO)}  # choices are bound as the FMUs' codes
     assert parameters == {
-        "command": {"scenario": "steps"},
-        "controller": {"mode": "mrac", "basis": "rbf", "Gamma": 5.0, "weights_file": ""},
+        "command": {"scenario": codes["scenario"].code_of("steps")},
+        "controller": {"mode": codes["mode"].code_of("mrac"), "basis": codes["basis"].code_of("rbf"),
+                       "Gamma": 5.0, "weights_file": ""},
         "plant": {"phi0": STEPS.x0[0], "p0": STEPS.x0[1], "W0": 2.0}}
     assert type(parameters["controller"]["Gamma"]) is float  # typed from the FMU's Real
     assert experiment == Experiment(start_time=0.0, stop_time=30.0, step_size=0.02)
@@ -51,7 +55,26 @@ def test_ssd_uses_the_prefixes_libcosim_looks_up_and_one_set_name(archive):
         assert f'xmlns:{prefix}="{uri}"' in text
     assert text.count(f'<ssv:ParameterSet version="1.0" name="{PARAMETER_SET}">') == 3
     assert '<osp:FixedStepAlgorithm baseStepSize="0.02"' in text
+    assert ('<ssc:Annotation type="org.openmodelica"><oms:Annotations><oms:SimulationInformation>'
+            '<oms:FixedStepMaster description="oms-ma" stepSize="0.02" />') in text
     assert '<ssd:Connector name="delta_a" kind="input"><ssc:Real' in text
+    assert '<ssd:Connector name="mode" kind="parameter"><ssc:Integer' in text
+    assert '<ssv:Parameter name="mode"><ssv:Integer value="1" />' in text
+    assert 'name="sdmrac_steps"' in text
+
+
+@pytest.mark.parametrize("name", ["sdmrac-paper", "1loop", "loop x", "_loop", ""])
+def test_export_refuses_a_name_that_is_not_an_identifier(fmus, tmp_path, name):
+    with pytest.raises(SspError, match=r"is not a valid SSP name: it must be a letter followed by "
+                                       r"letters, digits or underscores \(\[A-Za-z\]\[A-Za-z0-9_\]\*\)"):
+        export_ssp(tmp_path / "x.ssp", "mrac", STEPS, {}, {}, fmus, 0.02, name=name)
+    assert not (tmp_path / "x.ssp").exists()
+
+
+def test_export_refuses_an_unknown_choice_listing_the_choices(fmus, tmp_path):
+    with pytest.raises(SspError, match="controller: basis = 'poly' is not valid; expected one of "
+                                       "wing_rock, rbf"):
+        export_ssp(tmp_path / "x.ssp", "mrac", STEPS, {"basis": "poly"}, {}, fmus, 0.02)
 
 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
@@ -149,6 +172,11 @@ def test_cli_run_of_an_exported_ssp_reproduces_the_direct_run(fmus, tmp_path, al
     (["export-ssp", "--set", "controller.Gamma=-1", "--out", "x.ssp"], "Gamma = -1 is out of range"),
     (["export-ssp", "--set", "plant.W0=abc", "--out", "x.ssp"], "W0 = 'abc' is not a number"),
     (["export-ssp", "--set", "plant.W9=1", "--out", "x.ssp"], "unknown plant parameter(s): W9"),
+    (["export-ssp", "--name", "sdmrac-paper", "--out", "x.ssp"],
+     "--name 'sdmrac-paper' is not a valid SSP name: it must be a letter followed by letters, "
+     "digits or underscores ([A-Za-z][A-Za-z0-9_]*)"),
+    (["export-ssp", "--set", "controller.targets=mrgn", "--out", "x.ssp"],
+     "targets = 'mrgn' is not valid; expected one of 'mrgen', 'measured'"),
 ])
 def test_ssp_user_mistakes_give_one_line_and_exit_code_2(args, fragment, tmp_path):
     proc = sdmrac(*args, cwd=tmp_path)
