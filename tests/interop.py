@@ -38,7 +38,8 @@ import pytest
 from cosim.ecos_runtime import EcosUnavailable, import_ecospy
 from cosim.results import atomic_write_text
 from fmu_common.scenarios import get_scenario
-from fmu_controller.config import ControllerConfig
+from cosim.names import fmu_values
+from fmu_controller.config import PARAMETERS, ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_plant import wing_rock
 
@@ -58,8 +59,9 @@ RECORD = Path(__file__).resolve().parent.parent / "build" / "interop" / "differe
 #: Loop connections as (source FMU role, output, destination FMU role, input).
 LINKS = (("plant", "phi", "controller", "phi"), ("plant", "p", "controller", "p"),
          ("command", "r", "controller", "r"), ("controller", "delta_a", "plant", "delta_a"))
-#: Start values of the loop's parameters, by FMU role.
-START_VALUES = {"command": {"scenario": SCENARIO.name}, "controller": dict(CONTROLLER),
+#: Start values of the loop's parameters, by FMU role, as the FMUs take them (choices as codes).
+START_VALUES = {"command": fmu_values({"scenario": SCENARIO.name}, {"scenario": "Integer"}),
+                "controller": fmu_values(CONTROLLER, {v.name: v.type for v in PARAMETERS}),
                 "plant": {"phi0": SCENARIO.x0[0], "p0": SCENARIO.x0[1]}}
 #: Ecos names of ``(phi, p, u)``: the plant's input read back after the transfer holds ``u_k``.
 ECOS_LOOP = ("plant::phi", "plant::p", "plant::delta_a")

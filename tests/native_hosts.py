@@ -1,4 +1,5 @@
-"""The native (C) FMI hosts of the tests: fmusim and a loop host of our own on FMI Library.
+"""The native (C/C++) FMI hosts of the tests: fmusim, a loop host of our own on FMI Library,
+the FMI Compliance Checker and OMSimulator.
 
 Their sources are not part of this project: ``bash .ci/native-hosts`` builds
 fmusim and FMI Library from a folder of their sources (by default
@@ -70,6 +71,22 @@ def require_checker() -> None:
         if os.environ.get("SDMRAC_REQUIRE_NATIVE_HOSTS") == "1":
             pytest.fail(why)
         pytest.skip(why)
+
+
+def omsimulator() -> Path:
+    """OpenModelica's OMSimulator (command line and Lua scripts), built with the other hosts."""
+    return prefix() / "bin" / "OMSimulator"
+
+
+def require_omsimulator() -> None:
+    """Skip the calling test if OMSimulator is not built (fail instead where CI requires it)."""
+    if omsimulator().is_file():
+        return
+    why = (f"OMSimulator is not in {omsimulator().parent}: build it with 'bash .ci/native-hosts' "
+           f"(it adds OMSimulator to a prefix that has the other hosts)")
+    if os.environ.get("SDMRAC_REQUIRE_NATIVE_HOSTS") == "1":
+        pytest.fail(why)
+    pytest.skip(why)
 
 
 #: The Compliance Checker's summary per FMU, printed at the end of the test session (conftest).
