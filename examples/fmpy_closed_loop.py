@@ -26,7 +26,9 @@ Usage::
 ``--set NAME=VALUE`` sets a controller parameter (``plant.NAME=VALUE`` one of
 the plant), converted to the type the modelDescription declares (Real,
 Integer, Boolean or String); an unknown name or a value of the wrong type
-stops the script with a one-line message and exit code 2.
+stops the script with a one-line message and exit code 2.  A choice (``mode``,
+``basis``, ``hedging``, ...) is an Integer whose description lists its codes
+(``Codes: 0 = baseline, 1 = mrac, ...``): it takes the name or the code.
 
 The controller FMU imports numpy and scipy (and threadpoolctl, to keep its
 BLAS to one thread) from the Python that runs this script; torch is needed
@@ -40,6 +42,7 @@ import csv
 import difflib
 import math
 import os
+import re
 import shutil
 import sys
 
@@ -106,6 +109,29 @@ def _boolean(text: str) -> bool:
 PARSERS = {"Real": float, "Integer": int, "Boolean": _boolean, "String": str}
 
 
+def choice_codes(description: str | None) -> dict[str, int]:
+    """``{name: code}`` of a choice parameter, from the ``Codes: 0 = a, 1 = b`` that ends its
+    description; ``{}`` for another parameter."""
+    found = re.search(r"Codes: ((?:\d+ = \w+(?:, |$))+)$", description or "")
+    if not found:
+        return {}
+    return {name: int(code) for code, name in (pair.split(" = ") for pair in found[1].split(", "))}
+
+
+def parse_value(var, text: str) -> object:
+    """``text`` as a value of parameter ``var``: a choice takes a name (as its code) only, so
+    that a mistyped name is not read as a number."""
+    codes = choice_codes(var.description)
+    if codes and text in codes:
+        return codes[text]
+    if codes:
+        raise ValueError(f"{var.name} = {text!r} is not valid; expected one of {', '.join(codes)}")
+    try:
+        return PARSERS[var.type](text)
+    except ValueError:
+        raise ValueError(f"{var.name} is {var.type}, {text!r} is not a valid value") from None
+
+
 def parse_settings(settings: list[str], fmus: dict[str, str]) -> dict[str, dict[str, object]]:
     """``--set [plant.]NAME=VALUE`` strings as ``{"controller": {...}, "plant": {...}}``, each
     value converted to its parameter's declared type; ``ValueError`` names a bad one."""
@@ -127,10 +153,9 @@ def parse_settings(settings: list[str], fmus: dict[str, str]) -> dict[str, dict[
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise ValueError(f"--set {item!r}: the {role} has no parameter {short!r}{hint}")
         try:
-            out[role][short] = PARSERS[var.type](text)
-        except ValueError:
-            raise ValueError(f"--set {item!r}: {short} is {var.type}, {text!r} is not "
-                             f"a valid value") from None
+            out[role][short] = parse_value(var, text)
+        except ValueError as exc:
+            raise ValueError(f"--set {item!r}: {exc}") from None
     return out
 
 
@@ -198,7 +223,7 @@ def main() -> int:
     rms_e = math.sqrt(sum((r["phi"] - r["phi_m"]) ** 2 for r in rows) / len(rows))
     late = [r for r in rows if r["t"] >= 50.0] or rows
     rms_d = math.sqrt(sum((r["u_ad"] - r["Delta"]) ** 2 for r in late) / len(late))
-    print(f"{len(rows)} points, h = {args.step:g} s, mode {params['controller']['mode']}")
+    print(f"{len(rows)} points, h = {args.step:g} s, mode {args.mode}")
     print(f"rms tracking error phi - phi_m: {rms_e:.6g} rad")
     print(f"rms estimation error u_ad - Delta (t >= 50 s): {rms_d:.6g} rad/s^2")
     print(f"final phi = {rows[-1]['phi']:.6g} rad, p = {rows[-1]['p']:.6g} rad/s")

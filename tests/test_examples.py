@@ -76,6 +76,7 @@ def test_example_sets_integer_real_and_string_parameters_by_their_declared_type(
     ("seed=1.5", "seed is Integer, '1.5' is not a valid value"),
     ("plant.phi9=1", "the plant has no parameter 'phi9'; did you mean 'phi0'?"),
     ("seed", "expected NAME=VALUE"),
+    ("hedging=modle", "hedging = 'modle' is not valid; expected one of model, measured, off"),
 ])
 def test_example_refuses_a_bad_setting_in_one_line_with_exit_2(fmus, tmp_path, setting, message):
     proc = _run_example(fmus, tmp_path, "--set", setting)
