@@ -22,7 +22,9 @@ from fmpy.validation import validate_fmu
 from cosim.build import RECIPES, RECIPES_FMI3, build_fmu
 from cosim.inprocess import run_inprocess
 from cosim.master import SimulationError
+from cosim.names import CONTROLLER_PARAMETERS as SETTING
 from cosim.system import closed_loop
+from fmu_common.scenarios import SCENARIOS
 from tests.fmi_driver import Driven
 from tests.interop import (CONTROLLER, H, LINKS, N_STEPS, SCENARIO, START_VALUES, STOP, TOLERANCE,
                            ecos_run, jacobi_reference, master_trajectory, max_differences, record,
@@ -229,9 +231,10 @@ def test_an_fmi2_state_is_refused_by_the_fmi3_fmu_which_stays_usable(fmus, fmus3
     plant3.close()
 
 
-def test_fmpy_reads_fmi3_strings_back(fmus3):
+def test_fmpy_reads_the_fmi3_choices_back_as_their_codes(fmus3):
     controller = Driven(fmus3["controller"], "c", {"mode": "mrac", "basis": "rbf"})
-    assert controller.get("mode", "basis", "n_weights") == ["mrac", "rbf", 26]
+    mode, basis = (SETTING[n] for n in ("mode", "basis"))
+    assert controller.get("mode", "basis", "n_weights") == [mode.code_of("mrac"), basis.code_of("rbf"), 26]
     controller.close()
 
 
@@ -273,22 +276,20 @@ def test_ecos_runs_the_fmi3_loop_like_the_inprocess_jacobi_reference(ecospy, fmu
                                                                    monkeypatch):
     monkeypatch.setenv("TMPDIR", str(tmp_path))
     with ecospy.EcosSimulation(structure=_ecos_structure(ecospy, fmus3), step_size=H) as sim:
-        got = ecos_run(sim, "start")  # the String parameters mode and scenario are applied
+        got = ecos_run(sim, "start")  # the choices mode and scenario are applied (their codes)
         sim.terminate()
     diff = max_differences(got, jacobi_reference())
     record("ecos (ecospy API, FMI 3.0 FMUs)", **diff)
     assert max(diff.values()) < TOLERANCE
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="ecos 0.7.2 reads FMI 3.0 String variables back as '' "
-                   "(get_string and the CSV column are empty) although the value set through the "
-                   "parameter set is applied (the loop runs mode mrac, not the default sdmrac) and "
-                   "fmpy reads it back")
-def test_ecos_reads_back_the_fmi3_string_parameters(ecospy, fmus3, tmp_path, monkeypatch):
+def test_ecos_reads_back_the_fmi3_choice_parameters(ecospy, fmus3, tmp_path, monkeypatch):
+    """The choices are Integers: ecos 0.7.2 reads FMI 3.0 Strings back as '' (they were Strings)."""
     monkeypatch.setenv("TMPDIR", str(tmp_path))
     with ecospy.EcosSimulation(structure=_ecos_structure(ecospy, fmus3), step_size=H) as sim:
         assert sim.init(parameter_set="start"), ecospy.EcosLib.get_last_error()
-        mode = sim.get_string("controller::mode")
+        mode = sim.get_integer("controller::mode")
+        scenario = sim.get_integer("command::scenario")
         sim.terminate()
-    assert mode == "mrac"
+    assert SETTING["mode"].name_of(mode) == CONTROLLER["mode"]
+    assert list(SCENARIOS)[scenario] == SCENARIO.name

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from fmpy import simulate_fmu
 
+from cosim.names import CHOICES
 from cosim.system import closed_loop
 from tests.interop import (H, SCENARIO, START_VALUES, STOP, TOLERANCE, build_container,
                            jacobi_reference, master_trajectory, max_differences, record,
@@ -63,7 +64,7 @@ def test_jacobi_container_matches_the_jacobi_reference_in_fmpy(fmus, tmp_path, i
 
 
 def test_fmi3_container_matches_the_jacobi_reference_in_fmpy(fmi3_container):
-    got = _simulate(fmi3_container, {"sdmraccontroller.mode": "mrac"})
+    got = _simulate(fmi3_container, {"sdmraccontroller.mode": CHOICES["mode"].code_of("mrac")})
     diff = max_differences(got, jacobi_reference())
     record("FMU container FMI 3.0 (Jacobi) in fmpy", **diff)
     assert max(diff.values()) < TOLERANCE
@@ -82,7 +83,7 @@ def test_sequential_container_matches_only_when_the_controller_steps_first(fmus,
 
 def test_sequential_container_without_adaptation_is_our_gauss_seidel_master(fmus, tmp_path):
     """With no adaptive state, reading the controller after its step changes nothing."""
-    start = {**START_VALUES, "controller": {"mode": "baseline"}}
+    start = {**START_VALUES, "controller": {"mode": CHOICES["mode"].code_of("baseline")}}
     got = _sequential_xu(_simulate(build_container(fmus, tmp_path, ("controller", "plant", "command"),
                                                    sequential=True, start_values=start)))
     ours = master_trajectory(closed_loop(fmus, SCENARIO, {"mode": "baseline"},

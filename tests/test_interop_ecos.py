@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from cosim.ecos_cli import ecos_env, ecos_simulate_args
+from cosim.names import CHOICES
 from cosim.ssp import PARAMETER_SET
 from tests.interop import (CSV_TOLERANCE, ECOS_LOOP, H, LINKS, N_STEPS, START_VALUES, STOP,
                            TOLERANCE, ecos_run, jacobi_reference, master_trajectory,
@@ -27,6 +28,8 @@ pytestmark = pytest.mark.slow  # third-party tool
 ecospy = require_ecospy()
 EcosLib, EcosSimulation = ecospy.EcosLib, ecospy.EcosSimulation
 EcosSimulationStructure = ecospy.EcosSimulationStructure
+#: The code of mode mrac, as the controller FMU's Integer parameter takes it.
+MRAC = CHOICES["mode"].code_of("mrac")
 
 
 @pytest.fixture(autouse=True)
@@ -34,7 +37,7 @@ def own_tmpdir(tmp_path, monkeypatch):
     monkeypatch.setenv("TMPDIR", str(tmp_path))
 
 
-def test_ecos_api_with_a_parameter_set_including_strings(fmus):
+def test_ecos_api_with_a_parameter_set_including_choices(fmus):
     ss = EcosSimulationStructure()
     for role in ("command", "controller", "plant"):
         ss.add_model(role, str(fmus[role]))
@@ -44,7 +47,7 @@ def test_ecos_api_with_a_parameter_set_including_strings(fmus):
                                    for var, value in values.items()})
     with EcosSimulation(structure=ss, step_size=H) as sim:
         got = ecos_run(sim, "start")
-        assert sim.get_string("controller::mode") == "mrac"
+        assert CHOICES["mode"].name_of(sim.get_integer("controller::mode")) == "mrac"
         sim.terminate()
     diff = max_differences(got, jacobi_reference())
     record("ecos (ecospy API)", **diff)
@@ -54,7 +57,7 @@ def test_ecos_api_with_a_parameter_set_including_strings(fmus):
 def test_ecos_runs_the_exported_ssp_with_its_named_parameter_set(interop_ssp, interop_master):
     with EcosSimulation(ssp_path=str(interop_ssp), step_size=H) as sim:
         got = ecos_run(sim, PARAMETER_SET)  # without the name, ecos applies no binding at all
-        assert sim.get_string("command::scenario") == "paper"
+        assert CHOICES["scenario"].name_of(sim.get_integer("command::scenario")) == "paper"
         sim.terminate()
     diff = max_differences(got, jacobi_reference())
     record("ecos (ecospy, SSP)", **diff,
@@ -81,7 +84,7 @@ def test_native_ecos_cli_runs_the_exported_ssp(interop_ssp, tmp_path):
 def test_ecos_runs_an_fmi3_container_of_the_loop(fmi3_container):
     ss = EcosSimulationStructure()
     ss.add_model("loop", str(fmi3_container))
-    ss.add_parameter_set("start", {"loop::sdmraccontroller.mode": "mrac"})
+    ss.add_parameter_set("start", {"loop::sdmraccontroller.mode": MRAC})
     with EcosSimulation(structure=ss, step_size=H) as sim:
         got = ecos_run(sim, "start", ("loop::plant.phi", "loop::plant.p", "loop::controller.delta_a"))
         sim.terminate()
@@ -90,18 +93,16 @@ def test_ecos_runs_an_fmi3_container_of_the_loop(fmi3_container):
     assert max(diff.values()) < TOLERANCE
 
 
-@pytest.mark.xfail(strict=True, reason="ecos 0.7.2 reads FMI 3.0 String variables back as '' "
-                   "(get_string and the CSV column are empty) although fmpy reads the same variable "
-                   "and the value set through the parameter set is applied")
-def test_ecos_reads_back_an_fmi3_string_parameter(fmi3_container):
+def test_ecos_reads_back_an_fmi3_choice_parameter(fmi3_container):
+    """An Integer: ecos 0.7.2 reads FMI 3.0 Strings back as '' (the choices were Strings)."""
     ss = EcosSimulationStructure()
     ss.add_model("loop", str(fmi3_container))
-    ss.add_parameter_set("start", {"loop::sdmraccontroller.mode": "mrac"})
+    ss.add_parameter_set("start", {"loop::sdmraccontroller.mode": MRAC})
     with EcosSimulation(structure=ss, step_size=H) as sim:
         assert sim.init(parameter_set="start"), EcosLib.get_last_error()
-        mode = sim.get_string("loop::sdmraccontroller.mode")
+        mode = sim.get_integer("loop::sdmraccontroller.mode")
         sim.terminate()
-    assert mode == "mrac"
+    assert mode == MRAC
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError,

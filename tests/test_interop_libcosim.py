@@ -21,6 +21,7 @@ from libcosimpy.CosimObserver import CosimObserver
 from libcosimpy.CosimSlave import CosimLocalSlave
 
 from cosim.ssp import export_ssp
+from cosim.system import closed_loop
 from fmu_controller.config import ControllerConfig
 from fmu_controller.controller import build_controller
 from tests.interop import (H, LINKS, N_STEPS, SCENARIO, START_VALUES, TOLERANCE, jacobi_reference,
@@ -66,7 +67,8 @@ def test_libcosim_runs_the_exported_ssp_like_the_jacobi_reference(interop_ssp, i
     assert max(diff.values()) < TOLERANCE
 
 
-def test_libcosim_api_with_connections_and_string_initial_values(fmus):
+def test_libcosim_api_with_connections_and_integer_initial_values(fmus):
+    """The choices mode and scenario are Integer codes (libcosim 0.11 lists no Enumeration)."""
     ex = CosimExecution.from_step_size(step_size=round(H * 1e9))  # nanoseconds
     idx = {role: ex.add_local_slave(CosimLocalSlave(fmu_path=str(fmus[role]), instance_name=role))
            for role in ("command", "controller", "plant")}
@@ -75,7 +77,7 @@ def test_libcosim_api_with_connections_and_string_initial_values(fmus):
         assert ex.connect_real_variables(idx[src], refs[src][out], idx[dst], refs[dst][inp]) == 0
     for role, values in START_VALUES.items():
         for var, value in values.items():
-            setter = ex.string_initial_value if isinstance(value, str) else ex.real_initial_value
+            setter = ex.integer_initial_value if isinstance(value, int) else ex.real_initial_value
             assert setter(idx[role], refs[role][var], value), f"{role}.{var}"
     got = _run(ex, N_STEPS)["xu"]
     diff = max_differences(got, jacobi_reference()[1:])
@@ -100,6 +102,22 @@ def test_libcosim_smoke_run_of_sdmrac(fmus, tmp_path):
     assert out["controller.train_count"][-1] >= 3  # trained at 5, 10 and 15 s
     assert out["controller.u_ad_std"][-1] > 0.0  # the spread of the feature draws
     assert np.abs(out["controller.e_phi"]).max() < 0.5
+
+
+@pytest.mark.parametrize("mode", ["mrac", "sdmrac"])
+def test_libcosim_runs_the_exported_archive_as_sdmrac_run_jacobi(fmus, tmp_path, mode):
+    """20 s at h = 0.01 s: ``plant.phi`` within 1e-9 of ``sdmrac run --mode MODE --step 0.01
+    --algorithm jacobi`` (the same call), with the mode applied from the archive's Integer binding."""
+    h, stop = 0.01, 20.0
+    ssp = export_ssp(tmp_path / f"{mode}.ssp", mode, SCENARIO, {}, {}, fmus, h, stop_time=stop)
+    got = _run(CosimExecution.from_ssp_file(ssp_path=str(ssp)), round(stop / h))["xu"][:, 0]
+    ours = closed_loop(fmus, SCENARIO, {"mode": mode}, algorithm="jacobi").run(stop, h)
+    deviation = float(np.max(np.abs(got - ours["plant.phi"][1:])))
+    record(f"libcosim (SSP, {mode}, h = 0.01) vs sdmrac run --algorithm jacobi", phi=deviation)
+    assert deviation <= 1e-9
+    default = closed_loop(fmus, SCENARIO, {"mode": "sdmrac" if mode == "mrac" else "mrac"},
+                          algorithm="jacobi").run(stop, h)
+    assert np.max(np.abs(got - default["plant.phi"][1:])) > 1e-6  # the other mode differs
 
 
 @pytest.mark.xfail(strict=True, reason="libcosim 0.11 (libcosimpy 0.0.6) supports FMI 1.0 and 2.0 only: "

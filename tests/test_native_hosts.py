@@ -22,6 +22,7 @@ import pytest
 
 from cosim.native_loader import (INTERPRETER_FILE, PLATFORM_FOLDER, PYTHON_VARIABLE, WRAPPED_NAME,
                                  exported_functions, loader_unavailable, recorded_interpreter)
+from cosim.names import CHOICES
 from cosim.system import closed_loop
 from fmu_common.scenarios import get_scenario
 from tests import native_hosts
@@ -106,8 +107,8 @@ def fmusim_inputs(role: str, n: int) -> np.ndarray | None:
 
 # The controller's round due at 5 s starts when due (it would wait for the open loop's error
 # to settle, past the end of the run): the test compares the hosts, not the schedule.
-START_VALUES = {"controller": {"mode": "sdmrac", "swap_error_ratio": 0.0}, "plant": {},
-                "command": {"scenario": "paper"}}
+START_VALUES = {"controller": {"mode": CHOICES["mode"].code_of("sdmrac"), "swap_error_ratio": 0.0},
+                "plant": {}, "command": {"scenario": CHOICES["scenario"].code_of("paper")}}
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -138,7 +139,8 @@ def test_every_fmu_runs_in_fmusim_and_equals_fmpy(hosts, fmus, fmus3, version, r
 
 #: Pseudo-control hedging in fmusim: the controller clips its command to 1 rad/s^2 and hedges
 #: with the measured actuator output, which the input file gives as a delayed, clipped command.
-HEDGED = {"mode": "mrac", "hedging": "measured", "delta_a_limit": "1.0", "delta_a_rate_limit": "20"}
+HEDGED = {"mode": CHOICES["mode"].code_of("mrac"), "hedging": CHOICES["hedging"].code_of("measured"),
+          "delta_a_limit": "1.0", "delta_a_rate_limit": "20"}
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -160,7 +162,7 @@ def test_the_controller_hedges_in_fmusim_as_in_fmpy(hosts, fmus, fmus3, version,
     assert done.returncode == 0, done.stdout + done.stderr
     native = read_csv(tmp_path / "out.csv")
     names = ["delta_a", "delta_a_cmd", "hedge", "phi_m", "p_m", "e_phi", "W_norm"]
-    start = {k: (float(v) if k != "hedging" and k != "mode" else v) for k, v in HEDGED.items()}
+    start = {k: (v if k in CHOICES else float(v)) for k, v in HEDGED.items()}
     reference = fmpy.simulate_fmu(str(fmu), stop_time=stop, output_interval=H, input=inputs,
                                   start_values=start, output=names)
     assert len(native) == len(reference) == n + 1
@@ -180,8 +182,9 @@ def test_fmil_host_runs_the_closed_loop_bit_for_bit_as_our_master(fmil_loop, fmu
     stop = 11.0  # two training rounds in sdmrac
     done = subprocess.run(
         [str(fmil_loop), str(tmp_path / "loop.csv"), repr(stop), repr(H), str(built["command"]),
-         str(built["controller"]), str(built["plant"]), "command.scenario=paper",
-         f"controller.mode={mode}", f"plant.phi0={scenario.x0[0]!r}", f"plant.p0={scenario.x0[1]!r}"],
+         str(built["controller"]), str(built["plant"]),
+         f"command.scenario={CHOICES['scenario'].code_of('paper')}",
+         f"controller.mode={CHOICES['mode'].code_of(mode)}", f"plant.phi0={scenario.x0[0]!r}", f"plant.p0={scenario.x0[1]!r}"],
         env=clean_env(), capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     native = read_csv(tmp_path / "loop.csv")
