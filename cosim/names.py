@@ -15,13 +15,13 @@ from typing import Any, Iterable, Mapping
 
 from fmu_command.command_behaviour import SCENARIO
 from fmu_common.variables import Variable
-from fmu_controller.config import HIDDEN_NAMES, SETTINGS, hidden_parameters
+from fmu_controller.config import HIDDEN_NAMES, PARAMETERS, SETTINGS, hidden_parameters
 from fmu_plant.plant_behaviour import VARIABLES as _PLANT_VARIABLES
 
 #: The controller's settings by name (choices by name, ``hidden_sizes`` as text).
 CONTROLLER_PARAMETERS: Mapping[str, Variable] = {v.name: v for v in SETTINGS}
-#: The choice parameters of the loop's FMUs by name (the names are unique across the FMUs).
-CHOICES: Mapping[str, Variable] = {v.name: v for v in (*SETTINGS, SCENARIO) if v.choices}
+#: The choice parameters of the loop's FMUs (Integer codes) by name (unique across the FMUs).
+CHOICES: Mapping[str, Variable] = {v.name: v for v in (*PARAMETERS, SCENARIO) if v.choices}
 #: The plant's parameters by name.
 PLANT_PARAMETERS: Mapping[str, Variable] = {v.name: v for v in _PLANT_VARIABLES
                                             if v.causality == "parameter"}

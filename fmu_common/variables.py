@@ -86,11 +86,14 @@ class Variable:
                              f"{', '.join(self.choices)}") from None
 
     def name_of(self, code: int) -> str:
-        """The choice of ``code``; ``ValueError`` naming the codes for another value."""
-        if isinstance(code, bool) or not isinstance(code, numbers.Integral) \
-                or not 0 <= code < len(self.choices):
-            raise ValueError(f"{self.name} = {code!r} is not valid; expected {self.range_text}")
-        return self.choices[code]
+        """The choice of ``code``; ``ValueError`` naming the codes for another value (the
+        message :meth:`check` gives)."""
+        problem = self.check(code)
+        if problem is None and not isinstance(code, numbers.Integral):
+            problem = f"{self.name} = {code!r} is not an integer; valid range {self.range_text}"
+        if problem is not None:
+            raise ValueError(problem)
+        return self.choices[int(code)]
 
     @property
     def effective_variability(self) -> str:

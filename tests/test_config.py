@@ -48,7 +48,7 @@ def test_from_values_takes_the_fmu_codes_and_refuses_out_of_range_ones():
     for code, name in enumerate(mode.choices):
         assert ControllerConfig.from_values({"mode": code}).mode == name
         assert mode.code_of(name) == code and mode.name_of(code) == name
-    with pytest.raises(ConfigError, match=r"mode = 4 is not valid; expected one of the codes "
+    with pytest.raises(ConfigError, match=r"mode = 4 is out of range; valid range one of the codes "
                                           r"0 = baseline, 1 = mrac, 2 = dmrac, 3 = sdmrac"):
         ControllerConfig.from_values({"mode": 4})
     with pytest.raises(ValueError, match="mode = 'pid' is not valid; expected one of baseline, mrac"):
