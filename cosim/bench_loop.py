@@ -8,7 +8,8 @@ stepping order, the scenario whose command the master feeds as a source (as
 floors (written by :mod:`cosim.bench`).  FMUs built from another revision
 must run the code they bundle, but a package the host has already imported
 is used instead (:mod:`fmu_common.provenance`); the master imports
-``fmu_common.errors``, so this module forgets the project's FMU packages
+``fmu_common.errors`` and the choice tables (:mod:`cosim.names`), so this
+module forgets the project's FMU packages
 again once the master is loaded (:func:`forget_fmu_packages`), before the
 FMUs are instantiated, and two revisions are timed by the same master.  The
 scenarios module has no imports of the project and is loaded from its file

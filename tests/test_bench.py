@@ -47,7 +47,8 @@ def test_the_benchmark_process_forgets_the_fmu_packages_the_master_imported():
             "[m for m in sys.modules if m.split('.')[0] in b.FMU_PACKAGES])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
-    assert out == "['fmu_common'] []"  # the master's import (fmu_common.errors), then none
+    # the master's imports (fmu_common.errors; the choices of cosim.names), then none
+    assert out == "['fmu_command', 'fmu_common', 'fmu_controller', 'fmu_plant'] []"
 
 
 def test_the_floors_grow_with_the_work_they_stand_for():
