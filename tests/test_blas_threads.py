@@ -35,7 +35,7 @@ HOST_SCRIPT = textwrap.dedent("""
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")
     fmu.instantiate()
     fmu.setupExperiment(startTime=0.0)
-    fmu.setString([vr["hidden_sizes"]], ["16,16"])
+    fmu.setInteger([vr["hidden_1"], vr["hidden_2"]], [16, 16])
     fmu.setReal([vr["train_interval"]], [0.05])
     fmu.enterInitializationMode()
     calls = []  # (call, counts before, counts after)

@@ -22,7 +22,7 @@ from fmpy.validation import validate_fmu
 from cosim.build import RECIPES, RECIPES_FMI3, build_fmu
 from cosim.inprocess import run_inprocess
 from cosim.master import SimulationError
-from cosim.names import CONTROLLER_PARAMETERS as SETTING
+from cosim.names import CHOICES as SETTING
 from cosim.system import closed_loop
 from fmu_common.scenarios import SCENARIOS
 from tests.fmi_driver import Driven

@@ -61,7 +61,7 @@ def test_plant_survives_random_parameters_and_inputs(fmus, params, inputs, step_
 
 
 @SETTINGS
-@given(mode=st.sampled_from(["baseline", "mrac", "bogus"]), basis=st.sampled_from(["wing_rock", "rbf"]),
+@given(mode=st.sampled_from([0, 1, -1, 9]), basis=st.sampled_from([0, 1, 2]),  # codes, some out of range
        params=st.dictionaries(st.sampled_from(CONTROLLER_REALS), nasty, max_size=4),
        inputs=st.lists(st.tuples(nasty, nasty, nasty), min_size=1, max_size=25),
        step_sizes=st.lists(steps, min_size=25, max_size=25))

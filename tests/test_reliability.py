@@ -123,10 +123,11 @@ def test_variable_step_sizes_match_the_inprocess_loop(fmus):
     ({"W_max": 0.0}, "W_max = 0.0 is out of range"),
     ({"p_max": 0}, "p_max = 0 is out of range; valid range [1, 100000]"),
     ({"mc_samples": 0}, "mc_samples = 0 is out of range"),
-    ({"mode": "fancy"}, "mode = 'fancy' is not valid; expected one of 'baseline', 'mrac', 'dmrac', 'sdmrac'"),
+    ({"mode": 9}, "mode = 9 is out of range; valid range one of the codes 0 = baseline, 1 = mrac, "
+                  "2 = dmrac, 3 = sdmrac"),
     ({"features": 0}, "features = 0 is out of range"),
-    ({"hidden_sizes": "100,0"}, "hidden_sizes = '100,0': each layer width must be in [1, 4096]"),
-    ({"hidden_sizes": "wide"}, "hidden_sizes = 'wide' is not a comma-separated list"),
+    ({"hidden_1": 100, "hidden_2": 0, "hidden_3": 8}, "a hidden layer follows an absent one (0)"),
+    ({"hidden_1": 5000}, "hidden_1 = 5000 is out of range; valid range [0, 4096]"),
     ({"train_interval": -1.0}, "train_interval = -1.0 is out of range"),
     ({"omega_n": math.nan}, "omega_n = nan is not finite"),
 ])
