@@ -2,8 +2,7 @@
 
 Each FMU is a pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0) script plus the
 project packages it imports, copied into the FMU's ``resources/`` so the FMU
-needs only numpy and scipy (and torch for weights files) from the host's Python; ``bundle.json``
-records the digest of each bundled package (see :mod:`fmu_common.provenance`).  On x86-64
+needs only numpy and scipy (and torch for weights files) from the host's Python.  On x86-64
 Linux with a C compiler, the Linux binary becomes the native loader of
 :mod:`cosim.native_loader`, so that hosts without Python load the FMU too.  Both versions of
 an FMU share one behaviour class (see :mod:`fmu_common.slave_core`); their
@@ -24,9 +23,9 @@ from typing import Any
 import pythonfmu
 from pythonfmu.builder import FmuBuilder
 
-from fmu_common.provenance import BUNDLE_FILE, package_digest, write_bundle
+from fmu_common.provenance import package_digest, private_name
 
-from . import native_loader
+from . import native_loader, private_code
 
 ROOT = Path(__file__).resolve().parent.parent
 FMI_VERSIONS = (2, 3)
@@ -70,6 +69,7 @@ class FmuRecipe:
     def digest(self) -> str:
         loader = native_loader.loader_digest() if native_loader.loader_unavailable() is None else "-"
         h = hashlib.sha256(f"{_builder(self.fmi_version)[0]}\n{self.options}\n{loader}\n".encode())
+        h.update(Path(private_code.__file__).read_bytes())  # how the bundle is laid out
         for f in self.sources():
             h.update(str(f.relative_to(ROOT)).encode())
             h.update(f.read_bytes())
@@ -122,8 +122,7 @@ def build_fmu(recipe: FmuRecipe, build_dir: Path = DEFAULT_BUILD_DIR, force: boo
         return fmu, False
     with tempfile.TemporaryDirectory(prefix="sdmrac-build-", dir=build_dir) as tmp:
         builder = _builder(recipe.fmi_version)[1]
-        bundle = write_bundle(recipe.packages, Path(tmp) / BUNDLE_FILE)
-        project_files = [*recipe.packages, bundle]
+        project_files = list(recipe.packages)
         if recipe.fmi_version == 2:
             built = builder.build_FMU(recipe.script, dest=Path(tmp) / fmu.name,
                                       project_files=project_files, **dict(recipe.options))
@@ -137,6 +136,8 @@ def build_fmu(recipe: FmuRecipe, build_dir: Path = DEFAULT_BUILD_DIR, force: boo
                                       **dict(recipe.options))
         if native_loader.loader_unavailable() is None:
             native_loader.install_loader(Path(built), recipe.fmi_version)
+        private_code.privatize(Path(built), private_name(digest), recipe.script.parent.name,
+                               recipe.script.stem, recipe.name, recipe.fmi_version)
         os.replace(built, fmu)  # atomic: a half-written FMU never carries the final name
     stamp.write_text(digest + "\n")
     return fmu, True

@@ -7,11 +7,8 @@ only puts it on the FMI 2.0 adapter.
 from __future__ import annotations
 
 from fmu_command.command_behaviour import ScenarioCommandBehaviour
-from fmu_common.fmi2_adapter import DescribedSlave, keep_namespace
+from fmu_common.fmi2_adapter import DescribedSlave
 
 
 class ScenarioCommand(DescribedSlave, ScenarioCommandBehaviour):
     """The scenario command r(t) as an FMI 2.0 slave."""
-
-
-keep_namespace(globals())  # pythonfmu 0.7.0 releases one reference per instantiation

@@ -13,11 +13,12 @@ What pythonfmu 0.7.0 leaves out and this class adds to the modelDescription:
 
 Every ``fmi2Get*``/``fmi2Set*`` call takes the core's checked fast path
 (:meth:`SlaveCore._get`, :meth:`SlaveCore._set`); the FMI state machine and
-the host's clock are :class:`fmu_common.host_protocol.HostProtocol`'s.  Every FMI 2.0 script ends with
-``keep_namespace(globals())`` (see :func:`keep_namespace`).
+the host's clock are :class:`fmu_common.host_protocol.HostProtocol`'s.  What pythonfmu's
+``fmi2Instantiate`` runs to find the slave class calls :func:`class_finder_token`.
 """
 from __future__ import annotations
 
+import ctypes
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
@@ -30,25 +31,45 @@ from .variables import UNITS, Variable
 
 _PY_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
-#: The FMU scripts' module namespaces, once per execution of a script (see :func:`keep_namespace`).
-_NAMESPACES: list[dict[str, Any]] = []
+
+class _FixedRepr(type):
+    """A class whose ``repr`` is one string, made once: pythonfmu leaks each ``repr`` it asks for."""
+
+    def __repr__(cls) -> str:
+        return cls.fixed_repr
 
 
-def keep_namespace(namespace: dict[str, Any]) -> None:
-    """Take one reference to an FMU script's module namespace; the script's last statement.
+class _SlaveMarker(metaclass=_FixedRepr):
+    fixed_repr = "<class 'pythonfmu.Fmi2Slave'>"
 
-    pythonfmu 0.7.0's ``fmi2Instantiate`` finds the slave class by executing the
-    script's source again in the module's namespace, and then releases one
-    reference to that namespace which it never took (``Py_DECREF`` of the
-    borrowed ``PyModule_GetDict`` in ``findClass``).  A script whose class
-    defines methods happens to leak one reference per method at each
-    execution, which hides the bug; a script that only combines an adapter
-    with a behaviour class would have its namespace freed at the first
-    instantiation (a crash at the next access).  Calling this at the end of
-    the script takes the reference that pythonfmu releases, once per
-    execution.
+
+class _ClassFinderToken(_SlaveMarker):
+    fixed_repr = ""
+
+
+_incref = ctypes.pythonapi.Py_IncRef
+_incref.argtypes = (ctypes.py_object,)
+_incref.restype = None
+
+
+def class_finder_token(namespace: dict[str, Any]) -> type:
+    """What the class finder of an FMI 2.0 FMU binds to the slave class's name (see
+    :mod:`cosim.private_code`); ``namespace`` is the globals of the FMU's script module.
+
+    At each ``fmi2Instantiate``, pythonfmu 0.7.0 executes the file
+    ``resources/<module>.py`` in the namespace of the imported module ``<module>``
+    (``slavemodule.txt``) with fresh locals, picks among the classes bound there the one
+    whose ``__mro__`` reaches a class named ``Fmi2Slave`` deepest, and instantiates
+    the module's attribute of that name.  On the way it leaks the list of every such
+    class's ``__mro__``, and the ``repr`` of each entry with a UTF-8 copy; executing the
+    script itself there would create (and leak) a new class each time.  So the file the
+    build writes binds only this token: three ``__mro__`` entries, two of them with a
+    fixed ``repr``.  pythonfmu also releases one reference to ``namespace`` that it never
+    took (``Py_DECREF`` of the borrowed ``PyModule_GetDict``): this takes it, or the
+    namespace would be freed under the module after a few instantiations.
     """
-    _NAMESPACES.append(namespace)
+    _incref(namespace)
+    return _ClassFinderToken
 
 
 class DescribedSlave(HostProtocol, SlaveCore, Fmi2Slave):

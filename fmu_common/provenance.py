@@ -1,24 +1,41 @@
-"""Which sources an FMU runs: detecting a host's different copy of the project's packages.
+"""Which sources an FMU runs: each build's Python code under a package name of its own.
 
-pythonfmu puts an FMU's ``resources/`` folder first on ``sys.path`` and imports
-its script, but a package that the host process has already imported (this
-project's own tools import ``fmu_common`` and ``fmu_controller``) is taken
-from ``sys.modules``: the FMU then runs the host's copy, not its own.  That is
-harmless when both come from the same sources, which the build guarantees
-for this project's master; otherwise the FMU would silently compute with
-other code.  So every FMU carries ``bundle.json`` with the SHA-256 of each
-package it bundles, and at instantiation a copy imported from elsewhere with
-a different digest is reported as a warning through the FMI logger.
+pythonfmu and pythonfmu3 put an FMU's ``resources/`` folder first on
+``sys.path`` at every instantiation and import the module named in
+``resources/slavemodule.txt``; a module already in ``sys.modules`` is not
+imported again.  Were the project's packages bundled under their own names
+(``fmu_common``, ``fmu_controller``, ...), the first copy imported in a
+process would serve every later FMU, whatever sources those were built from.
+So the build (:mod:`cosim.private_code`) bundles them, and the pythonfmu(3)
+package the FMU carries, inside one package named after the build's digest,
+``_sdmrac_<12 hex digits>`` (:func:`private_name`), with their imports
+rewritten to it: two FMUs share Python code only when they were built from
+the same sources by the same builder.
+
+:func:`attach` runs at every instantiation of a bundled FMU: it takes back
+the ``sys.path`` entry that pythonfmu(3) added (so ``sys.path`` does not grow
+with the instantiations and no later import finds this FMU's files) and
+adds the instance's extracted folders to the private packages' ``__path__``,
+so that a module imported on demand is found while any extraction of the FMU
+exists (a host may delete the folder of an FMU it has freed and extract it
+again elsewhere).  In the source tree it does nothing.
 """
 from __future__ import annotations
 
 import hashlib
-import json
+import os
 import sys
 from pathlib import Path
-from typing import Iterable
 
-BUNDLE_FILE = "bundle.json"
+#: Every private package name starts with this prefix.
+PRIVATE_PREFIX = "_sdmrac_"
+#: The top-level package this module runs in: a private name in an FMU, ``fmu_common`` otherwise.
+_TOP = __name__.partition(".")[0]
+
+
+def private_name(build_digest: str) -> str:
+    """The private package name of the FMU built with ``build_digest`` (hex)."""
+    return PRIVATE_PREFIX + build_digest[:12]
 
 
 def package_digest(directory: Path) -> str:
@@ -30,31 +47,18 @@ def package_digest(directory: Path) -> str:
     return h.hexdigest()
 
 
-def write_bundle(packages: Iterable[Path], path: Path) -> Path:
-    """Write ``{package name: digest}`` of the bundled packages to ``path``."""
-    path.write_text(json.dumps({p.name: package_digest(p) for p in packages}, sort_keys=True))
-    return path
-
-
-def foreign_packages(resources: str | None) -> list[str]:
-    """Messages for bundled packages that this process runs from a different copy."""
-    if not resources:
-        return []
-    root = Path(resources)
-    try:
-        bundle = json.loads((root / BUNDLE_FILE).read_text())
-    except (OSError, ValueError):
-        return []
-    problems = []
-    for name, digest in sorted(bundle.items()):
-        module = sys.modules.get(name)
-        origin = getattr(module, "__file__", None)
-        if origin is None:
+def attach(resources: str | None) -> None:
+    """Called at each instantiation with the FMU's ``resources`` folder (see the module docstring)."""
+    if not resources or not _TOP.startswith(PRIVATE_PREFIX):
+        return
+    if resources in sys.path:
+        sys.path.remove(resources)  # the first occurrence: the one pythonfmu(3) just inserted
+    prefix = _TOP + "."
+    for name, module in list(sys.modules.items()):
+        path = getattr(module, "__path__", None)
+        if path is None or not (name == _TOP or name.startswith(prefix)):
             continue
-        directory = Path(origin).resolve().parent
-        if directory == (root / name).resolve() or package_digest(directory) == digest:
-            continue
-        problems.append(f"package {name} is already imported in this process from {directory}, "
-                        f"whose sources differ from the copy built into this FMU; the imported "
-                        f"copy runs (use FMUs built from the same version of the project)")
-    return problems
+        here = os.path.join(resources, *name.split("."))
+        path[:] = [p for p in path if os.path.isdir(p)]  # a deleted extraction finds nothing
+        if here not in path and os.path.isdir(here):
+            path.append(here)

@@ -48,7 +48,7 @@ from enum import IntEnum
 from typing import Any, Callable, ClassVar
 
 from .host_protocol import INITIALIZATION, INSTANTIATED, PHASES, START_TIME_VR, TERMINATED
-from .provenance import foreign_packages
+from .provenance import attach
 from .state_codec import StateFormatError, decode_state, encode_state, snapshot
 from .variables import Variable
 
@@ -133,8 +133,7 @@ class SlaveCore:
         self._inputs = [v for v in self.VARIABLES if v.causality == "input"]
         self._names_for: dict[tuple, list[str]] = {}
         self._input_check: str | None | object = _UNCHECKED  # cached input_problem()
-        for problem in foreign_packages(kwargs.get("resources")):
-            self.log_warning(problem)
+        attach(kwargs.get("resources"))  # this build's own code, sys.path as it was
 
     # ------------------------------------------------------------------ variables
     def _register(self, var: Variable) -> None:

@@ -6,12 +6,9 @@ script only puts it on the FMI 2.0 adapter.
 """
 from __future__ import annotations
 
-from fmu_common.fmi2_adapter import DescribedSlave, keep_namespace
+from fmu_common.fmi2_adapter import DescribedSlave
 from fmu_controller.controller_behaviour import SDMRACControllerBehaviour
 
 
 class SDMRACController(DescribedSlave, SDMRACControllerBehaviour):
     """The adaptive controller as an FMI 2.0 slave."""
-
-
-keep_namespace(globals())  # pythonfmu 0.7.0 releases one reference per instantiation

@@ -140,7 +140,7 @@ class WorkerProcess:
     """
 
     def __init__(self, executable: str) -> None:
-        package_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        package_root = _import_root()
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(
             p for p in (package_root, env.get("PYTHONPATH", "")) if p)
@@ -189,6 +189,15 @@ class WorkerProcess:
             return "no message"
         lines = [ln for ln in lines if ln]
         return lines[-1][-300:] if lines else "no message"
+
+
+def _import_root() -> str:
+    """The folder that this module's top-level package is imported from: the source tree, or an
+    FMU's extracted ``resources`` (its code sits in a private package there, see
+    :mod:`fmu_common.provenance`; the first of its extractions that still exists)."""
+    top = sys.modules[__name__.partition(".")[0]]
+    folders = [os.path.dirname(os.path.abspath(p)) for p in top.__path__ if os.path.isdir(p)]
+    return folders[0] if folders else os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _kill(process: subprocess.Popen, stderr: Any) -> None:

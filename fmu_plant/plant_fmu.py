@@ -6,12 +6,9 @@ puts it on the FMI 2.0 adapter.
 """
 from __future__ import annotations
 
-from fmu_common.fmi2_adapter import DescribedSlave, keep_namespace
+from fmu_common.fmi2_adapter import DescribedSlave
 from fmu_plant.plant_behaviour import WingRockPlantBehaviour
 
 
 class WingRockPlant(DescribedSlave, WingRockPlantBehaviour):
     """The wing-rock plant as an FMI 2.0 slave."""
-
-
-keep_namespace(globals())  # pythonfmu 0.7.0 releases one reference per instantiation

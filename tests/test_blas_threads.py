@@ -47,8 +47,10 @@ HOST_SCRIPT = textwrap.dedent("""
 
     call("exitInitializationMode")
     threadpool_limits(host_threads, user_api="blas")  # also scipy's BLAS, loaded by the FMU
-    # Watch from inside the FMU's own copy of the core (loaded from its resources).
-    core = sys.modules["fmu_controller.controller"].AdaptiveController
+    # Watch from inside the FMU's own copy of the core (loaded from its resources, under its
+    # private package name).
+    private = [m for m in sys.modules if m.startswith("_sdmrac_") and m.endswith(".fmu_controller.controller")]
+    core = sys.modules[private[0]].AdaptiveController
     inside = []
     for name in ("evaluate", "advance"):
         def spy(*args, _orig=getattr(core, name), **kwargs):

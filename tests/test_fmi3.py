@@ -57,8 +57,8 @@ def test_fmi3_fmus_sit_next_to_the_fmi2_ones_and_are_reused(fmus, fmus3):
         with zipfile.ZipFile(fmus3[role]) as fmu:
             files = fmu.namelist()
         assert f"binaries/x86_64-linux/{name}.so" in files
-        assert f"resources/{RECIPES_FMI3[role].script.name}" in files
-        assert not any(f.startswith("resources/pythonfmu/") for f in files)  # pythonfmu3 only
+        assert any(f.endswith(f"/{RECIPES_FMI3[role].script.name}") for f in files)
+        assert not any(f.startswith("resources/") and "/pythonfmu/" in f for f in files)  # pythonfmu3 only
 
 
 @pytest.mark.parametrize("role", ROLES)

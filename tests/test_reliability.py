@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -291,9 +292,10 @@ def test_ctrl_c_during_a_run_keeps_the_results_so_far(fmus, tmp_path):
 
 def test_the_fmi2_scripts_namespace_survives_repeated_instantiation(fmus):
     """pythonfmu 0.7.0 releases a reference to the script's namespace at every fmi2Instantiate;
-    ``keep_namespace`` in the (thin) script takes it, so the count stays put."""
-    Driven(fmus["plant"], "first").close()
-    namespace = sys.modules["plant_fmu"].__dict__
+    ``class_finder_token``, called by the file it executes, takes it, so the count stays put."""
+    first = Driven(fmus["plant"], "first")
+    first.close()
+    namespace = sys.modules[(Path(first.dir) / "resources" / "slavemodule.txt").read_text()].__dict__
     before = sys.getrefcount(namespace)
     for i in range(5):
         Driven(fmus["plant"], f"again{i}").close()
