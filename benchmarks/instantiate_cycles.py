@@ -1,20 +1,26 @@
 """Memory per instantiate/free cycle of each FMU, FMI 2.0 and 3.0, and the growth of ``sys.path``.
 
-Each FMU runs in a fresh Python process of its own: extracted once, then
-``CYCLES`` times loaded with fmpy, instantiated and freed (``fmi2Instantiate``
-/ ``fmi3InstantiateCoSimulation``, then the free call, which also unloads the
-binary).  The resident set size (``/proc/self/statm``) is read after every
-cycle; the growth per cycle is the least-squares slope of RSS over the cycles
-after the first ``WARM_UP`` fraction (the first instantiation imports the FMU's
-code, and the allocator's pools fill during the first cycles).  Also given:
-``sys.path``'s length before the first and after the last cycle.  Not a test
-(``tests/test_instantiate_cycles.py`` asserts on its figures).
+Each FMU runs in a fresh Python process of its own: extracted and loaded with
+fmpy once, then ``CYCLES`` times instantiated and freed (``fmi2Instantiate`` /
+``fmi3InstantiateCoSimulation``, then ``fmi*FreeInstance``; with ``--unload``
+the binary is also unloaded and loaded again each time, as fmpy's
+``freeInstance`` does).  After every ``SAMPLE_EVERY`` cycles Python's cycle collector runs (an
+instance's variables hold getters that refer to it, so Python frees it in its
+next collection rather than at the free call; collecting at once leaves only
+what is never reclaimed) and the resident set size (``/proc/self/statm``) is
+read, and the number of objects the collector tracks.  The growth per cycle is the least-squares slope of RSS over the cycles
+after the first ``WARM_UP`` fraction (the first instantiation imports the
+FMU's code, and the allocator's pools fill during the first cycles); the
+objects per cycle count over the same cycles.  Also
+given: ``sys.path``'s length before the first and after the last cycle.  Not a
+test (``tests/test_instantiate_cycles.py`` asserts on its figures).
 
-    python benchmarks/instantiate_cycles.py [--cycles 200] [--build-dir build/fmus] [--json]
+    python benchmarks/instantiate_cycles.py [--cycles 200] [--unload] [--build-dir build/fmus] [--json]
 """
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import subprocess
 import sys
@@ -23,6 +29,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 #: The fraction of the cycles left out of the slope.
 WARM_UP = 0.5
+#: Cycles between two collections and readings (a collection takes longer than a cycle).
+SAMPLE_EVERY = 10
 
 
 def _rss_bytes() -> int:
@@ -40,7 +48,7 @@ def cycle(fmu: str, cycles: int, unload: bool) -> dict:
     folder = fmpy.extract(fmu)
     slave_class = FMU3Slave if md.fmiVersion == "3.0" else FMU2Slave
     path_before = len(sys.path)
-    rss = []
+    samples = []  # (cycles done, RSS, objects tracked)
     slave = None
     for i in range(cycles):
         if slave is None or unload:
@@ -51,21 +59,25 @@ def cycle(fmu: str, cycles: int, unload: bool) -> dict:
             slave.freeInstance()
         else:
             (slave.fmi3FreeInstance if md.fmiVersion == "3.0" else slave.fmi2FreeInstance)(slave.component)
-        rss.append(_rss_bytes())
-    start = int(cycles * WARM_UP)
-    n = cycles - start
-    xs = range(start, cycles)
-    mean_x, mean_y = sum(xs) / n, sum(rss[start:]) / n
-    slope = (sum((x - mean_x) * (y - mean_y) for x, y in zip(xs, rss[start:]))
+        if (i + 1) % SAMPLE_EVERY == 0:
+            gc.collect()
+            samples.append((i + 1, _rss_bytes(), len(gc.get_objects())))
+    measured = [s for s in samples if s[0] > cycles * WARM_UP]
+    xs, ys = [s[0] for s in measured], [s[1] for s in measured]
+    mean_x, mean_y = sum(xs) / len(xs), sum(ys) / len(ys)
+    slope = (sum((x - mean_x) * (y - mean_y) for x, y in zip(xs, ys))
              / sum((x - mean_x) ** 2 for x in xs))
+    first, last = measured[0], measured[-1]
     return {"fmu": Path(fmu).name, "cycles": cycles, "bytes_per_cycle": slope,
-            "rss_growth_after_warm_up": rss[-1] - rss[start], "sys_path_before": path_before,
-            "sys_path_after": len(sys.path)}
+            "rss_growth_after_warm_up": last[1] - first[1],
+            "objects_per_cycle": (last[2] - first[2]) / (last[0] - first[0]),
+            "sys_path_before": path_before, "sys_path_after": len(sys.path)}
 
 
-def measure(fmu: Path, cycles: int) -> dict:
+def measure(fmu: Path, cycles: int, unload: bool = False) -> dict:
     """:func:`cycle` in a fresh process (``PYTHONPATH`` as given to this one)."""
-    done = subprocess.run([sys.executable, __file__, "--child", str(fmu), "--cycles", str(cycles)],
+    done = subprocess.run([sys.executable, __file__, "--child", str(fmu), "--cycles", str(cycles),
+                           *(["--unload"] if unload else [])],
                           capture_output=True, text=True, timeout=1800)
     if done.returncode != 0:
         raise RuntimeError(f"{fmu.name}: the cycles failed (exit code {done.returncode}): "
@@ -91,13 +103,14 @@ def main() -> None:
     fmus = [*build_all(build_dir).values(), *build_all(build_dir, fmi_version=3).values()]
     if not args.json:
         print(f"{args.cycles} instantiate/free cycles per FMU; growth over the last "
-              f"{1 - WARM_UP:.0%}\n{'FMU':<28} {'bytes/cycle':>12} {'sys.path before/after':>22}")
+              f"{1 - WARM_UP:.0%}{', binary unloaded at each free' if args.unload else ''}\n"
+              f"{'FMU':<28} {'bytes/cycle':>12} {'objects/cycle':>14} {'sys.path before/after':>22}")
     for fmu in fmus:
-        r = measure(fmu, args.cycles)
+        r = measure(fmu, args.cycles, args.unload)
         if args.json:
             print(json.dumps(r))
         else:
-            print(f"{r['fmu']:<28} {r['bytes_per_cycle']:>12.0f} "
+            print(f"{r['fmu']:<28} {r['bytes_per_cycle']:>12.0f} {r['objects_per_cycle']:>14.1f} "
                   f"{r['sys_path_before']:>11}/{r['sys_path_after']}")
 
 

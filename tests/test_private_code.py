@@ -116,6 +116,7 @@ def test_an_fmu_imports_only_its_private_package_and_leaves_sys_path_as_it_was(f
     assert ours == [] and sum(m.startswith(PRIVATE_PREFIX) for m in out["new_modules"]) == 4
 
 
+@pytest.mark.slow
 def test_a_host_that_imported_another_version_first_gets_the_fmus_own_results(fmus, tmp_path):
     loop = {"controller": fmus["controller"], "plant": fmus["plant"]}
     alone = run_loops(tmp_path, [loop])
@@ -126,6 +127,7 @@ def test_a_host_that_imported_another_version_first_gets_the_fmus_own_results(fm
     assert first["loops"] == alone["loops"]
 
 
+@pytest.mark.slow
 def test_two_instances_of_one_fmu_and_load_free_load_again_in_a_new_folder(fmus, tmp_path):
     loop = {"controller": fmus["controller"], "plant": fmus["plant"]}
     alone = run_loops(tmp_path, [loop])["loops"][0]
