@@ -18,7 +18,9 @@ with the instantiations and no later import finds this FMU's files) and
 adds the instance's extracted folders to the private packages' ``__path__``,
 so that a module imported on demand is found while any extraction of the FMU
 exists (a host may delete the folder of an FMU it has freed and extract it
-again elsewhere).  In the source tree it does nothing.
+again elsewhere).  In the source tree it does nothing.  :func:`package_digest`
+identifies a package's sources (what committed results record,
+:func:`cosim.build.sources_digest`).
 """
 from __future__ import annotations
 
@@ -55,9 +57,9 @@ def attach(resources: str | None) -> None:
         sys.path.remove(resources)  # the first occurrence: the one pythonfmu(3) just inserted
     prefix = _TOP + "."
     for name, module in list(sys.modules.items()):
-        path = getattr(module, "__path__", None)
-        if path is None or not (name == _TOP or name.startswith(prefix)):
+        if not (name == _TOP or name.startswith(prefix)) or not hasattr(module, "__path__"):
             continue
+        path = module.__path__
         here = os.path.join(resources, *name.split("."))
         path[:] = [p for p in path if os.path.isdir(p)]  # a deleted extraction finds nothing
         if here not in path and os.path.isdir(here):
