@@ -69,10 +69,10 @@ class FmuRecipe:
     def digest(self) -> str:
         loader = native_loader.loader_digest() if native_loader.loader_unavailable() is None else "-"
         h = hashlib.sha256(f"{_builder(self.fmi_version)[0]}\n{self.options}\n{loader}\n".encode())
-        h.update(Path(private_code.__file__).read_bytes())  # how the bundle is laid out
         for f in self.sources():
             h.update(str(f.relative_to(ROOT)).encode())
             h.update(f.read_bytes())
+        h.update(Path(private_code.__file__).read_bytes())  # how the bundle is laid out
         return h.hexdigest()
 
 
@@ -134,10 +134,10 @@ def build_fmu(recipe: FmuRecipe, build_dir: Path = DEFAULT_BUILD_DIR, force: boo
             importlib.import_module(f"{recipe.script.parent.name}.{recipe.script.stem}")
             built = builder.build_FMU(recipe.script, dest=tmp, project_files=project_files,
                                       **dict(recipe.options))
-        if native_loader.loader_unavailable() is None:
-            native_loader.install_loader(Path(built), recipe.fmi_version)
         private_code.privatize(Path(built), private_name(digest), recipe.script.parent.name,
                                recipe.script.stem, recipe.name, recipe.fmi_version)
+        if native_loader.loader_unavailable() is None:
+            native_loader.install_loader(Path(built), recipe.fmi_version)
         os.replace(built, fmu)  # atomic: a half-written FMU never carries the final name
     stamp.write_text(digest + "\n")
     return fmu, True

@@ -196,8 +196,8 @@ def _import_root() -> str:
     FMU's extracted ``resources`` (its code sits in a private package there, see
     :mod:`fmu_common.provenance`; the first of its extractions that still exists)."""
     top = sys.modules[__name__.partition(".")[0]]
-    folders = [os.path.dirname(os.path.abspath(p)) for p in top.__path__ if os.path.isdir(p)]
-    return folders[0] if folders else os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    folders = [p for p in top.__path__ if os.path.isdir(p)] or list(top.__path__)
+    return os.path.dirname(os.path.abspath(folders[0]))
 
 
 def _kill(process: subprocess.Popen, stderr: Any) -> None:
