@@ -4,16 +4,17 @@ Each FMU runs in a fresh Python process of its own: extracted and loaded with
 fmpy once, then ``CYCLES`` times instantiated and freed (``fmi2Instantiate`` /
 ``fmi3InstantiateCoSimulation``, then ``fmi*FreeInstance``; with ``--unload``
 the binary is also unloaded and loaded again each time, as fmpy's
-``freeInstance`` does).  After every ``SAMPLE_EVERY`` cycles Python's cycle collector runs (an
-instance's variables hold getters that refer to it, so Python frees it in its
-next collection rather than at the free call; collecting at once leaves only
-what is never reclaimed) and the resident set size (``/proc/self/statm``) is
-read, and the number of objects the collector tracks.  The growth per cycle is the least-squares slope of RSS over the cycles
-after the first ``WARM_UP`` fraction (the first instantiation imports the
-FMU's code, and the allocator's pools fill during the first cycles); the
-objects per cycle count over the same cycles.  Also
-given: ``sys.path``'s length before the first and after the last cycle.  Not a
-test (``tests/test_instantiate_cycles.py`` asserts on its figures).
+``freeInstance`` does).  After every ``SAMPLE_EVERY`` cycles Python's cycle
+collector runs (an instance's variables hold getters that refer to it, so
+Python frees it in its next collection rather than at the free call;
+collecting leaves only what is never reclaimed), and the resident set size
+(``/proc/self/statm``) and the number of objects the collector tracks are
+read.  The growth per cycle is the least-squares slope of RSS over the
+cycles after the first ``WARM_UP`` fraction (the first instantiation imports
+the FMU's code, and the allocator's pools fill during the first cycles); the
+objects per cycle are counted over the same cycles.  Also given:
+``sys.path``'s length before the first and after the last cycle.  Not a test
+(``tests/test_instantiate_cycles.py`` asserts on its figures).
 
     python benchmarks/instantiate_cycles.py [--cycles 200] [--unload] [--build-dir build/fmus] [--json]
 """
@@ -90,7 +91,8 @@ def main() -> None:
     parser.add_argument("--cycles", type=int, default=200)
     parser.add_argument("--build-dir", type=Path, default=None)
     parser.add_argument("--json", action="store_true", help="one JSON line per FMU")
-    parser.add_argument("--unload", action="store_true", help="unload the binary at each free, as fmpy's freeInstance does")
+    parser.add_argument("--unload", action="store_true",
+                        help="unload the binary at each free, as fmpy's freeInstance does")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -86,8 +87,6 @@ def test_an_import_that_binds_the_top_level_package_is_refused():
 def test_the_fmi3_class_finder_line_is_what_pythonfmu3_matches():
     # pythonfmu3 0.3.4's findClassName: the first line matching this regex names the class.
     pattern = r"^class (\w+)\(([^)]*\bFmi3Slave(?:Base)?\b[^)]*)\)\s*:"
-    import re
-
     lines = finder_source("_p", "_p.fmu_plant.plant_fmu3", "WingRockPlant", 3).splitlines()
     assert [m[1] for m in map(re.compile(pattern).search, lines) if m] == ["WingRockPlant"]
 
