@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -26,13 +27,18 @@ CHANGES = {
 }
 
 
+def _environment(**changes: str) -> dict[str, str]:
+    """This process's environment without ``PYTHONPATH`` (the tree under test), plus ``changes``."""
+    return {**{k: v for k, v in os.environ.items() if k != "PYTHONPATH"}, **changes}
+
+
 def run_loops(tmp_path: Path, loops: list[dict[str, Path]], steps: int = 150, **spec) -> dict:
     """:mod:`tests.side_by_side` in a fresh process, without this tree on ``PYTHONPATH``."""
     spec_file = tmp_path / f"spec-{len(list(tmp_path.glob('spec-*')))}.json"
     spec_file.write_text(json.dumps({"loops": [{k: str(v) for k, v in loop.items()} for loop in loops],
                                      "steps": steps, **spec}))
     done = subprocess.run([sys.executable, str(HARNESS), str(spec_file)], capture_output=True,
-                          text=True, timeout=600, cwd=tmp_path, env={"PATH": "/usr/bin:/bin"})
+                          text=True, timeout=600, cwd=tmp_path, env=_environment())
     assert done.returncode == 0, done.stderr[-3000:]
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -170,8 +176,8 @@ def build_in(tree: Path, out: Path) -> dict[int, dict[str, Path]]:
     ``sdmrac build`` into ``out``."""
     for version in (2, 3):
         subprocess.run([sys.executable, "-m", "cosim.cli", "build", "--fmi", str(version),
-                        "--build-dir", str(out)], cwd=tree, env={"PATH": "/usr/bin:/bin",
-                        "PYTHONPATH": str(tree)}, check=True, capture_output=True, timeout=900)
+                        "--build-dir", str(out)], cwd=tree, env=_environment(PYTHONPATH=str(tree)),
+                       check=True, capture_output=True, timeout=900)
     return {v: {role: out / f"{name}{'' if v == 2 else '-fmi3'}.fmu" for role, name in
                 (("controller", "SDMRACController"), ("plant", "WingRockPlant"))} for v in (2, 3)}
 
