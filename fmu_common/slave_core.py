@@ -43,6 +43,7 @@ the host's clock are :mod:`fmu_common.host_protocol`'s.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Callable, ClassVar
@@ -55,13 +56,30 @@ from .variables import Variable
 #: Marker of an input check that has to be redone.
 _UNCHECKED = object()
 
-_CAST: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+#: What :func:`_checked_value` returns for a value of the wrong type.
+_REFUSED = object()
 #: What a refused get returns for each value asked for (the status says it is not a value).
 _PLACEHOLDER: dict[str, Any] = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
 #: pythonfmu passes value references as C ints: 2^31 and above arrive negative.
 _U32 = 0xFFFFFFFF
 #: Distinct value-reference lists remembered as checked (a master asks for the same ones).
 _CHECKED_LISTS = 4096
+
+
+
+def _checked_value(value: Any, type_: str) -> Any:
+    """``value`` as a value of the FMI type ``type_`` ("Real", "Integer", "Boolean" or
+    "String"), or :data:`_REFUSED` if it is not one."""
+    if type_ == "Real":
+        ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+        return float(value) if ok else _REFUSED
+    if type_ == "Integer":
+        ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+        return int(value) if ok else _REFUSED
+    if type_ == "Boolean":
+        return bool(value) if isinstance(value, numbers.Integral) else _REFUSED
+    return value if isinstance(value, str) else _REFUSED
+
 
 Getter = Callable[[], Any]
 Setter = Callable[[Any], None]
@@ -132,6 +150,8 @@ class SlaveCore:
         self._type_of = [v.type for v in self.VARIABLES]
         self._inputs = [v for v in self.VARIABLES if v.causality == "input"]
         self._names_for: dict[tuple, list[str]] = {}
+        #: ``(names, whether all are Real inputs)`` of the value-reference lists set before.
+        self._set_plans: dict[tuple, tuple[list[str], bool]] = {}
         self._input_check: str | None | object = _UNCHECKED  # cached input_problem()
         for problem in foreign_packages(kwargs.get("resources")):
             self.log_warning(problem)
@@ -180,33 +200,90 @@ class SlaveCore:
         values = self.values
         return [values[n] for n in names]
 
-    def _set(self, vrs: list[int], values: list[Any], type_: str, function: str) -> None:
-        names = self._names_for.get((type_, *vrs))
-        if names is None:
-            if self.START_TIME_BY_REFERENCE and len(vrs) == 1 and vrs[0] & _U32 == START_TIME_VR:
-                self._start_time_from_loader(values[0], function)
-                return
+    def _set(self, vrs: list[int], values: list[Any], type_: str, function: str) -> bool:
+        """Set ``vrs`` to ``values`` as ``function`` does, all or nothing: the whole call is
+        checked (references, types, causalities, fixed parameters, tunable ranges, the types
+        of the values) before any of it is applied.  Whether it was applied."""
+        key = (type_, *vrs)
+        plan = self._set_plans.get(key)
+        if plan is None:
+            if (self.START_TIME_BY_REFERENCE and type_ == "Real" and len(vrs) == 1
+                    and vrs[0] & _U32 == START_TIME_VR):
+                return self._start_time_from_loader(values[0], function)
             names = self._checked_names(vrs, type_, function)
             if names is None:
-                return
+                return False
+            if len(self._set_plans) >= _CHECKED_LISTS:
+                self._set_plans.clear()
+            spec = self.spec
+            plan = self._set_plans[key] = (names, type_ == "Real" and all(
+                spec[n].causality == "input" for n in names))
         if self.phase == TERMINATED:
             self.log_error(f"{function} refused: the FMU is terminated (values are set before "
                            f"{self.FMI}Terminate)")
-            return
-        spec, stored, inputs = self.spec, self.values, False
-        try:
+            return False
+        names, real_inputs = plan
+        if real_inputs:  # the per-step path: floats from the C interface, stored as they are
+            for value in values:
+                if type(value) is not float:
+                    return self._write_checked(names, values, function)
+            stored = self.values
             for name, value in zip(names, values):
-                var = spec[name]
-                if var.causality == "input":  # the per-step path, inline
-                    stored[name] = _CAST[var.type](value)
-                    inputs = True
-                else:
-                    self._write_parameter(var, value, function)
-        except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
-            self.log_error(f"{function} failed: {type(exc).__name__}: {exc}")
-        if inputs:
+                stored[name] = value
             self._outputs_stale = True
             self._input_check = _UNCHECKED
+            return True
+        return self._write_checked(names, values, function)
+
+    def _write_checked(self, names: list[str], values: list[Any], function: str) -> bool:
+        """Check every ``(name, value)`` as ``function``; apply them all if none is refused."""
+        changes = []
+        for name, value in zip(names, values):
+            var = self.spec[name]
+            value, problem = self._set_problem(var, value, function)
+            if problem is not None:
+                more = "; nothing was set" if len(names) > 1 else ""
+                self.log_error(f"{function}: {problem}{more}")
+                return False
+            changes.append((var, value))
+        inputs = False
+        for var, value in changes:
+            self.values[var.name] = value
+            inputs = inputs or var.causality == "input"
+        self._outputs_stale = True  # an input, or a parameter the outputs may follow
+        if inputs:
+            self._input_check = _UNCHECKED
+        if self.initialized:
+            for var, _ in changes:
+                if var.causality != "input":
+                    self._tune(var.name, function)
+        return True
+
+    def _set_problem(self, var: Variable, value: Any, function: str) -> tuple[Any, str | None]:
+        """``(the value to store, None)`` if ``function`` may set ``var`` to ``value``, else
+        ``(None, why)``."""
+        name = var.name
+        if var.causality == "output":
+            return None, f"{name} is an output; it cannot be set"
+        converted = _checked_value(value, var.type)
+        if converted is _REFUSED:
+            return None, f"{name} = {value!r} is not of type {self.TYPE_NAMES[var.type]}"
+        if var.causality == "input" or not self.initialized:
+            # Inputs are checked at each step; parameters as a whole at exitInitializationMode.
+            return converted, None
+        if var.effective_variability != "tunable":
+            return None, (f"{name} is a fixed parameter; it cannot be changed after "
+                          f"initialization (the value {self.values[name]!r} is kept)")
+        problem = var.check(converted)
+        if problem is not None:
+            return None, f"{problem}; the previous value {self.values[name]!r} is kept"
+        return converted, None
+
+    def _tune(self, name: str, function: str) -> None:
+        try:
+            self.on_tunable_change(name)
+        except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
+            self.log_error(f"{function} failed: {type(exc).__name__}: {exc}")
 
     def _checked_names(self, vrs: list[int], type_: str, function: str) -> list[str] | None:
         """The variable names of ``vrs`` if each is a variable of ``type_`` (remembered), else
@@ -241,55 +318,29 @@ class SlaveCore:
         ``VARIABLES``), for messages; ``None`` if there is none."""
         return None
 
-    def _write(self, name: str, value: Any, function: str) -> None:
-        """Set ``name`` to ``value`` as ``function`` (e.g. "fmi2SetReal") does, or refuse it."""
-        var = self.spec[name]
-        if var.causality == "input":
-            self.values[name] = _CAST[var.type](value)
-            self._outputs_stale = True
-            self._input_check = _UNCHECKED
-        else:
-            self._write_parameter(var, value, function)
+    def _write(self, name: str, value: Any, function: str) -> bool:
+        """Set ``name`` to ``value`` as ``function`` does (pythonfmu's single-variable path),
+        or refuse it with nothing changed; whether it was set."""
+        if self.phase == TERMINATED:
+            self.log_error(f"{function} refused: the FMU is terminated")
+            return False
+        return self._write_checked([name], [value], function)
 
-    def _write_parameter(self, var: Variable, value: Any, function: str) -> None:
-        name = var.name
-        if var.causality == "output":
-            self.log_error(f"{function}: {name} is an output; it cannot be set")
-            return
-        if var.type == "String" and not isinstance(value, str):
-            self.log_error(f"{function}: {name} = {value!r} is not a string")
-            return
-        value = _CAST[var.type](value)
-        if not self.initialized:
-            # Checked as a whole at exitInitializationMode, which refuses to run on a bad value.
-            self.values[name] = value
-            return
-        if var.effective_variability != "tunable":
-            self.log_error(f"{function}: {name} is a fixed parameter; it cannot be changed after "
-                           f"initialization (the value {self.values[name]!r} is kept)")
-            return
-        problem = var.check(value)
-        if problem is not None:
-            self.log_error(f"{function}: {problem}; the previous value {self.values[name]!r} is kept")
-            return
-        self.values[name] = value
-        self._outputs_stale = True
-        self.on_tunable_change(name)
-
-    def start_at(self, start_time: float, function: str) -> None:
-        """Take the host's start time [s] (before the first step)."""
-        if not math.isfinite(start_time):
+    def start_at(self, start_time: float, function: str) -> bool:
+        """Take the host's start time [s] (before the first step); whether it was taken."""
+        if _checked_value(start_time, "Real") is _REFUSED or not math.isfinite(start_time):
             self.log_error(f"{function}: start time {start_time!r} is not finite")
-            return
+            return False
         self.start_time = self.time = float(start_time)
         self.mark_outputs_stale()
+        return True
 
-    def _start_time_from_loader(self, start_time: float, function: str) -> None:
+    def _start_time_from_loader(self, start_time: float, function: str) -> bool:
         if self.phase != INITIALIZATION or self.initialized:
             self.log_error(f"{function}: value reference {START_TIME_VR} (the start time passed on "
                            f"by the FMU's loader) is set in initialization mode only")
-            return
-        self.start_at(start_time, f"{self.FMI}EnterInitializationMode")
+            return False
+        return self.start_at(start_time, f"{self.FMI}EnterInitializationMode")
 
     def mark_outputs_stale(self) -> None:
         """Force :meth:`compute_outputs` before the next output read."""

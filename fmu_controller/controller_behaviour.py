@@ -107,17 +107,19 @@ class SDMRACControllerBehaviour(SlaveCore):
         #: Whether the host ever set delta_a_applied (hedging = measured needs it).
         self.applied_set = False
 
-    # Whether delta_a_applied was ever set, seen on both ways in: the per-step bulk setter and
-    # the single-variable one (the check costs one attribute test once it has been set).
-    def _set(self, vrs, values, type_, function) -> None:
-        super()._set(vrs, values, type_, function)
-        if not self.applied_set and type_ == "Real":
+    # Whether delta_a_applied was ever set (by a call that was applied), seen on both ways in:
+    # the per-step bulk setter and the single-variable one (one attribute test once it is set).
+    def _set(self, vrs, values, type_, function) -> bool:
+        applied = super()._set(vrs, values, type_, function)
+        if applied and not self.applied_set and type_ == "Real":
             self.applied_set = any(vr & 0xFFFFFFFF == _APPLIED_VR for vr in vrs)
+        return applied
 
-    def _write(self, name, value, function) -> None:
-        super()._write(name, value, function)
-        if name == _APPLIED:
+    def _write(self, name, value, function) -> bool:
+        applied = super()._write(name, value, function)
+        if applied and name == _APPLIED:
             self.applied_set = True
+        return applied
 
     @one_blas_thread
     def exit_initialization_mode(self) -> None:
