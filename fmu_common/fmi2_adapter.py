@@ -25,7 +25,7 @@ from pythonfmu import Boolean, Fmi2Slave, Integer, Real, String
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 
 from .host_protocol import HostProtocol
-from .slave_core import Getter, Setter, SlaveCore, range_attributes
+from .slave_core import Getter, Setter, SlaveCore, range_attributes, start_attribute
 from .variables import UNITS, Variable
 
 _PY_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
@@ -113,6 +113,8 @@ class DescribedSlave(HostProtocol, SlaveCore, Fmi2Slave):
                 typed.set("unit", var.unit)
             for key, value in range_attributes(var).items():
                 typed.set(key, value)
+            if typed.get("start") is not None and start_attribute(var) is not None:
+                typed.set("start", start_attribute(var))  # pythonfmu writes 15 digits
         structure = root.find("ModelStructure")
         for child in list(structure):
             structure.remove(child)

@@ -45,7 +45,7 @@ from pythonfmu3 import Boolean, Fmi3Slave, Float64, Int32, String, Unit
 from pythonfmu3.enums import Fmi3Causality, Fmi3Initial, Fmi3Status, Fmi3Variability
 
 from .host_protocol import HostProtocol
-from .slave_core import Getter, Setter, SlaveCore, range_attributes
+from .slave_core import Getter, Setter, SlaveCore, range_attributes, start_attribute
 from .variables import UNITS, Variable
 
 _PY_TYPES = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
@@ -131,6 +131,8 @@ class DescribedSlave3(HostProtocol, SlaveCore, Fmi3Slave):
             vr_of[var.name] = element.get("valueReference")
             for key, value in range_attributes(var).items():
                 element.set(key, value)
+            if element.get("start") is not None and start_attribute(var) is not None:
+                element.set("start", start_attribute(var))  # pythonfmu3 writes 15 digits
         structure = root.find("ModelStructure")
         for child in list(structure):
             structure.remove(child)

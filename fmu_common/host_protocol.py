@@ -26,7 +26,10 @@ after each accepted ``doStep(t_k, h)``.  A ``doStep`` whose communication
 point is not the current time (a jump ahead, a step back, NaN) is refused
 with Discard and a message that says where the FMU is: it cannot roll back,
 and it does not skip time; a host that wants to go back restores a saved FMU
-state (``canGetAndSetFMUstate``).  The comparison allows for the rounding of
+state (``canGetAndSetFMUstate``).  A step too small to move the clock (``t + h == t``
+in floating point) is refused with Discard as well: the FMU's time would stay while
+its state moved (an actuator delay's history would then refuse every later step).  The
+comparison allows for the rounding of
 a host clock computed as ``t_0 + k h`` or summed step by step:
 ``|t - time| <= 1e-6 h + 8 ulp(|t|)``.
 
@@ -133,6 +136,10 @@ class HostProtocol:
                 f"{self.FMI}DoStep at t = {current_time!r} s refused: the FMU is at "
                 f"t = {self.time!r} s, where the previous step ended (or the start time); it "
                 f"cannot skip time or roll back (restore a saved FMU state to go back)")
+        if current_time + step_size == current_time and step_size > 0.0:  # h <= 0: the behaviour's
+            return self.refuse_step(
+                f"{self.FMI}DoStep at t = {current_time!r} s refused: the communication step size "
+                f"{step_size!r} s is too small to move the clock (t + h == t in floating point)")
         _running.instance = self
         try:
             accepted = self._behaviour_step(current_time, step_size)

@@ -24,8 +24,8 @@ What lives here, for both versions:
 * the FMU state (``values`` plus the behaviour's :meth:`core_state`),
   serialised with the safe codec of :mod:`fmu_common.state_codec`;
 * what the adapters add to the modelDescription in both versions: the used
-  units (:meth:`SlaveCore.used_units`) and ``min``/``max``
-  (:func:`range_attributes`); each adapter writes its version's
+  units (:meth:`SlaveCore.used_units`), ``min``/``max``
+  (:func:`range_attributes`) and round-trip Real starts (:func:`start_attribute`); each adapter writes its version's
   ``ModelStructure`` from ``Variable.depends_on``.
 
 Error reporting: a Python exception in any callback would become ``Fatal``
@@ -48,9 +48,10 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Callable, ClassVar
 
-from .host_protocol import INITIALIZATION, INSTANTIATED, PHASES, START_TIME_VR, TERMINATED
+from .host_protocol import INITIALIZATION, INSTANTIATED, PHASES, SIMULATING, START_TIME_VR, TERMINATED
 from .provenance import foreign_packages
 from .state_codec import StateFormatError, decode_state, encode_state, snapshot
+from .state_schema import boolean, finite, integer, none, optional, real, text
 from .variables import Variable
 
 #: Marker of an input check that has to be redone.
@@ -62,6 +63,8 @@ _REFUSED = object()
 _PLACEHOLDER: dict[str, Any] = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
 #: pythonfmu passes value references as C ints: 2^31 and above arrive negative.
 _U32 = 0xFFFFFFFF
+#: What a variable's value in an FMU state from outside must be, by type.
+_VALUE_SCHEMA = {"Real": real, "Integer": integer(-2**31, 2**31 - 1), "Boolean": boolean, "String": text}
 #: Distinct value-reference lists remembered as checked (a master asks for the same ones).
 _CHECKED_LISTS = 4096
 
@@ -359,6 +362,9 @@ class SlaveCore:
 
     def restore_core_state(self, state: Any, values: dict[str, Any]) -> None:
         """Inverse of :meth:`core_state`, for parameter ``values``; raise to refuse (nothing changed)."""
+        problem = self.core_problem(state, values)
+        if problem is not None:
+            raise ValueError(problem)
 
     # ------------------------------------------------------------------ FMU state
     # pythonfmu and pythonfmu3 call these for Get/Set/Serialize/DeSerializeFMUstate.  They
@@ -386,8 +392,9 @@ class SlaveCore:
         values = dict(state["values"])
         try:
             self.restore_core_state(snapshot(state["core"]), values)
-        except (ValueError, KeyError, TypeError, OSError, RuntimeError) as exc:
-            self.log_error(f"{self.FMI}Set{self.FMU_STATE}: FMU state not restored: {exc}")
+        except Exception as exc:  # noqa: BLE001 (a state from outside: any failure refuses it)
+            self.log_error(f"{self.FMI}Set{self.FMU_STATE}: FMU state not restored: "
+                           f"{exc or type(exc).__name__}")
             return
         self.values = values
         self.initialized = state["initialized"]
@@ -399,7 +406,8 @@ class SlaveCore:
 
     @classmethod
     def foreign_state(cls, state: Any) -> str | None:
-        """Why ``state`` is not an FMU state of this FMU, or ``None``."""
+        """Why ``state`` is not an FMU state of this FMU, or ``None``: every field but the
+        behaviour's ``core`` is checked (:meth:`core_problem` checks that)."""
         if not isinstance(state, dict):
             return "not an FMU state of this FMU"
         if "invalid" in state:
@@ -413,9 +421,37 @@ class SlaveCore:
         missing = {"initialized", "config_error", "phase", "start_time", "time", "core"} - set(state)
         if missing:
             return f"it lacks {', '.join(sorted(missing))}"
+        return cls._field_problem(state)
+
+    @classmethod
+    def _field_problem(cls, state: dict[str, Any]) -> str | None:
+        problem = (boolean(state["initialized"], "initialized")
+                   or optional(text)(state["config_error"], "config_error")
+                   or finite(state["start_time"], "start_time") or finite(state["time"], "time"))
+        if problem is not None:
+            return problem
         if state["phase"] not in PHASES:
             return f"its mode {state['phase']!r} is none of FMI's"
+        if state["initialized"] != (state["phase"] in (SIMULATING, TERMINATED)):
+            return f"initialized = {state['initialized']!r} does not fit its mode {state['phase']!r}"
+        values = state["values"]
+        for var in cls.VARIABLES:
+            problem = _VALUE_SCHEMA[var.type](values[var.name], f"values.{var.name}")
+            if problem is not None:
+                return problem
+        if state["initialized"] and state["config_error"] is None:  # checked at initialization
+            for var in cls.VARIABLES:
+                if var.causality == "parameter":
+                    problem = var.check(values[var.name])
+                    if problem is not None:
+                        return f"values.{problem}"
         return None
+
+    @classmethod
+    def core_problem(cls, core: Any, values: dict[str, Any]) -> str | None:
+        """Why ``core`` (an FMU state's ``core``, from outside) cannot be restored for the
+        parameter ``values``, or ``None``.  Without a :meth:`core_state` it must be ``None``."""
+        return none(core, "core")
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
@@ -431,7 +467,7 @@ class SlaveCore:
             return {"invalid": str(exc)}
         except Exception as exc:  # noqa: BLE001
             return {"invalid": f"not an FMU state of this FMU ({type(exc).__name__}: {exc})"}
-        problem = cls.foreign_state(state)
+        problem = cls.foreign_state(state) or cls.core_problem(state["core"], state["values"])
         return state if problem is None else {"invalid": problem}
 
     # ------------------------------------------------------------------ checks
@@ -498,5 +534,11 @@ def range_attributes(var: Variable) -> dict[str, str]:
             if value is not None}
 
 
+def start_attribute(var: Variable) -> str | None:
+    """The ``start`` of a Real variable as the modelDescription writes it, round-trip (the
+    shortest repr that reads back as the same double: at most 17 significant digits)."""
+    return _xml_number(var.start, "Real") if var.type == "Real" and var.start is not None else None
+
+
 def _xml_number(value: float, type_: str) -> str:
-    return str(int(value)) if type_ == "Integer" else f"{value:.16g}"
+    return str(int(value)) if type_ == "Integer" else repr(float(value))

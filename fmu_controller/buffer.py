@@ -57,6 +57,8 @@ from typing import Any
 
 import numpy as np
 
+from fmu_common.state_schema import Schema, integer, like, record
+
 #: Diagonal jitter ``j`` added to the kernel matrix, relative to ``k(x, x) = 1``.
 JITTER = 1e-8
 
@@ -217,6 +219,11 @@ class KernelBuffer:
         """A copy of everything that determines the buffer's future behaviour."""
         return {"size": self.size, "x": self._x.copy(), "y": self._y.copy(),
                 "kinv": self._kinv.copy(), "data_x": self._xd.copy(), "merged": self._n.copy()}
+
+    def state_schema(self) -> Schema:
+        """What :meth:`set_state` accepts (:mod:`fmu_common.state_schema`): this buffer's shapes."""
+        fields = {key: like(value) for key, value in self.get_state().items()}
+        return record({**fields, "size": integer(0, self.p_max)})
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore a :meth:`get_state` result of a buffer with the same ``p_max``."""

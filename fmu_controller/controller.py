@@ -62,6 +62,8 @@ from typing import Any
 
 import numpy as np
 
+from fmu_common.state_schema import Schema, boolean, finite, like, none, record
+
 from .basis import RBFBasis, WingRockBasis
 from .config import PARAMETERS, ConfigError, ControllerConfig
 from .hedging import Hedging
@@ -254,11 +256,22 @@ class AdaptiveController:
                 "hedging": self.hedging.get_state(),
                 "learner": self.learner.get_state() if self.learner is not None else None}
 
+    def state_schema(self) -> Schema:
+        """What :meth:`set_state` accepts (:mod:`fmu_common.state_schema`): the fields of
+        :meth:`get_state`, with this controller's shapes."""
+        return record({"W": like(self.W), "x_m": like(self.ref.x_m), "time": finite,
+                       "start_time": finite, "started": boolean,
+                       "hedging": self.hedging.state_schema(),
+                       "learner": none if self.learner is None else self.learner.state_schema()})
+
     def set_state(self, state: dict[str, Any]) -> None:
-        """Inverse of :meth:`get_state` (for a controller built from the same configuration)."""
+        """Inverse of :meth:`get_state` (for a controller built from the same configuration);
+        ``ValueError`` naming the field if ``state`` does not fit :meth:`state_schema` (then
+        nothing changed)."""
+        problem = self.state_schema()(state, "core.controller")
+        if problem is not None:
+            raise ValueError(problem)
         W = np.asarray(state["W"], dtype=float)
-        if W.shape != self.W.shape:
-            raise ValueError(f"state has {W.size} weights, this controller {self.W.size}")
         self.W = W.copy()
         self.ref.x_m = np.asarray(state["x_m"], dtype=float).copy()
         self.time = float(state["time"])

@@ -25,7 +25,11 @@ its own thread counts back on return (:mod:`fmu_controller.blas_threads`).
 """
 from __future__ import annotations
 
+from dataclasses import replace
+from typing import Any
+
 from fmu_common.slave_core import DefaultExperiment, SlaveCore
+from fmu_common.state_schema import any_record, boolean, finite, optional, record
 from fmu_common.variables import Variable
 from fmu_controller.blas_threads import limiting_available, one_blas_thread
 from fmu_controller.config import MAX_WEIGHTS, PARAMETERS, ConfigError, ControllerConfig
@@ -90,6 +94,8 @@ _W_NAMES = tuple(f"W_{i}" for i in range(1, MAX_WEIGHTS + 1))
 #: Value reference of delta_a_applied (value references are the positions in VARIABLES).
 _APPLIED_VR = [v.name for v in VARIABLES].index(_APPLIED)
 _STAT_NAMES = ("buffer_size", "train_count", "train_rejected", "train_loss")
+#: The behaviour's part of an FMU state (the controller's own is AdaptiveController.state_schema).
+_CORE_SCHEMA = optional(record({"controller": any_record, "applied_set": boolean}))
 
 
 class SDMRACControllerBehaviour(SlaveCore):
@@ -106,6 +112,9 @@ class SDMRACControllerBehaviour(SlaveCore):
         self.core = None
         #: Whether the host ever set delta_a_applied (hedging = measured needs it).
         self.applied_set = False
+        #: ``(parameter values and start time, core built from them)``: the core whose outputs
+        #: are read before initialization, and kept at exitInitializationMode if they still hold.
+        self._provisional: tuple | None = None
 
     # Whether delta_a_applied was ever set (by a call that was applied), seen on both ways in:
     # the per-step bulk setter and the single-variable one (one attribute test once it is set).
@@ -121,6 +130,40 @@ class SDMRACControllerBehaviour(SlaveCore):
             self.applied_set = True
         return applied
 
+    # Before initialization the outputs follow the inputs and parameters as declared: they are
+    # those of a provisional core built from the current values, the very core the FMU keeps at
+    # exitInitializationMode (so they equal the outputs read after it).
+    def _configuration(self) -> tuple:
+        return (self.start_time, *(self.values[v.name] for v in PARAMETERS))
+
+    def _provisional_core(self):
+        """The core of the current parameter values and start time (built once for them), or
+        ``None`` if they are not a valid configuration (exitInitializationMode says why)."""
+        key = self._configuration()
+        if self._provisional is None or self._provisional[0] != key:
+            self._drop_provisional()
+            try:
+                core = build_controller(ControllerConfig.from_values(
+                    {v.name: self.values[v.name] for v in PARAMETERS}), self.start_time)
+            except (ConfigError, OSError, RuntimeError):
+                core = None
+            self._provisional = (key, core)
+        return self._provisional[1]
+
+    def _drop_provisional(self) -> None:
+        if self._provisional is not None and self._provisional[1] is not None:
+            self._provisional[1].close(save=False)
+        self._provisional = None
+
+    def _build_core(self, config: ControllerConfig):
+        """The core of ``config``: the provisional one if it was built for the same values."""
+        if self._provisional is not None and self._provisional[0] == self._configuration() \
+                and self._provisional[1] is not None:
+            core, self._provisional = self._provisional[1], None
+            return core
+        self._drop_provisional()
+        return build_controller(config, self.start_time)
+
     @one_blas_thread
     def exit_initialization_mode(self) -> None:
         self.initialized = True
@@ -128,8 +171,9 @@ class SDMRACControllerBehaviour(SlaveCore):
         try:
             config = ControllerConfig.from_values(
                 {v.name: self.values[v.name] for v in PARAMETERS})
-            self.core = build_controller(config, self.start_time)
+            self.core = self._build_core(config)
         except (ConfigError, OSError, RuntimeError) as exc:
+            self._drop_provisional()
             self.config_error = str(exc)
             self.log_error(f"initialization failed: {exc}")
             return
@@ -151,15 +195,45 @@ class SDMRACControllerBehaviour(SlaveCore):
 
     @one_blas_thread
     def restore_core_state(self, state: dict | None, values: dict) -> None:
-        core = None
-        if state is not None:  # a new core, so a failure leaves the current one untouched
-            core = build_controller(ControllerConfig.from_values(
-                {v.name: values[v.name] for v in PARAMETERS}), state["controller"]["start_time"])
-            core.set_state(state["controller"])
+        core = self._core_from_state(state, values)  # a new core: a refusal leaves this one as is
         if self.core is not None:
             self.core.close(save=False)
         self.core = core
-        self.applied_set = bool(state["applied_set"]) if state is not None else False
+        self.applied_set = state is not None and state["applied_set"]
+
+    @staticmethod
+    def _core_from_state(state: dict | None, values: dict, check_only: bool = False):
+        """A core of the parameter ``values`` restored to ``state`` (``None``: none); raises
+        naming the field that does not fit.  ``check_only``: a core of the same shapes, without
+        the side effects of the configuration (worker process, weights files)."""
+        problem = _CORE_SCHEMA(state, "core") or (
+            None if state is None else finite(state["controller"].get("start_time"),
+                                              "core.controller.start_time"))
+        if problem is not None:
+            raise ValueError(problem)
+        if state is None:
+            return None
+        config = ControllerConfig.from_values({v.name: values[v.name] for v in PARAMETERS})
+        if check_only:
+            config = replace(config, trainer="sync", weights_file="", save_weights_file="")
+        core = build_controller(config, state["controller"]["start_time"])
+        try:
+            core.set_state(state["controller"])
+        except BaseException:
+            core.close(save=False)
+            raise
+        return core
+
+    @classmethod
+    @one_blas_thread
+    def core_problem(cls, core: Any, values: dict) -> str | None:
+        try:
+            built = cls._core_from_state(core, values, check_only=True)
+        except Exception as exc:  # noqa: BLE001 (a state from outside: any failure refuses it)
+            return str(exc) or type(exc).__name__
+        if built is not None:
+            built.close(save=False)
+        return None
 
     def on_tunable_change(self, name: str) -> None:
         if self.core is not None:
@@ -169,7 +243,11 @@ class SDMRACControllerBehaviour(SlaveCore):
     def compute_outputs(self) -> None:
         core = self.core
         if core is None:
-            return
+            if self.initialized:  # initialization failed: the outputs keep their values
+                return
+            core = self._provisional_core()
+            if core is None:
+                return
         v = self.values
         ev = core.evaluate(v["phi"], v["p"], v["r"], v[_APPLIED])
         v["delta_a"] = ev.delta_a

@@ -100,6 +100,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from fmu_common.actuator import Actuator, ActuatorState, Segment, mean_output, path_between
+from fmu_common.state_schema import Schema, finite, items, list_of, optional, real, record
 
 from .config import ControllerConfig
 from .reference_model import ReferenceModel
@@ -201,6 +202,12 @@ class Hedging:
                 "history": [list(entry) for entry in self.state.history],
                 "pending": list(self.pending) if self.pending is not None else None,
                 "hedge": self.hedge}
+
+    @staticmethod
+    def state_schema() -> Schema:
+        """What :meth:`set_state` accepts (:mod:`fmu_common.state_schema`)."""
+        return record({"position": real, "history": list_of(items(finite, real)),
+                       "pending": optional(items(real, real, finite, real)), "hedge": real})
 
     def set_state(self, state: dict[str, Any]) -> None:
         self.state = ActuatorState(float(state["position"]),

@@ -142,6 +142,9 @@ import os
 from typing import Any
 
 import numpy as np
+
+from fmu_common.state_schema import (Schema, array, boolean, equal, finite, integer, items, like,
+                                      list_of, optional, real, record)
 from .buffer import KernelBuffer
 from .config import ControllerConfig
 from .head_refit import gain_ratio, refit_head
@@ -451,6 +454,21 @@ class DeepLearner:
             "bad_data_reported": self._bad_data_reported,
             "window": [[np.array(step[:2]), step[2], step[3]] for step in self._window],
         }
+
+    def state_schema(self) -> Schema:
+        """What :meth:`set_state` accepts (:mod:`fmu_common.state_schema`): the fields of
+        :meth:`get_state`, with this learner's architecture and shapes."""
+        net, optimizer = like(self.net.state_arrays()), like(self.optimizer.state_arrays())
+        counter = integer(0)
+        return record({
+            "version": equal(STATE_VERSION), "architecture": equal(self.arch.as_dict()),
+            "net": net, "optimizer": optimizer, "buffer": self.buffer.state_schema(),
+            "features": like(self.features.get_state()),
+            "trainer": self.trainer.state_schema(net, optimizer), "W": like(self._W),
+            "gain": finite, "e2_mean": items(real, real), "next_round": counter,
+            "apply_at": optional(finite), "train_count": counter, "train_rejected": counter,
+            "train_loss": real, "bad_data_reported": boolean,
+            "window": list_of(items(array("float64", (2,)), real, real))})
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore a :meth:`get_state` result of a learner with the same configuration."""

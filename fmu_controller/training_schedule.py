@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from fmu_common.state_schema import Schema, finite, integer, optional, real, record, text
+
 from . import training_worker
 from .config import ControllerConfig
 from .network import Architecture, FeatureNetwork
@@ -247,6 +249,15 @@ class Trainer:
                        "net": None if r.net is None else r.net.state_arrays(),
                        "optimizer": None if r.optimizer is None else r.optimizer.state_arrays()}
         return {"rounds_started": self.rounds_started, "pending": pending}
+
+    @staticmethod
+    def state_schema(net: Schema, optimizer: Schema) -> Schema:
+        """What :meth:`set_state` accepts (:mod:`fmu_common.state_schema`), with ``net`` and
+        ``optimizer`` the schemas of the learner's network and optimizer arrays."""
+        pending = record({"index": integer(0), "started_at": finite, "points": integer(0),
+                          "loss": real, "error": optional(text), "warning": optional(text),
+                          "net": optional(net), "optimizer": optional(optimizer)})
+        return record({"rounds_started": integer(0), "pending": optional(pending)})
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Inverse of :meth:`get_state`."""

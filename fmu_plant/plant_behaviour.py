@@ -7,7 +7,7 @@ Only maps FMI variables to the FMI-free models and back: the dynamics in
 each communication step.  A step that would leave the model's validity bound
 (``|phi| <= phi_limit``, ``|p| <= p_limit``) or produce a non-finite state is
 refused with ``Discard`` and the state (dynamics, actuator, noise sequence) is
-left as it was.
+left as it was; so is a step inside which the state overflows (``math`` raises).
 
 Outputs at communication point ``t_k``: ``phi``, ``p`` are the measurements
 (true state plus noise, see :mod:`fmu_plant.sensor_noise`), ``phi_true``,
@@ -25,7 +25,10 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
+import numpy as np
+
 from fmu_common.slave_core import DefaultExperiment, SlaveCore
+from fmu_common.state_schema import finite, items, like, list_of, optional, real, record
 from fmu_common.variables import Variable
 from fmu_plant import wing_rock
 from fmu_common.actuator import Actuator, ActuatorState
@@ -96,6 +99,14 @@ VARIABLES: tuple[Variable, ...] = (
 )
 
 
+#: A core state (:meth:`WingRockPlantBehaviour.core_state`), see :mod:`fmu_common.state_schema`.
+_CORE_SCHEMA = record({
+    "state": items(finite, finite), "W": list_of(finite, lengths=(6, 8)),
+    "actuator": record({"position": real, "history": list_of(items(finite, real))}),
+    "noise": record({"z": items(real, real),
+                     "rng": optional(like(np.random.default_rng().bit_generator.state))})})
+
+
 def parameter_problem(values: Mapping[str, Any]) -> str | None:
     """The first parameter value of the wrong kind or outside its declared range, as the FMU
     would log it, else ``None``.
@@ -151,27 +162,46 @@ class WingRockPlantBehaviour(SlaveCore):
         self.initialized = True
         self.mark_outputs_stale()
 
-    def core_state(self) -> dict:
+    def core_state(self) -> dict | None:
+        if not self.initialized or self.config_error:
+            return None  # the state follows the parameters (before a successful initialization)
         actuator = self.actuator_state
         return {"state": list(self.state), "W": list(self.W),
                 "actuator": {"position": actuator.position,
                              "history": [list(entry) for entry in actuator.history]},
                 "noise": self.noise.state()}
 
-    def restore_core_state(self, state: dict, values: dict) -> None:
-        phi, p = (float(x) for x in state["state"])
-        W = tuple(float(w) for w in state["W"])
-        if len(W) not in (6, 8):
-            raise ValueError("plant state must hold 6 weights (8 with the extra term)")
-        position = float(state["actuator"]["position"])
-        history = tuple((float(t), float(u)) for t, u in state["actuator"]["history"])
+    def restore_core_state(self, state: dict | None, values: dict) -> None:
+        if state is None:  # saved before a successful initialization
+            if parameter_problem(values) is None:
+                self._start_from(values)
+            return
+        self.state, self.W, self.actuator, self.actuator_state, self.noise = \
+            self._core_from_state(state, values)
+
+    @staticmethod
+    def _core_from_state(state: dict, values: dict) -> tuple:
+        """``(state, W, actuator, actuator state, noise)`` of a core state for the parameter
+        ``values``; ``ValueError`` naming the field that does not fit."""
+        problem = _CORE_SCHEMA(state, "core")
+        if problem is not None:
+            raise ValueError(problem)
         noise = SensorNoise(values["sensor_noise_phi"], values["sensor_noise_p"], values["seed"])
         noise.restore(state["noise"])
-        self.state, self.W = (phi, p), W
-        self.actuator = Actuator(values["delta_a_limit"], values["delta_a_rate_limit"],
-                                 values["delta_a_delay"])
-        self.actuator_state = ActuatorState(position, history)
-        self.noise = noise
+        actuator = Actuator(values["delta_a_limit"], values["delta_a_rate_limit"], values["delta_a_delay"])
+        history = tuple((float(t), float(u)) for t, u in state["actuator"]["history"])
+        return (tuple(float(x) for x in state["state"]), tuple(float(w) for w in state["W"]), actuator,
+                ActuatorState(float(state["actuator"]["position"]), history), noise)
+
+    @classmethod
+    def core_problem(cls, core: Any, values: dict) -> str | None:
+        if core is None:
+            return None
+        try:
+            cls._core_from_state(core, values)
+        except Exception as exc:  # noqa: BLE001 (a state from outside: any failure refuses it)
+            return str(exc) or type(exc).__name__
+        return None
 
     def compute_outputs(self) -> None:
         if self.config_error:
@@ -199,8 +229,13 @@ class WingRockPlantBehaviour(SlaveCore):
         except ValueError as exc:
             return self.refuse_step(f"step at t = {current_time:g} s refused: {exc}")
         phi, p = self.state
-        for duration, u, slope in segments:
-            phi, p = wing_rock.integrate(self.W, phi, p, u, duration, self.values["max_step"], slope)
+        try:
+            for duration, u, slope in segments:
+                phi, p = wing_rock.integrate(self.W, phi, p, u, duration, self.values["max_step"], slope)
+        except (ValueError, OverflowError, ZeroDivisionError) as exc:  # the state blew up in the step
+            return self.refuse_step(
+                f"step at t = {current_time:g} s refused: the state {LEAVES_BOUND} {BOUND} within "
+                f"the step ({type(exc).__name__}: {exc}; delta_a = {self.values['delta_a']:.6g})")
         if not (abs(phi) <= wing_rock.PHI_LIMIT and abs(p) <= wing_rock.P_LIMIT):
             return self.refuse_step(
                 f"step at t = {current_time:g} s refused: state phi = {phi:.6g} rad, p = {p:.6g} rad/s "

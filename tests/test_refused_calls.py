@@ -75,3 +75,99 @@ def test_a_refused_set_of_the_applied_input_does_not_count_as_set(fmus, fmus3, v
     assert raw_set(f, "Real", {"delta_a_applied": 0.5})[0] == "ok"
     assert f.try_step(0.0, H) == "ok"
     f.close()
+
+
+# ---------------------------------------------------------------- a state from outside
+#: Runs in a subprocess (a state that is accepted can crash the host at its next call):
+#: argv = FMU path, role.  Prints one JSON line per corruption: its name, the status of
+#: fmi*DeSerializeFMUstate, its messages, and whether the instance still reads what it read.
+_CORRUPT_STATES = r'''
+import json, math, sys
+from fmpy.fmi1 import FMICallException
+from fmu_common.state_codec import decode_state, encode_state
+from tests.fmi_driver import STATUS, Driven
+
+path, role = sys.argv[1], sys.argv[2]
+parameters = {"controller": {"mode": "sdmrac", "hidden_sizes": "8", "features": 4,
+                             "train_interval": 0.02, "train_steps": 2},
+              "plant": {"sensor_noise_phi": 0.01}, "command": {}}[role]
+f = Driven(path, role, parameters)
+for k in range(5):
+    f.step(k * 0.01, 0.01)
+blob = f.serialize(f.get_state())
+names = [v.name for v in f.md.modelVariables if v.type in ("Real", "Float64") and v.name != "time"]
+before = f.get(*names)
+
+def corrupted(change):
+    state = decode_state(blob)
+    change(state)
+    return encode_state(state)
+
+def put(keys, value):
+    def change(state):
+        node = state
+        for key in keys[:-1]:
+            node = node[key]
+        node[keys[-1]] = value
+    return change
+
+real = names[0]
+string = next((v.name for v in f.md.modelVariables if v.type == "String"), None)
+cases = {
+    "start_time not a number": put(["start_time"], "0"),
+    "time not finite": put(["time"], math.inf),
+    "a Real value a str": put(["values", real], "1.5"),
+    "a Real value a list": put(["values", real], [1.0]),
+    "a Real value a dict": put(["values", real], {"a": 1}),
+    "initialized not a bool": put(["initialized"], "yes"),
+    "config_error not a str": put(["config_error"], 3),
+    "phase none of FMI's": put(["phase"], "running"),
+    "garbage in core": put(["core"], {"junk": [1, 2]}),
+}
+if string:
+    cases["a String value an int"] = put(["values", string], 7)
+    cases["a String value a list"] = put(["values", string], ["x"])
+if role == "controller":
+    cases["weights of another shape"] = put(["core", "controller", "W"], [0.0])
+    cases["a buffer larger than p_max"] = put(["core", "controller", "learner", "buffer", "size"], 10**6)
+    cases["the learner's counter a str"] = put(["core", "controller", "learner", "train_count"], "1")
+    cases["applied_set not a bool"] = put(["core", "applied_set"], None)
+if role == "plant":
+    cases["7 weights"] = put(["core", "W"], [0.0] * 7)
+    cases["a noise state without its generator"] = put(["core", "noise", "rng"], None)
+    cases["an actuator history of strings"] = put(["core", "actuator", "history"], [["a", "b"]])
+for name, change in cases.items():
+    n = len(f.messages)
+    try:
+        f.deserialize(corrupted(change))
+        status = "ok"
+    except FMICallException as exc:
+        status = STATUS[exc.status]
+    print(json.dumps({"case": name, "status": status, "messages": [m[2] for m in f.messages[n:]],
+                      "unchanged": f.get(*names) == before}), flush=True)
+f.step(5 * 0.01, 0.01)
+print(json.dumps({"case": "the instance steps on", "status": "ok", "messages": ["-"], "unchanged": True}))
+'''
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.parametrize("role", ["controller", "plant", "command"])
+def test_a_corrupt_but_well_formed_state_is_refused_with_error_and_a_message(fmus, fmus3, version, role,
+                                                                             tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    done = subprocess.run([sys.executable, "-c", _CORRUPT_STATES, str(built(fmus, fmus3, version)[role]),
+                           role], capture_output=True, text=True, timeout=300, cwd=root,
+                          env={**os.environ, "PYTHONPATH": os.pathsep.join(
+                              [str(root), os.environ.get("PYTHONPATH", "")])})
+    assert done.returncode == 0, done.stderr[-2000:]
+    results = [json.loads(line) for line in done.stdout.splitlines()]
+    assert results[-1]["case"] == "the instance steps on"
+    for r in results[:-1]:
+        assert r["status"] == "error" and r["unchanged"], r
+        assert any("refused" in m for m in r["messages"]), r
