@@ -171,3 +171,136 @@ def test_a_corrupt_but_well_formed_state_is_refused_with_error_and_a_message(fmu
     for r in results[:-1]:
         assert r["status"] == "error" and r["unchanged"], r
         assert any("refused" in m for m in r["messages"]), r
+
+
+# ---------------------------------------------------------------- steps
+@pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.parametrize("role, parameters", [
+    ("plant", {"delta_a_delay": 0.05, "delta_a": 0.3}),
+    ("controller", {"mode": "mrac", "delta_a_delay": 0.05}),
+])
+def test_a_step_too_small_to_move_the_clock_is_discarded_and_the_instance_steps_on(
+        fmus, fmus3, version, role, parameters):
+    t0 = 1e6
+    f = Driven(built(fmus, fmus3, version)[role], role, parameters, start_time=t0)
+    names = [n for n in ("phi", "p", "delta_a_applied", "delta_a", "u_ad") if n in f.vars
+             and f.vars[n].causality == "output"]
+    before = f.get(*names)
+    assert t0 + 1e-12 == t0
+    assert f.try_step(t0, 1e-12) == "discard"
+    assert "too small to move the clock" in f.messages[-1][2]
+    assert f.get(*names) == before
+    for k in range(10):  # not stuck
+        assert f.try_step(t0 + k * H, H) == "ok"
+    f.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_state_that_blows_up_inside_a_long_step_is_discarded(fmus, fmus3, version):
+    f = Driven(built(fmus, fmus3, version)["plant"], "plant", {"U_bump": -50.0})
+    before = f.get("phi", "p", "phi_true", "p_true")
+    assert f.try_step(0.0, 10.0) == "discard"
+    assert "leaves the model's validity bound" in f.messages[-1][2]
+    assert f.get("phi", "p", "phi_true", "p_true") == before
+    assert f.try_step(0.0, H) == "ok"
+    f.close()
+
+
+# ---------------------------------------------------------------- before initialization
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_plant_state_saved_before_initialization_with_sensor_noise_is_restored(fmus, fmus3, version):
+    path = built(fmus, fmus3, version)["plant"]
+    f = Driven(path, "plant", {"sensor_noise_phi": 0.01, "seed": 7}, initialize=False)
+    saved = f.get_state()
+    f.set(sensor_noise_phi=0.5)
+    f.set_state(saved)  # raised before: the noise state did not match the noise parameters
+    assert f.get("sensor_noise_phi") == [0.01]
+    f.initialize()
+    fresh = Driven(path, "fresh", {"sensor_noise_phi": 0.01, "seed": 7})
+    for k in range(20):
+        f.step(k * H, H)
+        fresh.step(k * H, H)
+        assert f.get("phi", "p") == fresh.get("phi", "p")
+    f.close()
+    fresh.close()
+
+
+def enter(f: Driven) -> None:
+    if f.fmi3:
+        f.fmu.enterInitializationMode(startTime=f.start_time)
+    else:
+        f.fmu.enterInitializationMode()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.parametrize("mode", ["mrac", "sdmrac"])
+def test_controller_outputs_in_initialization_mode_equal_those_after_exit(fmus, fmus3, version, mode):
+    import math
+
+    parameters = {"mode": mode} if mode == "mrac" else {"mode": mode, "hidden_sizes": "8", "features": 4}
+    path = built(fmus, fmus3, version)["controller"]
+    outputs = [v.name for v in Driven(path, "md", parameters, initialize=False).md.modelVariables
+               if v.causality == "output"]
+    f = Driven(path, "c", parameters, initialize=False)
+    enter(f)
+    f.set(phi=math.radians(1.0), p=math.radians(1.0), r=0.0)
+    during = f.get(*outputs)
+    f.fmu.exitInitializationMode()
+    after = f.get(*outputs)
+    assert during == after
+    assert during[outputs.index("delta_a")] != 0.0
+    f.set(phi=0.2)  # and they follow the inputs
+    assert f.get("delta_a") != [during[outputs.index("delta_a")]]
+    # the core kept at exit is the one of a run that never read outputs before it: same numbers
+    other = Driven(path, "other", parameters, initialize=False)
+    enter(other)
+    other.set(phi=math.radians(1.0), p=math.radians(1.0), r=0.0)
+    other.fmu.exitInitializationMode()
+    f.set(phi=math.radians(1.0))
+    for k in range(30):
+        f.step(k * H, H)
+        other.step(k * H, H)
+        assert f.get(*outputs) == other.get(*outputs)
+    f.close()
+    other.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_outputs_in_initialization_mode_follow_the_parameters(fmus, fmus3, version):
+    fm = built(fmus, fmus3, version)
+    plant = Driven(fm["plant"], "plant", initialize=False)
+    enter(plant)
+    plant.get("phi_true", "Delta")
+    plant.set(phi0=0.5, W0=50.0)
+    during = plant.get("phi_true", "Delta", "phi")
+    assert during[0] == 0.5 and during[2] == 0.5
+    plant.fmu.exitInitializationMode()
+    assert plant.get("phi_true", "Delta", "phi") == during
+    plant.close()
+    command = Driven(fm["command"], "command", {"scenario": "paper"}, initialize=False)
+    enter(command)
+    first = command.get("r")
+    command.set(scenario_start=-20.0)  # the paper's command has switched by t = 20 s
+    during = command.get("r")
+    assert during != first
+    command.fmu.exitInitializationMode()
+    assert command.get("r") == during
+    command.close()
+
+
+# ---------------------------------------------------------------- modelDescription
+@pytest.mark.parametrize("version", VERSIONS)
+def test_start_values_in_the_model_description_are_round_trip(fmus, fmus3, version):
+    from fmpy import read_model_description
+
+    from fmu_command.command_behaviour import VARIABLES as COMMAND
+    from fmu_controller.controller_behaviour import VARIABLES as CONTROLLER
+    from fmu_plant.plant_behaviour import VARIABLES as PLANT
+
+    fm = built(fmus, fmus3, version)
+    for role, variables in (("plant", PLANT), ("controller", CONTROLLER), ("command", COMMAND)):
+        starts = {v.name: v.start for v in variables if v.type == "Real" and v.start is not None}
+        md = {v.name: v for v in read_model_description(str(fm[role])).modelVariables}
+        for name, start in starts.items():
+            assert float(md[name].start) == start, (role, name, md[name].start, start)
+    assert any(len(repr(s)) > 17 for s in (v.start for v in PLANT if v.type == "Real"))  # phi0
