@@ -384,11 +384,28 @@ def s_initialization_failed(lab, names):
 
 def s_validity_bound(lab, names):
     f = lab.instance(role="plant", parameters={"delta_a": 1e5})
+    results = [("ok", [])]
     for k in range(100):
         status = lab.fmpy(f, f.step, k * H, H)
         if status[0] != "ok":
-            return [status]
-    return [("ok", [])]
+            results = [status]
+            break
+    overflows = lab.instance(role="plant", parameters={"U_bump": -50.0})
+    return results + [lab.fmpy(overflows, overflows.step, 0.0, 10.0)]
+
+
+def s_step_too_small(lab, names):
+    results = []
+    for role, parameters in (("plant", {"delta_a_delay": 0.05}), ("controller", {"mode": "mrac"})):
+        f = lab.instance(role=role, parameters=parameters)
+        f.step(0.0, H)
+        results.append(lab.fmpy(f, f.step, H, 1e-30))  # H + 1e-30 == H
+    return results
+
+
+def s_applied_never_set(lab, names):
+    f = lab.instance(parameters={"mode": "mrac", "hedging": "measured"})
+    return [lab.fmpy(f, f.step, 0.0, H)]
 
 
 def s_terminate_twice(lab, names):
@@ -459,8 +476,13 @@ def s_serialize_too_small(lab, names):
 
 
 def s_foreign_bytes(lab, names):
+    from fmu_common.state_codec import decode_state, encode_state
+
     f = lab.instance()
-    return [lab.fmpy(f, f.deserialize, blob) for blob in (b"", b'{"a":1}', bytes(range(256)))]
+    corrupt = decode_state(f.serialize(f.get_state()))
+    corrupt["time"] = "0"  # well-formed, of the wrong type
+    return [lab.fmpy(f, f.deserialize, blob)
+            for blob in (b"", b'{"a":1}', bytes(range(256)), encode_state(corrupt))]
 
 
 def s_pythonfmu_error(lab, names):
@@ -526,14 +548,16 @@ SCENARIOS = {
     "the step size is not in (0, limit] (10 s for the controller and the plant, 1000 s for the command)": s_step_size,
     "an input is not finite or outside its range": s_input_not_finite,
     "initialization failed (a parameter out of range)": s_initialization_failed,
-    "the plant's state would leave its validity bound": s_validity_bound,
+    "the plant's state would leave its validity bound, or overflows inside the step (the instance is unchanged)": s_validity_bound,
+    "the step size is too small to move the clock (`t + h == t` in floating point; with an actuator delay the FMU would be stuck)": s_step_too_small,
+    "the controller has `hedging = measured` and `delta_a_applied` was never set by an accepted set": s_applied_never_set,
     "the FMU is not simulating (a second call, before initialization)": s_terminate_twice,
     "the controller cannot save `save_weights_file`": s_save_fails,
     "the state is not a live state of this instance (freed, another instance's)": s_state_not_live,
     "the argument is the state itself, not a pointer to it (fmusim 0.0.39 does this)": s_state_itself,
     "the byte array is smaller than `fmi*SerializedFMUstateSize`": s_serialize_too_small,
     "the byte array is smaller than `fmi*SerializedFMUStateSize`": s_serialize_too_small,
-    "the bytes are not a state of this FMU (another format, truncated, corrupt, another FMU, the other FMI version, another build)": s_foreign_bytes,
+    "the bytes are not a state of this FMU (another format, truncated, corrupt, another FMU, the other FMI version, another build), or a field of the state is not what this FMU makes (a type, a range, an array's shape or dtype, the controller's learner and buffer, the plant's integrator, actuator and noise state)": s_foreign_bytes,
     "always (not provided; pythonfmu's answer)": s_pythonfmu_error,
     "the kind is not `fmi*LastSuccessfulTime`": s_status_kind,
     "the kind is not `fmi*Terminated` (which is true after any Discard: pythonfmu's answer)": s_status_kind,
