@@ -25,7 +25,8 @@ What lives here, for both versions:
   serialised with the safe codec of :mod:`fmu_common.state_codec`;
 * what the adapters add to the modelDescription in both versions: the used
   units (:meth:`SlaveCore.used_units`), ``min``/``max``
-  (:func:`range_attributes`) and round-trip Real starts (:func:`start_attribute`); each adapter writes its version's
+  (:func:`range_attributes`) and round-trip Real starts
+  (:func:`start_attribute`); each adapter writes its version's
   ``ModelStructure`` from ``Variable.depends_on``.
 
 Error reporting: a Python exception in any callback would become ``Fatal``
@@ -37,8 +38,12 @@ call's status Error; a refused step logs a discard and ``do_step`` returns
 value reference that is unknown or of another type is refused in every
 get and set with a message naming the reference, the function and the type;
 so is setting an output, a fixed parameter after initialisation, a tunable
-one out of its range, or anything after terminate.  The FMI state machine and
-the host's clock are :mod:`fmu_common.host_protocol`'s.
+one out of its range, a value of the wrong type, or anything after terminate.
+A set is all or nothing: the whole call is checked before any value of it is
+applied.  An FMU state from outside (``fmi*DeSerializeFMUstate``) is checked
+field by field before it is accepted (:mod:`fmu_common.state_schema`; the
+behaviour's ``core`` by :meth:`SlaveCore.core_problem`).  The FMI state machine
+and the host's clock are :mod:`fmu_common.host_protocol`'s.
 """
 from __future__ import annotations
 

@@ -557,7 +557,7 @@ SCENARIOS = {
     "the argument is the state itself, not a pointer to it (fmusim 0.0.39 does this)": s_state_itself,
     "the byte array is smaller than `fmi*SerializedFMUstateSize`": s_serialize_too_small,
     "the byte array is smaller than `fmi*SerializedFMUStateSize`": s_serialize_too_small,
-    "the bytes are not a state of this FMU (another format, truncated, corrupt, another FMU, the other FMI version, another build), or a field of the state is not what this FMU makes (a type, a range, an array's shape or dtype, the controller's learner and buffer, the plant's integrator, actuator and noise state)": s_foreign_bytes,
+    "the bytes are not a state of this FMU (another format, truncated, corrupt, another FMU, the other FMI version, another build), or a field of it is of the wrong type, range or shape": s_foreign_bytes,
     "always (not provided; pythonfmu's answer)": s_pythonfmu_error,
     "the kind is not `fmi*LastSuccessfulTime`": s_status_kind,
     "the kind is not `fmi*Terminated` (which is true after any Discard: pythonfmu's answer)": s_status_kind,
