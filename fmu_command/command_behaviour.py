@@ -6,7 +6,8 @@ master feeds from its ``command.r`` source, so a system with this FMU in place
 of the source computes the same numbers.  ``scenario_start`` [s] (default 0)
 moves the scenario on the host's time axis: a run that starts at
 ``t_0 = 100 s`` with ``scenario_start = 100`` plays the scenario as a run from
-0 does.  After initialisation ``r`` is ``r(t_0)`` with ``t_0`` the host's
+0 does.  In initialization mode ``r`` follows ``scenario`` and ``scenario_start``;
+after initialisation ``r`` is ``r(t_0)`` with ``t_0`` the host's
 start time; after ``doStep(t_k, h)`` it is ``r(t_k + h)``.
 
 The FMU's clock :attr:`~fmu_common.slave_core.SlaveCore.time` is the host's

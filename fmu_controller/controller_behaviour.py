@@ -13,8 +13,15 @@ Pseudo-control hedging (:mod:`fmu_controller.hedging`): with ``hedging =
 measured`` the input ``delta_a_applied`` is the actuator's output at
 ``t_k`` (connect the plant's output of that name); ``phi_m``, ``p_m``,
 ``e_phi``, ``e_p`` and ``hedge`` depend on it directly, ``delta_a`` does not.
-A ``measured`` controller whose ``delta_a_applied`` was never set refuses to
-step (``Discard``, naming the variable), as it does any bad input.
+A ``measured`` controller whose ``delta_a_applied`` was never set (by a set
+that was accepted) refuses to step (``Discard``, naming the variable), as it
+does any bad input.
+
+In initialization mode the outputs follow the inputs and parameters as
+declared: they are computed by a provisional core built from the current
+parameter values and start time (rebuilt when one changes), and that very core
+is the one kept at ``exitInitializationMode``, so the outputs read just before
+it equal those read just after it, and the run is the same as without the read.
 
 The FMU scripts combine :class:`SDMRACControllerBehaviour` with an FMI
 adapter: :mod:`fmu_controller.controller_fmu` (FMI 2.0) and

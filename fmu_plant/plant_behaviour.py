@@ -14,7 +14,9 @@ Outputs at communication point ``t_k``: ``phi``, ``p`` are the measurements
 ``p_true`` the true state, ``Delta`` the true uncertainty there, and
 ``delta_a_applied`` the actuator output ``a(t_k)``: the value at the end of
 the step just taken (no direct feedthrough), which without a rate limit is
-the value applied over ``[t_k-1, t_k)``.  With every realistic condition at
+the value applied over ``[t_k-1, t_k)``.  Before initialization the outputs
+follow the parameters (``phi0``, ``p0``, the weights, the noise): an FMU state
+saved then holds no core and is restored from the parameters it holds.  With every realistic condition at
 its default (off) the plant is the paper's: the same arithmetic, bit for bit.
 
 The FMU scripts combine :class:`WingRockPlantBehaviour` with an FMI adapter:
