@@ -304,3 +304,22 @@ def test_start_values_in_the_model_description_are_round_trip(fmus, fmus3, versi
         for name, start in starts.items():
             assert float(md[name].start) == start, (role, name, md[name].start, start)
     assert any(len(repr(s)) > 17 for s in (v.start for v in PLANT if v.type == "Real"))  # phi0
+
+
+@pytest.mark.parametrize("role", ["controller", "plant", "command"])
+def test_the_loaders_start_time_reference_is_no_string_integer_or_boolean(fmus3, role):
+    """0xFFFFFFF0 carries the FMI 3.0 start time from the loader as a Float64; as another
+    type it is no variable (this was Fatal for a String: "must be real number, not str")."""
+    f = Driven(fmus3[role], role, {}, initialize=False)
+    f.fmu.enterInitializationMode(startTime=0.0)
+    vr = (ctypes.c_uint32 * 1)(0xFFFFFFF0)
+    for name, values in (("fmi3SetString", (ctypes.c_char_p * 1)(b"x")),
+                         ("fmi3SetInt32", (ctypes.c_int32 * 1)(-7)),
+                         ("fmi3SetBoolean", (ctypes.c_bool * 1)(True))):
+        before = len(f.messages)
+        status = STATUS[f.fmu._functions[name](f.fmu.component, vr, 1, values, 1)]
+        assert status == "error", name
+        assert any("4294967280" in m[2] and "nothing was set" in m[2] for m in f.messages[before:])
+    f.fmu.exitInitializationMode()
+    assert f.try_step(0.0, H) == "ok"  # the clock was not moved
+    f.close()
