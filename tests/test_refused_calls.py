@@ -323,3 +323,20 @@ def test_the_loaders_start_time_reference_is_no_string_integer_or_boolean(fmus3,
     f.fmu.exitInitializationMode()
     assert f.try_step(0.0, H) == "ok"  # the clock was not moved
     f.close()
+
+
+def test_a_value_of_the_wrong_type_is_refused_in_process_with_nothing_set():
+    """What the C interface cannot send (its values are typed) but a Python host of the slave
+    class could: a str for a Real, a float for an Integer; refused whole, never raised."""
+    from fmu_controller.controller_fmu import SDMRACController
+
+    c = SDMRACController(instance_name="c")
+    logged = []
+    c.log = lambda message, *args, **kwargs: logged.append(message)
+    vr = {v.name: i for i, v in enumerate(c.VARIABLES)}
+    assert c._set([vr["phi"], vr["p"]], [0.1, 0.2], "Real", "fmi2SetReal")
+    assert not c._set([vr["phi"], vr["p"]], [0.5, "x"], "Real", "fmi2SetReal")
+    assert "p = 'x' is not of type Real; nothing was set" in logged[-1]
+    assert not c._set([vr["seed"], vr["features"]], [1, 2.5], "Integer", "fmi2SetInteger")
+    assert not c._write("weights_file", 3, "setting weights_file")  # a path stays a String
+    assert (c.values["phi"], c.values["p"], c.values["seed"], c.values["weights_file"]) == (0.1, 0.2, 0, "")
