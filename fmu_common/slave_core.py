@@ -139,8 +139,8 @@ class SlaveCore:
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         # Outputs read 0 until they are computed (always finite, also after a failed initialization).
-        self.values: dict[str, Any] = {v.name: (0 if v.causality == "output" else v.start)
-                                       for v in self.VARIABLES}
+        self.values: dict[str, Any] = {v.name: (_PLACEHOLDER[v.type] if v.causality == "output"
+                                                else v.start) for v in self.VARIABLES}
         self.spec: dict[str, Variable] = {}
         self._outputs_stale = True
         self.initialized = False
