@@ -26,7 +26,7 @@ from pythonfmu.builder import FmuBuilder
 
 from fmu_common.provenance import BUNDLE_FILE, package_digest, write_bundle
 
-from . import native_loader
+from . import kernel_build, native_loader
 
 ROOT = Path(__file__).resolve().parent.parent
 FMI_VERSIONS = (2, 3)
@@ -70,6 +70,7 @@ class FmuRecipe:
     def digest(self) -> str:
         loader = native_loader.loader_digest() if native_loader.loader_unavailable() is None else "-"
         h = hashlib.sha256(f"{_builder(self.fmi_version)[0]}\n{self.options}\n{loader}\n".encode())
+        h.update(kernel_build.recipe_digest(self.packages).encode())
         for f in self.sources():
             h.update(str(f.relative_to(ROOT)).encode())
             h.update(f.read_bytes())
@@ -137,6 +138,8 @@ def build_fmu(recipe: FmuRecipe, build_dir: Path = DEFAULT_BUILD_DIR, force: boo
                                       **dict(recipe.options))
         if native_loader.loader_unavailable() is None:
             native_loader.install_loader(Path(built), recipe.fmi_version)
+        if kernel_build.carries_kernel(recipe.packages):
+            kernel_build.install_kernel(Path(built), recipe.fmi_version)
         os.replace(built, fmu)  # atomic: a half-written FMU never carries the final name
     stamp.write_text(digest + "\n")
     return fmu, True

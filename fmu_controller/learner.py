@@ -142,6 +142,7 @@ import os
 from typing import Any
 
 import numpy as np
+from . import kernel
 from .buffer import KernelBuffer
 from .config import ControllerConfig
 from .head_refit import gain_ratio, refit_head
@@ -189,7 +190,12 @@ class DeepFeatures:
             self.noises.append(self._noise[:, offset:offset + width])
             offset += width
         self._x = np.empty((1, 2))
-        self._fresh()
+        # The compiled noise transform (kernel.noise_step) takes the fresh normals here; the
+        # numpy code of resample and _fresh is its reference.
+        self._fresh_rows = (np.empty((draws // 2 + draws % 2, self._noise.shape[1]), net.dtype)
+                            if self.noises and net.dtype == np.float32 and kernel.available()
+                            else None)
+        self.resample()
 
     @property
     def network(self) -> NumpyFeatures:
@@ -201,6 +207,8 @@ class DeepFeatures:
     def features(self, phi: float, p: float) -> np.ndarray:
         """``[Phi_i(x), 1]`` for the current noise, in float64; a pure function of it and
         ``(phi, p)``."""
+        if self._net.kernel is not None:
+            return self._net.kernel.basis_draws(phi, p, self.noises)
         x = self._x
         x[0, 0], x[0, 1] = phi, p
         return self._net.basis_draws(x, self.noises)
@@ -211,7 +219,14 @@ class DeepFeatures:
         ``eps' = rho eps + sqrt(1 - rho^2) xi``, ``rho = exp(-h / tau)``, ``xi`` fresh draws:
         each step's draw is still a standard normal (a posterior draw), but it moves by
         ``sqrt(2 (1 - rho))`` of its spread per step instead of ``sqrt(2)``."""
-        if not (self.tau and h):
+        correlated = bool(self.tau and h)
+        if self._fresh_rows is not None:  # the same normals, one call, then the kernel
+            rho = math.exp(-h / self.tau) if correlated else 0.0
+            self._rng.standard_normal(out=self._fresh_rows, dtype=self._fresh_rows.dtype)
+            kernel.noise_step(self._noise, self._fresh_rows, correlated,
+                              math.sqrt(1.0 - rho * rho), rho)
+            return
+        if not correlated:
             self._fresh()
             return
         rho = math.exp(-h / self.tau)

@@ -50,6 +50,7 @@ from .bayes_layers import (INIT_SIGMA_RATIO, LayerWork, gaussian_kl, inverse_sof
                            local_reparameterisation, local_reparameterisation_backward,
                            softplus, softplus_and_slope)
 from .config import ControllerConfig
+from .kernel import FeatureKernel
 from .modes import mode_info
 
 #: Number of network inputs: ``(phi, p)``.
@@ -380,6 +381,8 @@ class NumpyFeatures:
     Evaluated in the network's own precision (see the module docstring), with
     the work arrays of the last input shape kept between calls: the control
     step evaluates ``N`` draws at one state every step and allocates nothing.
+    :meth:`basis_draws` runs the compiled kernel (:class:`~fmu_controller.kernel.FeatureKernel`,
+    float32 networks) where it is available, else these numpy operations, its reference.
     """
 
     def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, np.ndarray | None,
@@ -390,6 +393,7 @@ class NumpyFeatures:
         self._shape: tuple[int, int] | None = None  # (input rows, noise rows) of the work arrays
         self._input = np.empty((0, 0), self.dtype)
         self._work: list[LayerWork] = []
+        self.kernel = FeatureKernel.create(layers, activation)
 
     def __call__(self, x: np.ndarray, noises: list[np.ndarray],
                  out: np.ndarray | None = None) -> np.ndarray:
@@ -421,6 +425,12 @@ class NumpyFeatures:
         deterministic layers).  The control step and the refit at a swap both evaluate the
         current state through here, so they see the same numbers: float32 matrix products of
         a different number of rows round differently."""
+        if self.kernel is not None:
+            return self.kernel.basis_draws(float(x[0, 0]), float(x[0, 1]), noises)
+        return self.reference_basis_draws(x, noises)
+
+    def reference_basis_draws(self, x: np.ndarray, noises: list[np.ndarray]) -> np.ndarray:
+        """:meth:`basis_draws` in numpy, the kernel's reference."""
         out = np.empty((noises[0].shape[0] if noises else 1, self.layers[-1][0].shape[1] + 1))
         self(x, noises, out=out[:, :-1])
         out[:, -1] = 1.0

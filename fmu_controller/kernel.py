@@ -1,0 +1,182 @@
+"""The compiled kernels of the controller (``fmu_controller/native/*.c``), through ctypes.
+
+Every ``*.c`` of ``native/`` is compiled into one shared library, :data:`LIBRARY_NAME`:
+
+- in an FMU, ``sdmrac build`` ships it in the FMU's ``binaries/<platform>/`` beside the
+  native loader (:mod:`cosim.kernel_build`), and it is found there, relative to the bundled
+  package (``resources/../binaries/<platform>/``);
+- in the source tree it is compiled on first use into a cache keyed by the sources' digest
+  (:func:`cosim.kernel_build.cached_kernel`), for the tests and the in-process loop.
+
+The numpy code the kernels replace stays the reference implementation: the environment
+variable :data:`ENVIRONMENT` set to ``numpy`` selects it (checked when a network is frozen
+for the control step), and so does a machine without the library.  The kernels take
+numpy's random numbers, drawn in the same order, so a seed fixes a run on either path.
+
+:class:`FeatureKernel` evaluates the ``N`` feature draws of a control step
+(``native/features.c``); :func:`noise_step` makes the next step's noise.
+"""
+from __future__ import annotations
+
+import ctypes
+import functools
+import os
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+#: The kernels' shared library, one per FMU or source tree.
+LIBRARY_NAME = "libsdmrac_kernel.so"
+#: ``SDMRAC_KERNEL=numpy`` selects the numpy reference implementation.
+ENVIRONMENT = "SDMRAC_KERNEL"
+#: The binaries folders of x86-64 Linux in FMI 2.0 and FMI 3.0.
+PLATFORM_FOLDERS = ("linux64", "x86_64-linux")
+#: Layers and output padding of ``native/features.c`` (``MAX_LAYERS``, ``BLOCK``).
+MAX_LAYERS = 8
+BLOCK = 16
+
+_ACTIVATION_CODES = {"tanh": 0, "relu": 1}
+
+
+def reference_requested() -> bool:
+    """Whether :data:`ENVIRONMENT` asks for the numpy reference implementation."""
+    return os.environ.get(ENVIRONMENT, "").strip().lower() == "numpy"
+
+
+def library_path() -> Path | None:
+    """Where the library is: beside the FMU's binary when this package is bundled in an FMU,
+    else the source tree's build cache (compiled on demand); ``None`` if there is none."""
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        if parent.name == "resources":  # bundled: <fmu>/resources/.../fmu_controller/kernel.py
+            found = [parent.parent / "binaries" / folder / LIBRARY_NAME
+                     for folder in PLATFORM_FOLDERS]
+            return next((path for path in found if path.is_file()), None)
+    try:
+        from cosim.kernel_build import KernelError, cached_kernel
+    except ImportError:
+        return None
+    try:
+        return cached_kernel()
+    except KernelError:
+        return None
+
+
+@functools.lru_cache(maxsize=1)
+def library() -> ctypes.CDLL | None:
+    """The loaded library with its functions' signatures, or ``None`` where it is missing."""
+    path = library_path()
+    if path is None:
+        return None
+    lib = ctypes.CDLL(str(path))
+    lib.sdmrac_feature_draws.restype = ctypes.c_int
+    lib.sdmrac_feature_draws.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                                         ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p,
+                                         ctypes.c_void_p, ctypes.c_void_p]
+    lib.sdmrac_noise_step.restype = None
+    lib.sdmrac_noise_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
+                                      ctypes.c_int, ctypes.c_int, ctypes.c_float, ctypes.c_float]
+    return lib
+
+
+def available() -> bool:
+    """Whether the kernels are used: the library is there and numpy is not requested."""
+    return not reference_requested() and library() is not None
+
+
+class _FeatureNet(ctypes.Structure):
+    """``FeatureNet`` of ``native/features.c``."""
+
+    _fields_ = [("n_layers", ctypes.c_int), ("bayesian", ctypes.c_int),
+                ("activation", ctypes.c_int),
+                ("n_in", ctypes.c_int * MAX_LAYERS), ("n_out", ctypes.c_int * MAX_LAYERS),
+                ("pad", ctypes.c_int * MAX_LAYERS),
+                ("mu", ctypes.c_void_p * MAX_LAYERS), ("mu_b", ctypes.c_void_p * MAX_LAYERS),
+                ("var", ctypes.c_void_p * MAX_LAYERS), ("var_b", ctypes.c_void_p * MAX_LAYERS)]
+
+
+Layer = tuple[np.ndarray, np.ndarray, "np.ndarray | None", "np.ndarray | None"]
+
+
+class FeatureKernel:
+    """The feature layers of :class:`fmu_controller.network.NumpyFeatures` in the layout of
+    ``native/features.c`` (weights ``(in, pad)``, outputs zero-padded to a multiple of
+    :data:`BLOCK`), evaluated by ``sdmrac_feature_draws``.
+
+    :meth:`create` returns ``None`` where the kernel does not apply (float64 networks, more
+    than :data:`MAX_LAYERS` layers, the reference requested, no library).
+    """
+
+    def __init__(self, lib: ctypes.CDLL, layers: Sequence[Layer], activation: str) -> None:
+        self._call = lib.sdmrac_feature_draws
+        bayesian = layers[0][2] is not None
+        self._keep: list[np.ndarray] = []  # the padded arrays the structure points into
+        net = _FeatureNet(n_layers=len(layers), bayesian=int(bayesian),
+                          activation=_ACTIVATION_CODES[activation])
+        for i, (w_t, b, var_t, var_b) in enumerate(layers):
+            n_in, n_out = w_t.shape
+            pad = -(-n_out // BLOCK) * BLOCK
+            net.n_in[i], net.n_out[i], net.pad[i] = n_in, n_out, pad
+            for name, value in (("mu", w_t), ("mu_b", b), ("var", var_t), ("var_b", var_b)):
+                if value is None:
+                    continue
+                padded = np.zeros(value.shape[:-1] + (pad,), np.float32)
+                padded[..., :n_out] = value
+                self._keep.append(padded)
+                getattr(net, name)[i] = padded.ctypes.data
+        self._net = net
+        self._net_ptr = ctypes.addressof(net)
+        self.bayesian = bayesian
+        self.features = layers[-1][0].shape[1]
+        self._stride = max(int(net.pad[i]) for i in range(len(layers)))
+        self._draws = 0
+        self._noises: list[np.ndarray] | None = None
+
+    @classmethod
+    def create(cls, layers: Sequence[Layer], activation: str) -> "FeatureKernel | None":
+        lib = None if reference_requested() else library()
+        if (lib is None or not layers or len(layers) > MAX_LAYERS or layers[0][0].shape[0] != 2
+                or any(a is not None and a.dtype != np.float32 for layer in layers for a in layer)
+                or activation not in _ACTIVATION_CODES):
+            return None
+        return cls(lib, layers, activation)
+
+    def basis_draws(self, phi: float, p: float, noises: list[np.ndarray]) -> np.ndarray:
+        """``[h_{L+1}, 1]`` at ``x = (phi, p)`` for the noise rows ``noises[l]`` ``(N, n_l)``
+        (float32, rows of one stride each; none for deterministic layers): ``(N, k + 1)``
+        float64, as :meth:`fmu_controller.network.NumpyFeatures.basis_draws` computes it.
+
+        The pointers into ``noises`` are kept while the same list is passed: the control step
+        passes its noise views (fixed arrays, refilled in place) at every step."""
+        if noises is not self._noises:
+            self._bind(noises)
+        if self._call(self._net_ptr, phi, p, self._draws, self._noise_ptrs, self._noise_strides,
+                      self._out_ptr, self._work_ptr):
+            raise ValueError("the feature kernel rejected the network's layout")
+        return self._out.copy()
+
+    def _bind(self, noises: list[np.ndarray]) -> None:
+        draws = noises[0].shape[0] if noises else 1
+        if noises and (not self.bayesian or len(noises) != self._net.n_layers):
+            raise ValueError(f"{len(noises)} noise layers for {self._net.n_layers} layers")
+        for eps in noises:
+            if eps.dtype != np.float32 or eps.shape[0] != draws or eps.strides[1] != 4:
+                raise ValueError("the feature kernel needs float32 noise rows of unit stride")
+        self._noise_ptrs = (ctypes.c_void_p * MAX_LAYERS)(*[e.ctypes.data for e in noises])
+        self._noise_strides = (ctypes.c_long * MAX_LAYERS)(*[e.strides[0] // 4 for e in noises])
+        if draws != self._draws:
+            self._draws = draws
+            self._out = np.empty((draws, self.features + 1))
+            self._work = np.empty(2 * (draws + 1) * self._stride, np.float32)
+            self._out_ptr, self._work_ptr = self._out.ctypes.data, self._work.ctypes.data
+        self._noises = noises
+
+
+def noise_step(noise: np.ndarray, fresh: np.ndarray, correlated: bool, c: float,
+               rho: float) -> None:
+    """The next step's noise ``(N, width)`` in place from the fresh normals ``fresh``
+    (``N // 2`` rows, one more for an odd ``N``): antithetic pairs, then with ``correlated``
+    ``c new + rho old`` in float32 (:meth:`fmu_controller.learner.DeepFeatures.resample`)."""
+    library().sdmrac_noise_step(noise.ctypes.data, fresh.ctypes.data, noise.shape[0],
+                                noise.shape[1], int(correlated), c, rho)

@@ -1,0 +1,132 @@
+"""The compiled kernels against their numpy reference, their build and where an FMU finds them."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from cosim import kernel_build
+from cosim.inprocess import run_inprocess
+from fmu_common.scenarios import get_scenario
+from fmu_controller import kernel
+from fmu_controller.config import ControllerConfig
+from fmu_controller.controller import build_controller
+from fmu_controller.network import Architecture, FeatureNetwork
+
+pytestmark = pytest.mark.skipif(kernel.library() is None, reason="no C kernel on this machine")
+
+
+def _controller(monkeypatch, reference: bool, **values):
+    if reference:
+        monkeypatch.setenv(kernel.ENVIRONMENT, "numpy")
+    else:
+        monkeypatch.delenv(kernel.ENVIRONMENT, raising=False)
+    return build_controller(ControllerConfig(**values))
+
+
+@pytest.mark.parametrize("mode, hidden, draws, activation", [
+    ("sdmrac", "100,200", 10, "tanh"), ("sdmrac", "100,200", 7, "tanh"),
+    ("sdmrac", "5,17,3", 1, "relu"), ("dmrac", "100,200", 10, "tanh"), ("dmrac", "9", 1, "relu")])
+def test_features_match_the_numpy_reference(mode, hidden, draws, activation):
+    """Random networks (means and variances far from 0) at states across the flight envelope."""
+    arch = Architecture(mode, tuple(int(w) for w in hidden.split(",")), 10, activation)
+    net = FeatureNetwork(arch, 1.0, np.random.default_rng(3), dtype=np.float32)
+    if arch.bayesian:
+        net.rho[...] = np.random.default_rng(4).uniform(-4.0, 0.0, net.rho.size)
+    frozen = net.inference()
+    assert frozen.kernel is not None
+    rng = np.random.default_rng(5)
+    noises = ([rng.standard_normal((draws, w), dtype=np.float32) for w in net.noise_widths()])
+    for phi, p in rng.uniform(-2.0, 2.0, (20, 2)):
+        x = np.array([[phi, p]])
+        got, want = frozen.basis_draws(x, noises), frozen.reference_basis_draws(x, noises)
+        assert got.shape == want.shape == (draws if arch.bayesian else 1, 11)
+        np.testing.assert_array_equal(got[:, -1], 1.0)
+        assert np.max(np.abs(got - want)) < 1e-6
+
+
+@pytest.mark.parametrize("draws, tau", [(10, 0.0), (10, 0.05), (7, 0.05), (1, 0.05)])
+def test_noise_step_equals_numpy_bit_for_bit(monkeypatch, draws, tau):
+    """The same seed gives the same noise on both paths, step after step."""
+    series = []
+    for reference in (False, True):
+        f = _controller(monkeypatch, reference, mode="sdmrac", mc_samples=draws,
+                        draw_correlation_time=tau).learner.features
+        assert (f._fresh_rows is None) == reference
+        steps = [f._noise.copy()]
+        for _ in range(4):
+            f.resample(0.01)
+            steps.append(f._noise.copy())
+        series.append(np.array(steps))
+    np.testing.assert_array_equal(series[0], series[1])
+
+
+def test_control_steps_match_the_reference(monkeypatch):
+    """300 steps of the same inputs (no round yet): ``u_ad`` and ``W`` of both paths agree."""
+    cores = [_controller(monkeypatch, ref, mode="sdmrac") for ref in (False, True)]
+    rng = np.random.default_rng(0)
+    worst_u = worst_w = 0.0
+    for k in range(300):
+        phi, p, r = rng.uniform(-0.5, 0.5, 3)
+        evs = [core.evaluate(phi, p, r) for core in cores]
+        worst_u = max(worst_u, abs(evs[0].u_ad - evs[1].u_ad),
+                      abs(evs[0].u_ad_mean - evs[1].u_ad_mean))
+        for core in cores:
+            assert core.advance(phi, p, r, 0.01) is None
+        worst_w = max(worst_w, float(np.max(np.abs(cores[0].W - cores[1].W))))
+    assert worst_u < 1e-6 and worst_w < 1e-6
+
+
+@pytest.mark.slow
+def test_paper_run_tracks_as_the_reference(monkeypatch):
+    """The paper run in process: RMS ``e_phi`` within 1 % of the numpy path's."""
+    rms = []
+    for reference in (False, True):
+        if reference:
+            monkeypatch.setenv(kernel.ENVIRONMENT, "numpy")
+        else:
+            monkeypatch.delenv(kernel.ENVIRONMENT, raising=False)
+        data, info = run_inprocess(get_scenario("paper"), 0.01, {"mode": "sdmrac"})
+        assert info["train_count"] > 0
+        rms.append(float(np.sqrt(np.mean(data["controller.e_phi"] ** 2))))
+    assert abs(rms[0] / rms[1] - 1.0) < 0.01
+
+
+def test_a_compiler_that_fails_is_refused_in_one_line(monkeypatch, tmp_path):
+    monkeypatch.setenv("CC", "false")
+    with pytest.raises(kernel_build.KernelError) as info:
+        kernel_build.compile_kernel(tmp_path / kernel.LIBRARY_NAME)
+    assert "\n" not in str(info.value) and "cannot build the controller's kernel" in str(info.value)
+
+
+def test_the_cache_is_keyed_by_the_sources(monkeypatch, tmp_path):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    path = kernel_build.cached_kernel()
+    assert path.is_file() and kernel_build.kernel_digest()[:20] in str(path)
+    assert kernel_build.cached_kernel() == path  # reused, not rebuilt
+    assert path.stat().st_mtime == kernel_build.cached_kernel().stat().st_mtime
+
+
+def test_a_bundled_package_finds_the_library_beside_the_fmu_binary(tmp_path):
+    """The layout of a built FMU: the package in resources/, the library in binaries/."""
+    fmu = tmp_path / "fmu"
+    (fmu / "resources" / "fmu_controller").mkdir(parents=True)
+    (fmu / "resources" / "fmu_controller" / "kernel.py").write_text(
+        (kernel_build.KERNEL_PACKAGE / "kernel.py").read_text())
+    (fmu / "resources" / "fmu_controller" / "__init__.py").write_text("")
+    archive = tmp_path / "x.fmu"
+    with zipfile.ZipFile(archive, "w") as z:
+        z.writestr("modelDescription.xml", "")
+    kernel_build.install_kernel(archive, 3)
+    with zipfile.ZipFile(archive) as z:
+        z.extractall(fmu)
+    code = ("import fmu_controller.kernel as k; print(k.library_path()); "
+            "print(k.library().sdmrac_feature_draws is not None)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=fmu / "resources",
+                          capture_output=True, text=True, env={"PYTHONPATH": str(fmu / "resources")})
+    assert done.returncode == 0, done.stderr
+    where, loaded = done.stdout.split()
+    assert where == str(fmu / "binaries" / "x86_64-linux" / kernel.LIBRARY_NAME) and loaded == "True"
