@@ -22,7 +22,7 @@ import ctypes
 import functools
 import os
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -65,19 +65,17 @@ def library_path() -> Path | None:
 
 @functools.lru_cache(maxsize=1)
 def library() -> ctypes.CDLL | None:
-    """The loaded library with its functions' signatures, or ``None`` where it is missing."""
+    """The loaded library, or ``None`` where it is missing."""
     path = library_path()
-    if path is None:
-        return None
-    lib = ctypes.CDLL(str(path))
-    lib.sdmrac_feature_draws.restype = ctypes.c_int
-    lib.sdmrac_feature_draws.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
-                                         ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p,
-                                         ctypes.c_void_p, ctypes.c_void_p]
-    lib.sdmrac_noise_step.restype = None
-    lib.sdmrac_noise_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
-                                      ctypes.c_int, ctypes.c_int, ctypes.c_float, ctypes.c_float]
-    return lib
+    return None if path is None else ctypes.CDLL(str(path))
+
+
+def function(name: str, restype: Any, *argtypes: Any) -> Any:
+    """The library's function ``name`` with its C signature set (each binding declares the
+    signatures of the functions it calls); the library must be there (:func:`available`)."""
+    call = getattr(library(), name)
+    call.restype, call.argtypes = restype, list(argtypes)
+    return call
 
 
 def available() -> bool:
@@ -108,8 +106,10 @@ class FeatureKernel:
     than :data:`MAX_LAYERS` layers, the reference requested, no library).
     """
 
-    def __init__(self, lib: ctypes.CDLL, layers: Sequence[Layer], activation: str) -> None:
-        self._call = lib.sdmrac_feature_draws
+    def __init__(self, layers: Sequence[Layer], activation: str) -> None:
+        self._call = function("sdmrac_feature_draws", ctypes.c_int, ctypes.c_void_p,
+                              ctypes.c_double, ctypes.c_double, ctypes.c_int, ctypes.c_void_p,
+                              ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
         bayesian = layers[0][2] is not None
         self._keep: list[np.ndarray] = []  # the padded arrays the structure points into
         net = _FeatureNet(n_layers=len(layers), bayesian=int(bayesian),
@@ -140,7 +140,7 @@ class FeatureKernel:
                 or any(a is not None and a.dtype != np.float32 for layer in layers for a in layer)
                 or activation not in _ACTIVATION_CODES):
             return None
-        return cls(lib, layers, activation)
+        return cls(layers, activation)
 
     def basis_draws(self, phi: float, p: float, noises: list[np.ndarray]) -> np.ndarray:
         """``[h_{L+1}, 1]`` at ``x = (phi, p)`` for the noise rows ``noises[l]`` ``(N, n_l)``
@@ -178,5 +178,11 @@ def noise_step(noise: np.ndarray, fresh: np.ndarray, correlated: bool, c: float,
     """The next step's noise ``(N, width)`` in place from the fresh normals ``fresh``
     (``N // 2`` rows, one more for an odd ``N``): antithetic pairs, then with ``correlated``
     ``c new + rho old`` in float32 (:meth:`fmu_controller.learner.DeepFeatures.resample`)."""
-    library().sdmrac_noise_step(noise.ctypes.data, fresh.ctypes.data, noise.shape[0],
+    _noise_step()(noise.ctypes.data, fresh.ctypes.data, noise.shape[0],
                                 noise.shape[1], int(correlated), c, rho)
+
+
+@functools.lru_cache(maxsize=1)
+def _noise_step() -> Any:
+    return function("sdmrac_noise_step", None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
+                    ctypes.c_int, ctypes.c_int, ctypes.c_float, ctypes.c_float)
