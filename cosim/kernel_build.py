@@ -30,7 +30,7 @@ from .native_loader import PLATFORM_FOLDER, compiler
 SOURCE_DIR = Path(__file__).resolve().parent.parent / "fmu_controller" / "native"
 #: The package whose FMUs carry the kernel.
 KERNEL_PACKAGE = SOURCE_DIR.parent
-_FLAGS = ("-std=gnu11", "-O2", "-fno-math-errno", "-Wall", "-Wextra", "-shared", "-fPIC",
+_FLAGS = ("-std=gnu11", "-O3", "-fno-math-errno", "-Wall", "-Wextra", "-shared", "-fPIC",
           "-fvisibility=hidden", "-Wl,-z,defs")
 
 

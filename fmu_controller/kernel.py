@@ -168,21 +168,29 @@ class FeatureKernel:
         if draws != self._draws:
             self._draws = draws
             self._out = np.empty((draws, self.features + 1))
-            self._work = np.empty(2 * (draws + 1) * self._stride, np.float32)
+            self._work = np.empty((3 * draws + 2) * self._stride, np.float32)
             self._out_ptr, self._work_ptr = self._out.ctypes.data, self._work.ctypes.data
         self._noises = noises
 
 
-def noise_step(noise: np.ndarray, fresh: np.ndarray, correlated: bool, c: float,
-               rho: float) -> None:
-    """The next step's noise ``(N, width)`` in place from the fresh normals ``fresh``
-    (``N // 2`` rows, one more for an odd ``N``): antithetic pairs, then with ``correlated``
-    ``c new + rho old`` in float32 (:meth:`fmu_controller.learner.DeepFeatures.resample`)."""
-    _noise_step()(noise.ctypes.data, fresh.ctypes.data, noise.shape[0],
-                                noise.shape[1], int(correlated), c, rho)
+class NoiseStep:
+    """``sdmrac_noise_step`` bound to the noise ``(N, width)`` and the fresh normals
+    (``N // 2`` rows, one more for an odd ``N``), both float32 arrays kept for the run:
+    :meth:`__call__` makes the next step's noise in place, antithetic pairs, then with
+    ``correlated`` ``c new + rho old`` in float32
+    (:meth:`fmu_controller.learner.DeepFeatures.resample`, its reference)."""
 
+    def __init__(self, noise: np.ndarray, fresh: np.ndarray) -> None:
+        if (noise.dtype != np.float32 or fresh.dtype != np.float32 or not noise.flags.c_contiguous
+                or not fresh.flags.c_contiguous or fresh.shape != (noise.shape[0] // 2
+                                                                   + noise.shape[0] % 2,
+                                                                   noise.shape[1])):
+            raise ValueError("the noise kernel needs C-contiguous float32 noise and fresh rows")
+        self._call = function("sdmrac_noise_step", None, ctypes.c_void_p, ctypes.c_void_p,
+                              ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_float,
+                              ctypes.c_float)
+        self._args = (noise.ctypes.data, fresh.ctypes.data, noise.shape[0], noise.shape[1])
+        self._keep = (noise, fresh)
 
-@functools.lru_cache(maxsize=1)
-def _noise_step() -> Any:
-    return function("sdmrac_noise_step", None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
-                    ctypes.c_int, ctypes.c_int, ctypes.c_float, ctypes.c_float)
+    def __call__(self, correlated: bool, c: float, rho: float) -> None:
+        self._call(*self._args, correlated, c, rho)

@@ -190,11 +190,12 @@ class DeepFeatures:
             self.noises.append(self._noise[:, offset:offset + width])
             offset += width
         self._x = np.empty((1, 2))
-        # The compiled noise transform (kernel.noise_step) takes the fresh normals here; the
+        # The compiled noise transform (kernel.NoiseStep) takes the fresh normals here; the
         # numpy code of resample and _fresh is its reference.
-        self._fresh_rows = (np.empty((draws // 2 + draws % 2, self._noise.shape[1]), net.dtype)
-                            if self.noises and net.dtype == np.float32 and kernel.available()
-                            else None)
+        self._fresh_rows = self._noise_step = None
+        if self.noises and net.dtype == np.float32 and kernel.available():
+            self._fresh_rows = np.empty((draws // 2 + draws % 2, self._noise.shape[1]), net.dtype)
+            self._noise_step = kernel.NoiseStep(self._noise, self._fresh_rows)
         self.resample()
 
     @property
@@ -220,11 +221,10 @@ class DeepFeatures:
         each step's draw is still a standard normal (a posterior draw), but it moves by
         ``sqrt(2 (1 - rho))`` of its spread per step instead of ``sqrt(2)``."""
         correlated = bool(self.tau and h)
-        if self._fresh_rows is not None:  # the same normals, one call, then the kernel
+        if self._noise_step is not None:  # the same normals, one call, then the kernel
             rho = math.exp(-h / self.tau) if correlated else 0.0
-            self._rng.standard_normal(out=self._fresh_rows, dtype=self._fresh_rows.dtype)
-            kernel.noise_step(self._noise, self._fresh_rows, correlated,
-                              math.sqrt(1.0 - rho * rho), rho)
+            self._rng.standard_normal(out=self._fresh_rows, dtype=np.float32)
+            self._noise_step(correlated, math.sqrt(1.0 - rho * rho), rho)
             return
         if not correlated:
             self._fresh()

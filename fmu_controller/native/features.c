@@ -8,8 +8,9 @@
  *
  * per deterministic layer h' = act(h W + b), in float32, and writes [h_{L+1}, 1] as float64,
  * (N, k + 1) row-major.  The first layer has one input row, x, broadcast against the N noise
- * rows; the later layers multiply N rows, two draws at a time against 16 outputs, so the
- * 16 accumulators of a block stay in registers and every loaded weight is used twice.  Weights
+ * rows; the later layers multiply N rows, four draws at a time against 16 outputs, so the
+ * 8 vector accumulators of a block stay in registers and every loaded weight is used four
+ * times.  Weights
  * are stored (in, pad) with the outputs padded to a multiple of 16 by zeros.
  *
  * sdmrac_noise_step makes the next step's noise from fresh standard normals in the same
@@ -40,114 +41,171 @@ typedef struct {
 
 typedef float v8u __attribute__((vector_size(32), aligned(4)));  /* unaligned load/store */
 
+typedef int v8i __attribute__((vector_size(32), aligned(4)));
+
+#define LOAD(p) (*(const v8u *)(p))
+#define STORE(p, v) (*(v8u *)(p) = (v))
+
+/* The lanes of a where mask is set, else those of b (comparisons give all-ones lanes). */
+static inline v8u select8(v8i mask, v8u a, v8u b) {
+    return (v8u)(((v8i)a & mask) | ((v8i)b & ~mask));
+}
+
 /* tanh in float32 from a rational approximation (Eigen's ptanh_float: degree 13 over 6 on
- * [-7.9, 7.9], where float32 tanh reaches +-1), within a few ulp of tanhf. */
-static inline float tanh32(float x) {
+ * [-7.9, 7.9], where float32 tanh reaches +-1), within a few ulp of tanhf, eight lanes at once. */
+static inline v8u tanh8(v8u x) {
     const float limit = 7.90531110763549805f;
-    x = x > limit ? limit : (x < -limit ? -limit : x);
-    if (fabsf(x) < 0.0004f) return x;
-    const float x2 = x * x;
-    float p = -2.76076847742355e-16f;
-    p = p * x2 + 2.00018790482477e-13f;
+    const v8u zero = {0};
+    x = select8(x < limit, x, zero + limit);
+    x = select8(x > -limit, x, zero - limit);
+    const v8u x2 = x * x;
+    v8u p = x2 * -2.76076847742355e-16f + 2.00018790482477e-13f;
     p = p * x2 + -8.60467152213735e-11f;
     p = p * x2 + 5.12229709037114e-08f;
     p = p * x2 + 1.48572235717979e-05f;
     p = p * x2 + 6.37261928875436e-04f;
     p = p * x2 + 4.89352455891786e-03f;
     p = p * x;
-    float q = 1.19825839466702e-06f;
-    q = q * x2 + 1.18534705686654e-04f;
+    v8u q = x2 * 1.19825839466702e-06f + 1.18534705686654e-04f;
     q = q * x2 + 2.26843463243900e-03f;
     q = q * x2 + 4.89352518554385e-03f;
     return p / q;
 }
 
-static inline float activate(float a, int activation) {
-    return activation == 0 ? tanh32(a) : (a > 0.0f ? a : 0.0f);
-}
-
-/* a = mean + sd * eps for outputs j0 <= j < j1 of one row, activated into h; padding to 0. */
-static inline void activate_row(float *restrict h, const float *restrict mean,
-                                const float *restrict sd, const float *restrict eps,
-                                int j0, int j1, int jpad, int activation) {
-    for (int j = j0; j < j1; j++)
-        h[j] = activate(sd ? mean[j - j0] + sd[j - j0] * eps[j] : mean[j - j0], activation);
-    for (int j = j1 > j0 ? j1 : j0; j < jpad; j++) h[j] = 0.0f;
-}
-
-/* One layer on `rows` (1 or 2) input rows of h_in (row stride `stride`) for the outputs of
- * block jb: the products of BLOCK outputs, then bias, noise and activation into h_out. */
+/* h[j] = act(mean[j] + sd[j] * eps[j]) for j < n <= BLOCK (sd NULL: act(mean[j])), h[j] = 0
+ * for n <= j < BLOCK: whole blocks of vectors. */
 static inline __attribute__((always_inline)) void
-layer_block(const FeatureNet *net, int l, int rows, int bayes, const float *restrict h_in,
-            float *restrict h_out, int stride, const float *const *eps, int jb) {
-    const int n_in = net->n_in[l], pad = net->pad[l];
-    const float *mu = net->mu[l] + jb, *var = bayes ? net->var[l] + jb : NULL;
-    v8u m0a = {0}, m0b = {0}, m1a = {0}, m1b = {0};
-    v8u v0a = {0}, v0b = {0}, v1a = {0}, v1b = {0};
+activate_block(float *restrict h, const float *restrict mean, const float *restrict sd,
+               const float *restrict eps, int n, int activation) {
+    float e[BLOCK] = {0};
+    if (sd) memcpy(e, eps, (size_t)n * sizeof *e);
+    const v8i lane = {0, 1, 2, 3, 4, 5, 6, 7};
+    const v8u zero = {0};
+    for (int half = 0; half < BLOCK; half += 8) {
+        v8u a = LOAD(mean + half);
+        if (sd) a += LOAD(sd + half) * LOAD(e + half);
+        a = activation == 0 ? tanh8(a) : select8(a > 0.0f, a, zero);
+        STORE(h + half, select8(lane + half < n, a, zero));
+    }
+}
+
+
+/* acc[r][0..BLOCK) = sum_i x[r][i] w[i][jb..jb+BLOCK) for 4 rows of x (row stride `stride`):
+ * the 8 accumulators stay in registers and each loaded weight is used four times. */
+static inline __attribute__((always_inline)) void
+products4(const float *restrict w, int n_in, int pad, const float *restrict x, int stride,
+          float *restrict acc) {
+    v8u a0 = {0}, b0 = {0}, a1 = {0}, b1 = {0}, a2 = {0}, b2 = {0}, a3 = {0}, b3 = {0};
+    const float *x0 = x, *x1 = x + stride, *x2 = x + 2 * stride, *x3 = x + 3 * stride;
     for (int i = 0; i < n_in; i++) {
-        const v8u ma = *(const v8u *)(mu + (long)i * pad), mb = *(const v8u *)(mu + (long)i * pad + 8);
-        const float x0 = h_in[i];
-        m0a += x0 * ma;
-        m0b += x0 * mb;
-        if (rows == 2) {
-            const float x1 = h_in[stride + i];
-            m1a += x1 * ma;
-            m1b += x1 * mb;
-        }
-        if (bayes) {
-            const v8u va = *(const v8u *)(var + (long)i * pad),
-                      vb = *(const v8u *)(var + (long)i * pad + 8);
-            const float q0 = x0 * x0;
-            v0a += q0 * va;
-            v0b += q0 * vb;
-            if (rows == 2) {
-                const float x1 = h_in[stride + i], q1 = x1 * x1;
-                v1a += q1 * va;
-                v1b += q1 * vb;
+        const v8u w0 = LOAD(w + (long)i * pad), w1 = LOAD(w + (long)i * pad + 8);
+        a0 += x0[i] * w0, b0 += x0[i] * w1;
+        a1 += x1[i] * w0, b1 += x1[i] * w1;
+        a2 += x2[i] * w0, b2 += x2[i] * w1;
+        a3 += x3[i] * w0, b3 += x3[i] * w1;
+    }
+    STORE(acc, a0), STORE(acc + 8, b0), STORE(acc + BLOCK, a1), STORE(acc + BLOCK + 8, b1);
+    STORE(acc + 2 * BLOCK, a2), STORE(acc + 2 * BLOCK + 8, b2);
+    STORE(acc + 3 * BLOCK, a3), STORE(acc + 3 * BLOCK + 8, b3);
+}
+
+/* products4 for two rows. */
+static inline __attribute__((always_inline)) void
+products2(const float *restrict w, int n_in, int pad, const float *restrict x, int stride,
+          float *restrict acc) {
+    v8u a0 = {0}, b0 = {0}, a1 = {0}, b1 = {0};
+    const float *x0 = x, *x1 = x + stride;
+    for (int i = 0; i < n_in; i++) {
+        const v8u w0 = LOAD(w + (long)i * pad), w1 = LOAD(w + (long)i * pad + 8);
+        a0 += x0[i] * w0, b0 += x0[i] * w1;
+        a1 += x1[i] * w0, b1 += x1[i] * w1;
+    }
+    STORE(acc, a0), STORE(acc + 8, b0), STORE(acc + BLOCK, a1), STORE(acc + BLOCK + 8, b1);
+}
+
+/* products4 for one row. */
+static inline __attribute__((always_inline)) void
+products1(const float *restrict w, int n_in, int pad, const float *restrict x,
+          float *restrict acc) {
+    v8u a0 = {0}, b0 = {0};
+    for (int i = 0; i < n_in; i++) {
+        a0 += x[i] * LOAD(w + (long)i * pad);
+        b0 += x[i] * LOAD(w + (long)i * pad + 8);
+    }
+    STORE(acc, a0), STORE(acc + 8, b0);
+}
+
+/* Layer l (l >= 1) on `rows` input rows h_in (squares in sq, row stride `stride`) into h_out. */
+static inline __attribute__((always_inline)) void
+hidden_layer(const FeatureNet *net, int l, int rows, const float *restrict h_in,
+             const float *restrict sq, float *restrict h_out, int stride,
+             const float *const *noise, const long *noise_stride) {
+    const int n_in = net->n_in[l], n_out = net->n_out[l], pad = net->pad[l];
+    const int bayes = net->bayesian;
+    float mean[4 * BLOCK], var[4 * BLOCK];
+    for (int r0 = 0; r0 < rows; r0 += 4) {
+        const int block_rows = rows - r0 < 4 ? rows - r0 : 4;
+        for (int jb = 0; jb < pad; jb += BLOCK) {
+            const float *x = h_in + (long)r0 * stride, *x2 = sq + (long)r0 * stride;
+            if (block_rows == 4) {
+                products4(net->mu[l] + jb, n_in, pad, x, stride, mean);
+                if (bayes) products4(net->var[l] + jb, n_in, pad, x2, stride, var);
+            } else {
+                int r = 0;
+                if (block_rows >= 2) {
+                    products2(net->mu[l] + jb, n_in, pad, x, stride, mean);
+                    if (bayes) products2(net->var[l] + jb, n_in, pad, x2, stride, var);
+                    r = 2;
+                }
+                if (r < block_rows) {
+                    products1(net->mu[l] + jb, n_in, pad, x + (long)r * stride, mean + r * BLOCK);
+                    if (bayes)
+                        products1(net->var[l] + jb, n_in, pad, x2 + (long)r * stride,
+                                  var + r * BLOCK);
+                }
+            }
+            const int n = n_out - jb < BLOCK ? n_out - jb : BLOCK;
+            for (int r = 0; r < block_rows; r++) {
+                float *m = mean + r * BLOCK, *s = var + r * BLOCK;
+                for (int j = 0; j < BLOCK; j++) m[j] += net->mu_b[l][jb + j];
+                if (bayes)
+                    for (int j = 0; j < BLOCK; j++) s[j] = sqrtf(s[j] + net->var_b[l][jb + j]);
+                const float *eps = bayes ? noise[l] + (r0 + r) * noise_stride[l] + jb : NULL;
+                activate_block(h_out + (long)(r0 + r) * stride + jb, m, bayes ? s : NULL, eps,
+                               n > 0 ? n : 0, net->activation);
             }
         }
-    }
-    const int j1 = net->n_out[l] < jb + BLOCK ? net->n_out[l] : jb + BLOCK;
-    for (int r = 0; r < rows; r++) {
-        float mean[BLOCK], sd[BLOCK];
-        const v8u ma = r ? m1a : m0a, mb = r ? m1b : m0b;
-        memcpy(mean, &ma, sizeof ma);
-        memcpy(mean + 8, &mb, sizeof mb);
-        for (int j = 0; j < BLOCK; j++) mean[j] += net->mu_b[l][jb + j];
-        if (bayes) {
-            const v8u va = r ? v1a : v0a, vb = r ? v1b : v0b;
-            memcpy(sd, &va, sizeof va);
-            memcpy(sd + 8, &vb, sizeof vb);
-            for (int j = 0; j < BLOCK; j++) sd[j] = sqrtf(sd[j] + net->var_b[l][jb + j]);
-        }
-        activate_row(h_out + (long)r * stride, mean, bayes ? sd : NULL, bayes ? eps[r] : NULL,
-                     jb, j1, jb + BLOCK, net->activation);
     }
 }
 
 /* The first layer: one input row x (n_in values), then one activated row per draw. */
-static void first_layer(const FeatureNet *net, const float *x, int draws, const float *const *noise,
-                        const long *noise_stride, float *h, int stride, float *mean, float *sd) {
+static inline __attribute__((always_inline)) void
+first_layer(const FeatureNet *net, const float *x, int draws, const float *const *noise,
+            const long *noise_stride, float *h, int stride, float *mean, float *sd) {
     const int n_in = net->n_in[0], n_out = net->n_out[0], pad = net->pad[0];
-    for (int j = 0; j < pad; j++) {
-        float m = 0.0f, v = 0.0f;
-        for (int i = 0; i < n_in; i++) {
-            m += x[i] * net->mu[0][(long)i * pad + j];
-            if (net->bayesian) v += (x[i] * x[i]) * net->var[0][(long)i * pad + j];
-        }
-        mean[j] = m + net->mu_b[0][j];
-        if (net->bayesian) sd[j] = sqrtf(v + net->var_b[0][j]);
+    for (int j = 0; j < pad; j++) mean[j] = 0.0f, sd[j] = 0.0f;
+    for (int i = 0; i < n_in; i++) {
+        const float xi = x[i], qi = xi * xi;
+        for (int j = 0; j < pad; j++) mean[j] += xi * net->mu[0][(long)i * pad + j];
+        if (net->bayesian)
+            for (int j = 0; j < pad; j++) sd[j] += qi * net->var[0][(long)i * pad + j];
     }
+    for (int j = 0; j < pad; j++) mean[j] += net->mu_b[0][j];
+    if (net->bayesian)
+        for (int j = 0; j < pad; j++) sd[j] = sqrtf(sd[j] + net->var_b[0][j]);
     for (int r = 0; r < draws; r++)
-        activate_row(h + (long)r * stride, mean, net->bayesian ? sd : NULL,
-                     net->bayesian ? noise[0] + r * noise_stride[0] : NULL, 0, n_out, pad,
-                     net->activation);
+        for (int jb = 0; jb < pad; jb += BLOCK) {
+            const int n = n_out - jb < BLOCK ? n_out - jb : BLOCK;
+            activate_block(h + (long)r * stride + jb, mean + jb, net->bayesian ? sd + jb : NULL,
+                           net->bayesian ? noise[0] + r * noise_stride[0] + jb : NULL, n,
+                           net->activation);
+        }
 }
 
 /* The features of `draws` noise rows at x = (phi, p) into out, (draws, k + 1) float64.
  * noise[l] points at draw 0's noise of layer l, draw r's at noise[l] + r * noise_stride[l]
  * (unused for deterministic layers, where draws must be 1).  work holds
- * 2 * draws * max(pad) + 2 * max(pad) floats.  Returns 0, or -1 for a bad layout. */
+ * 3 * draws * max(pad) + 2 * max(pad) floats.  Returns 0, or -1 for a bad layout. */
 KERNEL_API KERNEL_CLONES int
 sdmrac_feature_draws(const FeatureNet *net, double phi, double p, int draws,
                      const float *const *noise, const long *noise_stride, double *out,
@@ -160,31 +218,14 @@ sdmrac_feature_draws(const FeatureNet *net, double phi, double p, int draws,
         if (net->pad[l] % BLOCK || net->pad[l] < net->n_out[l]) return -1;
         if (net->pad[l] > stride) stride = net->pad[l];
     }
-    float *h = work, *h_next = work + (long)draws * stride;
-    float *mean = h_next + (long)draws * stride, *sd = mean + stride;
+    float *h = work, *h_next = work + (long)draws * stride, *sq = h_next + (long)draws * stride;
+    float *mean = sq + (long)draws * stride, *sd = mean + stride;
     const float x[2] = {(float)phi, (float)p};
     first_layer(net, x, draws, noise, noise_stride, h, stride, mean, sd);
     for (int l = 1; l < net->n_layers; l++) {
-        const int bayes = net->bayesian;
-        for (int r = 0; r < draws; r += 2) {
-            const float *eps[2] = {NULL, NULL};
-            if (bayes) {
-                eps[0] = noise[l] + r * noise_stride[l];
-                eps[1] = eps[0] + noise_stride[l];
-            }
-            const float *in = h + (long)r * stride;
-            float *o = h_next + (long)r * stride;
-            if (r + 1 < draws) {
-                for (int jb = 0; jb < net->pad[l]; jb += BLOCK)
-                    layer_block(net, l, 2, bayes, in, o, stride, eps, jb);
-            } else if (bayes) {
-                for (int jb = 0; jb < net->pad[l]; jb += BLOCK)
-                    layer_block(net, l, 1, 1, in, o, stride, eps, jb);
-            } else {
-                for (int jb = 0; jb < net->pad[l]; jb += BLOCK)
-                    layer_block(net, l, 1, 0, in, o, stride, eps, jb);
-            }
-        }
+        if (net->bayesian)
+            for (long i = 0; i < (long)draws * stride; i++) sq[i] = h[i] * h[i];
+        hidden_layer(net, l, draws, h, sq, h_next, stride, noise, noise_stride);
         float *t = h; h = h_next; h_next = t;
     }
     const int k = net->n_out[net->n_layers - 1];
