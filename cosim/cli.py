@@ -90,7 +90,7 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import format_table, run_bench
+    from benchmarks.bench import format_table, run_bench
     from .results import atomic_write_text, write_json
 
     _scenario(args.scenario)
@@ -108,7 +108,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(format_table(report))
         print(f"wrote {write_json(args.json, report)}")
         return 0
-    from .bench_compare import CompareError, compare, format_compare, revision
+    from benchmarks.bench_compare import CompareError, compare, format_compare, revision
 
     if "trainer" in controller:
         raise UsageError("--compare-to times both trainers; leave controller.trainer out")
@@ -337,7 +337,7 @@ def _scenario(name: str):
 
 
 def _commands(text: str) -> tuple[str, ...]:
-    from .bench_compare import COMMANDS
+    from benchmarks.bench_compare import COMMANDS
 
     names = tuple(n.strip() for n in text.split(",") if n.strip())
     unknown = [n for n in names if n not in COMMANDS]

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.bench import format_table, run_bench
-from cosim.bench_floor import round_floor, step_floor, training_rows
+from benchmarks.bench import format_table, run_bench
+from benchmarks.bench_floor import round_floor, step_floor, training_rows
 
 pytestmark = pytest.mark.slow  # whole benchmark runs
 
@@ -42,7 +42,7 @@ def test_the_benchmark_process_forgets_the_fmu_packages_the_master_imported():
     import subprocess
     import sys
 
-    code = ("import sys; import cosim.bench_loop as b; before = b.forget_fmu_packages(); "
+    code = ("import sys; import benchmarks.bench_loop as b; before = b.forget_fmu_packages(); "
             "print(sorted(set(m.split('.')[0] for m in before)), "
             "[m for m in sys.modules if m.split('.')[0] in b.FMU_PACKAGES])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -71,7 +71,7 @@ def test_a_round_uses_the_whole_buffer_while_it_fits_a_batch():
 def test_compare_against_a_revision_without_actuator_conditions_times_the_shared_ones(tmp_path):
     """``sdmrac compare`` of this tree runs the older revision's conditions (its ``saturation``
     is ``saturation_off`` here), and only against such a revision."""
-    from cosim import bench_compare
+    from benchmarks import bench_compare
     from cosim.experiments.conditions import CONDITIONS
 
     old = tmp_path / "old" / "cosim" / "experiments"
@@ -90,8 +90,8 @@ def test_compare_against_a_revision_without_actuator_conditions_times_the_shared
 def test_an_older_revisions_loop_connects_only_what_its_fmus_declare(fmus):
     """47cdbf7's controller has no ``delta_a_applied``: its loop leaves that connection out, and
     keeps the command fed by the master."""
-    from cosim import bench_compare
-    from cosim.bench import loop_spec
+    from benchmarks import bench_compare
+    from benchmarks.bench import loop_spec
 
     spec = loop_spec(fmus, "paper", 0.01, {"mode": "mrac"})
     assert bench_compare.declared_connections(spec) == spec  # this tree declares every end

@@ -3,14 +3,14 @@ timed in the same process, interleaved, with a generous margin (figures: docs/pe
 
 Absolute times vary 4x between machines and with load; a ratio of two medians of short
 samples measured side by side does not, much.  The guard alternates blocks of the measured
-work and of its floor (:mod:`cosim.bench_floor`) and takes the median of the blocks'
+work and of its floor (:mod:`benchmarks.bench_floor`) and takes the median of the blocks'
 ratios.  Measured: 1.72-1.78x here, 2.78-3.06x for the FMUs of 47cdbf7 (load 6).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from cosim.bench_floor import step_floor
+from benchmarks.bench_floor import step_floor
 from cosim.master import CoSimulation
 from cosim.system import CONNECTIONS
 from fmu_controller import blas_threads

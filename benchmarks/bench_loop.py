@@ -1,11 +1,11 @@
 """One timed run of the closed loop through FMI, in a process of its own (``sdmrac bench``).
 
-    python -m cosim.bench_loop SPEC.json RESULT.json
+    python -m benchmarks.bench_loop SPEC.json RESULT.json
 
 ``SPEC.json`` names the FMUs, the connections, the parameters and the
 stepping order, the scenario whose command the master feeds as a source (as
 ``sdmrac run`` does), the horizon and step size, and the network for the
-floors (written by :mod:`cosim.bench`).  FMUs built from another revision
+floors (written by :mod:`benchmarks.bench`).  FMUs built from another revision
 must run the code they bundle, but a package the host has already imported
 is used instead (:mod:`fmu_common.provenance`); the master imports
 ``fmu_common.errors``, so this module forgets the project's FMU packages
@@ -20,7 +20,7 @@ controller step through FMI (its inputs set, ``doStep``, its outputs read:
 ``exchange.controller + doStep.controller``; the outputs are evaluated
 lazily when first read), the plant step likewise.  A step "with training"
 is one after which ``train_count`` rose (with the asynchronous trainer the
-step of the swap-in).  After the run the floors of :mod:`cosim.bench_floor`
+step of the swap-in).  After the run the floors of :mod:`benchmarks.bench_floor`
 are measured in the same process.
 """
 from __future__ import annotations
@@ -34,8 +34,9 @@ from typing import Any
 
 import numpy as np
 
+from cosim.master import CoSimulation
+
 from .bench_floor import measure_floors
-from .master import CoSimulation
 
 
 def stats_us(seconds: np.ndarray) -> dict[str, float]:

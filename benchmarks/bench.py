@@ -4,7 +4,7 @@ Two paths run the same scenario with the same controller settings, each in
 a fresh process (so each reports its own peak resident memory):
 
 * ``fmi``: the controller and plant FMUs stepped by the master, the command
-  fed by it (:mod:`cosim.bench_loop`, a process that imports no FMU package).  Per
+  fed by it (:mod:`benchmarks.bench_loop`, a process that imports no FMU package).  Per
   step: ``exchange`` = the master's get/set calls; the controller step
   through FMI = its inputs set, its outputs read (evaluated lazily at the
   first read: the feature forward pass) and its ``doStep`` (adaptation,
@@ -14,7 +14,7 @@ a fresh process (so each reports its own peak resident memory):
 
 Every per-step figure is a median over the run's steps (99th percentile
 beside it) and is divided by a floor measured in the same process right
-after the run (:mod:`cosim.bench_floor`): the controller step by the numpy
+after the run (:mod:`benchmarks.bench_floor`): the controller step by the numpy
 floor (``N`` feature draws of the network at one state plus the law, in the
 network's precision; the float64 one is reported as well), a training round
 by its FLOP floor (the same matrix products alone, ``batch_size`` rows).
@@ -28,7 +28,7 @@ separately).  The real-time factor is simulated seconds per wall second.
 With ``repeat = N`` both paths run ``N`` times, alternating; the table
 shows the run of median wall time of each path, and the JSON keeps every
 run's wall time, so a noisy machine shows as a spread.  Another revision's
-FMUs are timed against these by :mod:`cosim.bench_compare`.
+FMUs are timed against these by :mod:`benchmarks.bench_compare`.
 """
 from __future__ import annotations
 
@@ -48,9 +48,10 @@ from fmu_common.scenarios import get_scenario
 from fmu_controller.config import ControllerConfig
 from fmu_controller.modes import mode_info
 
+from cosim.system import CONNECTIONS, loop_parameters
+
 from .bench_floor import measure_floors
 from .bench_loop import stats_us
-from .system import CONNECTIONS, loop_parameters
 
 #: The project's root: the ``PYTHONPATH`` of the benchmark processes.
 ROOT = Path(__file__).resolve().parent.parent
@@ -72,7 +73,7 @@ def network_spec(controller: Mapping[str, Any]) -> dict[str, Any] | None:
 
 def loop_spec(fmus: Mapping[str, Path], scenario: str, step: float,
               controller: Mapping[str, Any]) -> dict[str, Any]:
-    """The :mod:`cosim.bench_loop` run of the loop of ``sdmrac run`` (controller and plant FMU,
+    """The :mod:`benchmarks.bench_loop` run of the loop of ``sdmrac run`` (controller and plant FMU,
     the command from the master, see :func:`cosim.system.closed_loop`) as plain data."""
     sc = get_scenario(scenario)
     parameters = loop_parameters(sc, controller)
@@ -84,13 +85,13 @@ def loop_spec(fmus: Mapping[str, Path], scenario: str, step: float,
 
 
 def run_loop(spec: Mapping[str, Any], root: Path = ROOT) -> dict[str, Any]:
-    """:mod:`cosim.bench_loop` on ``spec`` in a new process whose master comes from ``root``;
+    """:mod:`benchmarks.bench_loop` on ``spec`` in a new process whose master comes from ``root``;
     ``RuntimeError`` with its last line of output if it fails."""
     with tempfile.TemporaryDirectory(prefix="sdmrac-bench-") as tmp:
         spec_file, result_file = Path(tmp) / "spec.json", Path(tmp) / "result.json"
         spec_file.write_text(json.dumps(spec))
         env = {**os.environ, "PYTHONPATH": str(root)}
-        proc = subprocess.run([sys.executable, "-m", "cosim.bench_loop", str(spec_file),
+        proc = subprocess.run([sys.executable, "-m", "benchmarks.bench_loop", str(spec_file),
                                str(result_file)], cwd=tmp, env=env, capture_output=True, text=True)
         if proc.returncode != 0 or not result_file.is_file():
             lines = (proc.stderr or proc.stdout or "no output").strip().splitlines()
@@ -100,7 +101,7 @@ def run_loop(spec: Mapping[str, Any], root: Path = ROOT) -> dict[str, Any]:
 
 
 def _inprocess_path(scenario: str, step: float, controller: dict[str, Any]) -> dict:
-    from .inprocess import run_inprocess
+    from cosim.inprocess import run_inprocess
 
     sc = get_scenario(scenario)
     data, info = run_inprocess(sc, step, controller)

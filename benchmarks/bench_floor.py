@@ -133,7 +133,7 @@ def training_rows(points: int, batch_size: int, whole_buffer: bool) -> int:
 
 
 def measure_floors(network: dict, buffer_at_rounds: Sequence[int] = ()) -> dict:
-    """The floors of a run of the controller ``network`` (see :func:`cosim.bench.network_spec`):
+    """The floors of a run of the controller ``network`` (see :func:`benchmarks.bench.network_spec`):
     ``step_us`` in float32 and float64, ``round_ms`` of a round on ``batch_size`` rows, and
     ``training_s``, the FLOP floor of all the run's rounds (buffer sizes ``buffer_at_rounds``;
     left out if ``network["whole_buffer"]`` is ``None``)."""

@@ -6,10 +6,10 @@ from round to round so that a drift in the machine's load hits both alike:
 
 * the closed loop through FMI, once with ``trainer = sync`` and once with
   ``trainer = async``, each run in a fresh process by this tree's master
-  (:mod:`cosim.bench_loop`, which imports no FMU package, so each revision's
+  (:mod:`benchmarks.bench_loop`, which imports no FMU package, so each revision's
   FMUs run the code they bundle): the per-step parts (exchange, controller
   step, plant step), the training rounds and the wall time, with the floors
-  of :mod:`cosim.bench_floor` measured in each process;
+  of :mod:`benchmarks.bench_floor` measured in each process;
 * optionally whole commands (``paper``, ``compare``), each revision's own
   ``sdmrac`` in its own tree with its own FMUs and default settings.
 
@@ -32,7 +32,8 @@ import time
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
-from .archive import read_model_description
+from cosim.archive import read_model_description
+
 from .bench import ROOT, loop_spec, median_run, run_loop
 
 #: Whole commands that can be timed, with the options each revision's ``sdmrac`` gets.
