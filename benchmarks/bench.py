@@ -16,8 +16,10 @@ Every per-step figure is a median over the run's steps (99th percentile
 beside it) and is divided by a floor measured in the same process right
 after the run (:mod:`benchmarks.bench_floor`): the controller step by the numpy
 floor (``N`` feature draws of the network at one state plus the law, in the
-network's precision; the float64 one is reported as well), a training round
-by its FLOP floor (the same matrix products alone, ``batch_size`` rows).
+network's precision; the float64 one is reported as well), by the C kernel's
+``N`` draws alone and (through FMI) by the step of a do-nothing pythonfmu FMU with
+the controller's variables and the project's adapter (:mod:`benchmarks.fmu_floor`), a
+training round by its FLOP floor (the same matrix products alone, ``batch_size`` rows).
 A ratio moves much less with the machine's load than a time does.
 
 A step "with training" is one in which ``train_count`` increased; with the
@@ -52,6 +54,7 @@ from cosim.system import CONNECTIONS, loop_parameters
 
 from .bench_floor import measure_floors
 from .bench_loop import stats_us
+from .fmu_floor import null_recipe
 
 #: The project's root: the ``PYTHONPATH`` of the benchmark processes.
 ROOT = Path(__file__).resolve().parent.parent
@@ -81,7 +84,16 @@ def loop_spec(fmus: Mapping[str, Path], scenario: str, step: float,
     return {"fmus": {role: str(Path(fmus[role]).resolve()) for role in ORDER},
             "connections": [list(c) for c in CONNECTIONS], "order": list(ORDER),
             "parameters": parameters, "scenario": scenario, "stop_time": sc.stop_time,
-            "step_size": step, "network": network_spec(controller)}
+            "step_size": step, "network": network_spec(controller),
+            "null_fmu": str(null_fmu().resolve())}
+
+
+def null_fmu() -> Path:
+    """This tree's do-nothing controller FMU (:mod:`benchmarks.fmu_floor`), built if needed:
+    the same yardstick for every revision timed."""
+    from cosim.build import DEFAULT_BUILD_DIR, build_fmu
+
+    return build_fmu(null_recipe(), DEFAULT_BUILD_DIR)[0]
 
 
 def run_loop(spec: Mapping[str, Any], root: Path = ROOT) -> dict[str, Any]:
@@ -178,6 +190,23 @@ def round_figure(d: dict[str, Any]) -> str:
     return text
 
 
+def floor_rows(f: dict[str, Any], i: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The controller step against the floors that are not numpy: the C kernel's ``N`` draws
+    alone and the do-nothing controller FMU's step (FMI only)."""
+    rows = []
+    kernel = [(d.get("floors") or {}).get("kernel_us") for d in (f, i)]
+    if any(kernel):
+        rows.append(("floor: the C kernel alone, the N draws [us] (controller step = x floor)",
+                     *(f"{k:.1f} ({d['controller']['median_us'] / k:.1f}x)" if k else "-"
+                       for k, d in zip(kernel, (f, i)))))
+    null = f.get("null_fmu_us")
+    if null:
+        rows.append(("floor: do-nothing pythonfmu FMU, the controller's variables and getters, "
+                     "a step [us] (controller step = x floor)",
+                     f"{null:.1f} ({f['controller']['median_us'] / null:.1f}x)", "-"))
+    return rows
+
+
 def format_table(report: dict[str, Any]) -> str:
     """The figures of :func:`run_bench` as a Markdown table."""
     f, i = report["fmi"], report["inprocess"]
@@ -205,6 +234,7 @@ def format_table(report: dict[str, Any]) -> str:
                        f"{d['floors']['step_us']['float64']:.0f}; {d['floors']['round_ms']:.1f}; "
                        + (f"{d['floors']['training_s']:.2f}" if d['floors'].get('training_s')
                           else "-") for d in (f, i))))
+    rows += floor_rows(f, i)
     if background:
         rows.append(("peak resident memory, training worker process [MB]",
                      f"{f['children_peak_rss_mb']:.0f}", f"{i['children_peak_rss_mb']:.0f}"))

@@ -14,6 +14,10 @@ revision must not import the project's FMU packages, see
   ``u_ad = W^T [h_1, 1]``, ``u_ad_mean = W^T mean_i [h_i, 1]``,
   ``delta_a = -Kx x + kr r - u_ad`` and the Euler step of
   ``W_dot = Gamma mean_i [h_i, 1] e^T P B``.
+* :func:`kernel_floor`: the same ``N`` draws by the controller's C kernel alone
+  (:class:`fmu_controller.kernel.FeatureKernel`, one ctypes call): what a step's forward pass
+  costs without Python around it.  It is the one floor that uses the project's code (this
+  tree's kernel, imported only when called, after a run's FMUs are done).
 * :func:`round_floor`, the FLOP floor of a training round: only the matrix
   products of ``train_steps`` steps on ``rows`` rows, per Bayesian layer
   ``x mu`` and ``x^2 sigma^2`` forward, ``x^T g_a`` and ``(x^2)^T g_v``
@@ -95,6 +99,22 @@ def step_floor(widths: Sequence[int], draws: int, dtype="float64", bayesian: boo
     return _median_time(step, repeats)
 
 
+def kernel_floor(widths: Sequence[int], draws: int, bayesian: bool = True,
+                 repeats: int = 2000) -> float | None:
+    """Median time [s] of the C kernel's ``draws`` feature draws (float32) at one state for a
+    network of layer ``widths``; ``None`` where the kernel is not available."""
+    from fmu_controller import kernel
+
+    rng = np.random.default_rng(0)
+    layers = _layers(widths, np.float32, bayesian, rng)
+    features = kernel.FeatureKernel.create(layers, "tanh")
+    if features is None:
+        return None
+    n = draws if bayesian else 1
+    noises = [rng.standard_normal((n, w), dtype=np.float32) for w in widths[1:]] if bayesian else []
+    return _median_time(lambda: features.basis_draws(0.1, -0.2, noises), repeats)
+
+
 def round_floor(widths: Sequence[int], rows: int, steps: int, dtype="float32",
                 bayesian: bool = True, repeats: int = 200) -> float:
     """Time [s] of the matrix products of one training round (module docstring): ``steps``
@@ -134,12 +154,14 @@ def training_rows(points: int, batch_size: int, whole_buffer: bool) -> int:
 
 def measure_floors(network: dict, buffer_at_rounds: Sequence[int] = ()) -> dict:
     """The floors of a run of the controller ``network`` (see :func:`benchmarks.bench.network_spec`):
-    ``step_us`` in float32 and float64, ``round_ms`` of a round on ``batch_size`` rows, and
+    ``step_us`` in float32 and float64, ``kernel_us`` (:func:`kernel_floor`), ``round_ms`` of a round on ``batch_size`` rows, and
     ``training_s``, the FLOP floor of all the run's rounds (buffer sizes ``buffer_at_rounds``;
     left out if ``network["whole_buffer"]`` is ``None``)."""
     widths, bayesian = network["widths"], network["bayesian"]
     floors = {"step_us": {dt: step_floor(widths, network["draws"], dt, bayesian) * 1e6
                           for dt in ("float32", "float64")}}
+    kernel_s = kernel_floor(widths, network["draws"], bayesian)
+    floors["kernel_us"] = None if kernel_s is None else kernel_s * 1e6
     cache: dict[int, float] = {}
 
     def round_s(rows: int) -> float:

@@ -20,8 +20,9 @@ controller step through FMI (its inputs set, ``doStep``, its outputs read:
 ``exchange.controller + doStep.controller``; the outputs are evaluated
 lazily when first read), the plant step likewise.  A step "with training"
 is one after which ``train_count`` rose (with the asynchronous trainer the
-step of the swap-in).  After the run the floors of :mod:`benchmarks.bench_floor`
-are measured in the same process.
+step of the swap-in).  After the run the floors of :mod:`benchmarks.bench_floor` and
+the step of the do-nothing controller FMU (:mod:`benchmarks.fmu_floor`) are measured in the
+same process.
 """
 from __future__ import annotations
 
@@ -37,6 +38,7 @@ import numpy as np
 from cosim.master import CoSimulation
 
 from .bench_floor import measure_floors
+from .fmu_floor import fmi_step_us
 
 
 def stats_us(seconds: np.ndarray) -> dict[str, float]:
@@ -102,7 +104,10 @@ def run(spec: dict[str, Any]) -> dict[str, Any]:
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "children_peak_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0,
     }
+    forget_fmu_packages()  # the do-nothing FMU imports the copies it bundles
+    report["null_fmu_us"] = fmi_step_us(Path(spec["null_fmu"])) if spec.get("null_fmu") else None
     if net is not None:
+        forget_fmu_packages()  # the kernel floor imports this tree's kernel
         report["floors"] = measure_floors(net, report["buffer_at_rounds"])
     return report
 

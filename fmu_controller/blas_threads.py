@@ -7,7 +7,11 @@ the host's own work (measured: docs/design.md, "Threads").  The FMU runs inside 
 process and shares its numpy, so it cannot choose the threads at import time
 (``OPENBLAS_NUM_THREADS`` is read once, before the host imported numpy).
 
-How: :func:`one_blas_thread` wraps every FMU callback that computes.  On
+How: :func:`one_blas_thread` wraps the work that runs products big enough for OpenBLAS to
+split over threads: a training round and the swap-in after it (:mod:`fmu_controller.learner`),
+the numpy reference path of the feature draws, the FMU's initialisation and state
+callbacks; a control step without a round (the features by the C kernel, the law on
+2- to 11-vectors) runs no such product and is not wrapped.  On
 entry it sets each BLAS library of the process (found by ``threadpoolctl``)
 that runs more than one thread to one, and on leaving it restores exactly
 the counts it found, so after every FMI call the host's limits are what they

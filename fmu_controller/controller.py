@@ -139,6 +139,8 @@ class AdaptiveController:
             learner.origin = self.start_time
         self.started = False
         self._last: Evaluation | None = None
+        self._norm_of: np.ndarray | None = None  # the W whose norm _norm is
+        self._norm = 0.0
 
     # ------------------------------------------------------------------ step
     def evaluate(self, phi: float, p: float, r: float, applied: float | None = None) -> Evaluation:
@@ -201,8 +203,9 @@ class AdaptiveController:
         except ValueError as exc:
             return f"the controller's actuator model: {exc}"
         # |W| <= W_max after the projected law, so W @ W is finite exactly when W is.
-        if not (math.isfinite(float(W @ W)) and math.isfinite(float(x_m[0]))
-                and math.isfinite(float(x_m[1]))):
+        x0, x1 = x_m.tolist()
+        if not ((not W.size or math.isfinite(float(W @ W))) and math.isfinite(x0)
+                and math.isfinite(x1)):
             return (f"the step from t = {self.time:g} s would make the adaptive weights or the "
                     f"reference model non-finite (inputs phi = {phi!r}, p = {p!r}, r = {r!r})")
         self.W, self.ref.x_m, self.started = W, x_m, True
@@ -281,7 +284,10 @@ class AdaptiveController:
 
     @property
     def W_norm(self) -> float:
-        return math.sqrt(float(self.W @ self.W))
+        W = self.W
+        if self._norm_of is not W:  # the norm of the same array is asked for at every read
+            self._norm_of, self._norm = W, math.sqrt(float(W @ W)) if W.size else 0.0
+        return self._norm
 
     def learner_stats(self) -> dict[str, float]:
         """Buffer and training counters (zeros without a learner)."""

@@ -20,14 +20,16 @@ The FMU scripts combine :class:`SDMRACControllerBehaviour` with an FMI
 adapter: :mod:`fmu_controller.controller_fmu` (FMI 2.0) and
 :mod:`fmu_controller.controller_fmu3` (FMI 3.0).
 
-Every callback that computes runs with one BLAS thread and gives the host
-its own thread counts back on return (:mod:`fmu_controller.blas_threads`).
+The callbacks that run large products (initialisation, FMU state, the numpy reference path
+of the features; the core's training rounds limit themselves) run with one BLAS thread and
+give the host its own thread counts back on return (:mod:`fmu_controller.blas_threads`); a
+plain step does not pay for it.
 """
 from __future__ import annotations
 
 from fmu_common.slave_core import DefaultExperiment, SlaveCore
 from fmu_common.variables import Variable
-from fmu_controller.blas_threads import limiting_available, one_blas_thread
+from fmu_controller.blas_threads import enter, leave, limiting_available, one_blas_thread
 from fmu_controller.config import MAX_WEIGHTS, PARAMETERS, ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_controller.modes import MODES
@@ -165,11 +167,20 @@ class SDMRACControllerBehaviour(SlaveCore):
         if self.core is not None:
             self.core.retune(**{name: self.values[name]})
 
-    @one_blas_thread
     def compute_outputs(self) -> None:
         core = self.core
         if core is None:
             return
+        if core.learner is not None and core.learner.features.uses_blas:
+            enter()
+            try:
+                self._outputs(core)
+            finally:
+                leave()
+        else:
+            self._outputs(core)
+
+    def _outputs(self, core) -> None:
         v = self.values
         ev = core.evaluate(v["phi"], v["p"], v["r"], v[_APPLIED])
         v["delta_a"] = ev.delta_a
@@ -188,7 +199,6 @@ class SDMRACControllerBehaviour(SlaveCore):
         for name in _STAT_NAMES:
             v[name] = stats[name]
 
-    @one_blas_thread
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.core is None:
             return self.refuse_step(f"not initialized: {self.config_error or 'no configuration'}")

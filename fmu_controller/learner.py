@@ -143,6 +143,7 @@ from typing import Any
 
 import numpy as np
 from . import kernel
+from .blas_threads import one_blas_thread
 from .buffer import KernelBuffer
 from .config import ControllerConfig
 from .head_refit import gain_ratio, refit_head
@@ -201,6 +202,11 @@ class DeepFeatures:
     @property
     def network(self) -> NumpyFeatures:
         return self._net
+
+    @property
+    def uses_blas(self) -> bool:
+        """Whether :meth:`features` runs numpy's products (the reference path), not the kernel."""
+        return self._net.kernel is None
 
     def set_network(self, net: NumpyFeatures) -> None:
         self._net = net
@@ -355,7 +361,7 @@ class DeepLearner:
         t_tol = t + _TIME_TOL * max(1.0, abs(t))
         if self._apply_at is not None and t_tol >= self._apply_at:
             self._apply_at = None
-            new_w = self._finish(self.trainer.collect(), t, x)  # computed here if still running
+            new_w = self._swap_in(t, x)
         interval = self.config.train_interval
         elapsed = t_tol - self.origin
         due = self._next_round * interval
@@ -493,6 +499,13 @@ class DeepLearner:
                         for x, u, h in state["window"]]
 
     # ------------------------------------------------------------------ rounds
+    # A round and its swap-in are the learner's only work with large products: one BLAS
+    # thread there (fmu_controller.blas_threads), none of its cost at the other steps.
+    @one_blas_thread
+    def _swap_in(self, t: float, x: np.ndarray) -> np.ndarray | None:
+        return self._finish(self.trainer.collect(), t, x)  # computed here if still running
+
+    @one_blas_thread
     def _start_round(self, t: float, x: np.ndarray, new_w: np.ndarray | None) -> np.ndarray | None:
         if self._apply_at is not None:
             self._messages.append(("info", f"training round due at t = {t:g} s skipped: the "

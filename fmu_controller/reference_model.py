@@ -76,7 +76,7 @@ class ReferenceModel:
     def __init__(self, omega_n: float, zeta: float) -> None:
         self.a_m, self.b_m = reference_matrices(omega_n, zeta)
         self.x_m = np.zeros(2)
-        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._cache: dict[float, tuple[float, ...]] = {}  # h -> a_d (row-major), b_d
         self._hedged: dict[float, tuple[np.ndarray, ...]] = {}
 
     def propagate(self, x_m: np.ndarray, r: float, h: float) -> np.ndarray:
@@ -85,9 +85,12 @@ class ReferenceModel:
         if mats is None:
             if len(self._cache) > 16:  # variable step sizes: keep the cache small
                 self._cache.clear()
-            mats = self._cache[h] = discretize(self.a_m, self.b_m, h)
-        a_d, b_d = mats
-        return a_d @ x_m + b_d * r
+            a_d, b_d = discretize(self.a_m, self.b_m, h)
+            mats = self._cache[h] = (*a_d.ravel().tolist(), *b_d.tolist())
+        # a_d x_m + b_d r in floats: a 2x2 product through numpy costs several times more
+        a00, a01, a10, a11, b0, b1 = mats
+        x0, x1 = x_m.tolist()
+        return np.array([(a00 * x0 + a01 * x1) + b0 * r, (a10 * x0 + a11 * x1) + b1 * r])
 
     def propagate_hedged(self, x_m: np.ndarray, r: float,
                          pieces: list[tuple[float, float, float]]) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""The controller FMU computes with one BLAS thread and leaves the host's thread counts as they were."""
+"""The controller FMU trains with one BLAS thread and leaves the host's thread counts as they were."""
 from __future__ import annotations
 
 import json
@@ -47,14 +47,16 @@ HOST_SCRIPT = textwrap.dedent("""
 
     call("exitInitializationMode")
     threadpool_limits(host_threads, user_api="blas")  # also scipy's BLAS, loaded by the FMU
-    # Watch from inside the FMU's own copy of the core (loaded from its resources).
+    # Watch from inside the FMU's own copy of the core (loaded from its resources): the
+    # training round (its large products) and the plain control step.
+    trainer = sys.modules["fmu_controller.training_schedule"].Trainer
     core = sys.modules["fmu_controller.controller"].AdaptiveController
-    inside = []
-    for name in ("evaluate", "advance"):
-        def spy(*args, _orig=getattr(core, name), **kwargs):
-            inside.append(blas())
+    inside, plain = [], []
+    for cls, name, seen in ((trainer, "start", inside), (core, "evaluate", plain)):
+        def spy(*args, _orig=getattr(cls, name), _seen=seen, **kwargs):
+            _seen.append(blas())
             return _orig(*args, **kwargs)
-        setattr(core, name, spy)
+        setattr(cls, name, spy)
     for k in range(20):  # rounds from t = 0.15 s (the first measured point comes after 0.1 s)
         fmu.setReal([vr["phi"], vr["p"]], [0.1 * k, 0.2])
         call("getReal", [vr["delta_a"]])
@@ -62,7 +64,8 @@ HOST_SCRIPT = textwrap.dedent("""
     train_count = fmu.getInteger([vr["train_count"]])[0]
     call("terminate")
     fmu.freeInstance()
-    print(json.dumps({"calls": calls, "inside": inside, "train_count": train_count}))
+    print(json.dumps({"calls": calls, "inside": inside, "plain": plain,
+                      "train_count": train_count}))
 """)
 
 
@@ -75,7 +78,9 @@ def test_fmu_calls_run_on_one_blas_thread_and_restore_the_hosts_count(fmus, host
     assert proc.returncode == 0, proc.stderr
     seen = json.loads(proc.stdout.strip().splitlines()[-1])
     assert seen["train_count"] >= 1  # the calls included a training round
-    assert len(seen["inside"]) >= 20 and all(counts == [1] for counts in seen["inside"])
+    assert seen["inside"] and all(counts == [1] for counts in seen["inside"])
+    # a step without a round runs no product OpenBLAS would thread: it does not pay the limit
+    assert len(seen["plain"]) >= 20 and all(counts == [host_threads] for counts in seen["plain"])
     calls = seen["calls"]
     assert {name for name, _, _ in calls} == {"exitInitializationMode", "getReal", "doStep",
                                               "terminate"}
