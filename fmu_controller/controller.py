@@ -131,6 +131,7 @@ class AdaptiveController:
         self._pb = (float(self.PB[0]), float(self.PB[1]))
         self.learner = learner
         self.basis = learner.features if learner is not None else make_basis(config)
+        self._fused_law = learner.features.features_and_law if learner is not None else None
         self.W = np.zeros(self.basis.size) if self.basis is not None else np.zeros(0)
         if learner is not None:
             self.W = learner.initial_weights(self.W)
@@ -157,7 +158,10 @@ class AdaptiveController:
             x_m, hedge, applied_before = now.x_m, now.hedge, now.applied
         else:
             x_m, hedge, applied_before = x, 0.0, None
-        if self.basis is None:
+        law = None if self._fused_law is None else self._fused_law(phi, p, self.W)
+        if law is not None:  # the deep modes' kernel: the draws and the lines below in one call
+            phi_mean, u_ad, u_ad_mean, u_ad_std = law
+        elif self.basis is None:
             phi_mean, u_ad, u_ad_mean, u_ad_std = None, 0.0, 0.0, 0.0
         else:
             draws = self.basis.features(phi, p)

@@ -109,6 +109,7 @@ class FeatureKernel:
     def __init__(self, layers: Sequence[Layer], activation: str) -> None:
         self._call = function("sdmrac_feature_draws", ctypes.c_int, ctypes.c_void_p,
                               ctypes.c_double, ctypes.c_double, ctypes.c_int, ctypes.c_void_p,
+                              ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
                               ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
         bayesian = layers[0][2] is not None
         self._keep: list[np.ndarray] = []  # the padded arrays the structure points into
@@ -132,6 +133,11 @@ class FeatureKernel:
         self._stride = max(int(net.pad[i]) for i in range(len(layers)))
         self._draws = 0
         self._noises: list[np.ndarray] | None = None
+        # the law's weights (copied in) and results, at fixed addresses
+        self._w, self._mean, self._element = (np.empty(self.features + 1),
+                                              np.empty(self.features + 1), np.empty(3))
+        self._w_ptr, self._mean_ptr, self._element_ptr = (
+            self._w.ctypes.data, self._mean.ctypes.data, self._element.ctypes.data)
 
     @classmethod
     def create(cls, layers: Sequence[Layer], activation: str) -> "FeatureKernel | None":
@@ -152,9 +158,26 @@ class FeatureKernel:
         if noises is not self._noises:
             self._bind(noises)
         if self._call(self._net_ptr, phi, p, self._draws, self._noise_ptrs, self._noise_strides,
-                      self._out_ptr, self._work_ptr):
+                      self._out_ptr, self._work_ptr, None, None, None):
             raise ValueError("the feature kernel rejected the network's layout")
         return self._out.copy()
+
+    def draws_and_law(self, phi: float, p: float, noises: list[np.ndarray],
+                      W: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+        """:meth:`basis_draws` and, in the same call, the MRAC law's adaptive element for the
+        weights ``W`` ``(k + 1,)``: ``(phi_mean, u_ad, u_ad_mean, u_ad_std)`` as
+        :meth:`fmu_controller.controller.AdaptiveController.evaluate` computes them in numpy
+        (``phi_mean`` the mean of the draws, ``u_ad = W^T Phi_1``, ``u_ad_std`` the sample
+        standard deviation of ``W^T Phi_i``)."""
+        if noises is not self._noises:
+            self._bind(noises)
+        self._w[...] = W
+        if self._call(self._net_ptr, phi, p, self._draws, self._noise_ptrs, self._noise_strides,
+                      self._out_ptr, self._work_ptr, self._w_ptr, self._mean_ptr,
+                      self._element_ptr):
+            raise ValueError("the feature kernel rejected the network's layout")
+        u_ad, u_ad_mean, u_ad_std = self._element.tolist()
+        return self._mean.copy(), u_ad, u_ad_mean, u_ad_std
 
     def _bind(self, noises: list[np.ndarray]) -> None:
         draws = noises[0].shape[0] if noises else 1

@@ -220,6 +220,14 @@ class DeepFeatures:
         x[0, 0], x[0, 1] = phi, p
         return self._net.basis_draws(x, self.noises)
 
+    def features_and_law(self, phi: float, p: float,
+                         W: np.ndarray) -> tuple[np.ndarray, float, float, float] | None:
+        """``(phi_mean, u_ad, u_ad_mean, u_ad_std)`` of the law for the weights ``W``, by the
+        kernel in one call (:meth:`fmu_controller.kernel.FeatureKernel.draws_and_law`);
+        ``None`` on the numpy path, where the controller computes them from :meth:`features`."""
+        kernel_ = self._net.kernel
+        return None if kernel_ is None else kernel_.draws_and_law(phi, p, self.noises, W)
+
     def resample(self, h: float = 0.0) -> None:
         """Draw the noise of the next step, ``h`` [s] after this one (see :meth:`_fresh`); with a
         correlation time ``tau > 0`` the noise is an Ornstein-Uhlenbeck process,

@@ -130,3 +130,19 @@ def test_a_bundled_package_finds_the_library_beside_the_fmu_binary(tmp_path):
     assert done.returncode == 0, done.stderr
     where, loaded = done.stdout.split()
     assert where == str(fmu / "binaries" / "x86_64-linux" / kernel.LIBRARY_NAME) and loaded == "True"
+
+
+@pytest.mark.parametrize("mode, draws", [("sdmrac", 10), ("sdmrac", 7), ("dmrac", 1)])
+def test_the_law_in_the_kernel_matches_numpy(mode, draws):
+    """``phi_mean``, ``u_ad``, ``u_ad_mean``, ``u_ad_std`` against the controller's numpy lines."""
+    f = build_controller(ControllerConfig(mode=mode, mc_samples=draws)).learner.features
+    rng = np.random.default_rng(1)
+    for phi, p in rng.uniform(-1.0, 1.0, (10, 2)):
+        W = rng.uniform(-2.0, 2.0, f.size)
+        phi_mean, u_ad, u_ad_mean, u_ad_std = f.features_and_law(phi, p, W)
+        d = f.features(phi, p)
+        values = d @ W
+        assert abs(u_ad - values[0]) < 1e-12
+        np.testing.assert_allclose(phi_mean, d.mean(axis=0), rtol=0, atol=1e-14)
+        assert abs(u_ad_mean - values.mean()) < 1e-12
+        assert abs(u_ad_std - (values.std(ddof=1) if values.size > 1 else 0.0)) < 1e-12

@@ -202,14 +202,43 @@ first_layer(const FeatureNet *net, const float *x, int draws, const float *const
         }
 }
 
+/* The adaptive element of the MRAC law from the draws (draws, m) and the weights W (m):
+ * u_ad = W^T Phi_0, phi_mean = mean_i Phi_i, u_ad_mean = W^T phi_mean and the sample standard
+ * deviation of W^T Phi_i (N - 1; 0 for one draw), in float64 (fmu_controller/controller.py,
+ * AdaptiveController.evaluate, is the reference). */
+static void law(const double *out, int draws, int m, const double *W, double *phi_mean,
+                double *element) {
+    double values[draws];
+    for (int j = 0; j < m; j++) phi_mean[j] = out[j];
+    for (int r = 1; r < draws; r++)
+        for (int j = 0; j < m; j++) phi_mean[j] += out[(long)r * m + j];
+    double mean = 0.0;
+    for (int j = 0; j < m; j++) {
+        phi_mean[j] /= draws;
+        mean += phi_mean[j] * W[j];
+    }
+    for (int r = 0; r < draws; r++) {
+        double v = 0.0;
+        for (int j = 0; j < m; j++) v += out[(long)r * m + j] * W[j];
+        values[r] = v;
+    }
+    double ss = 0.0;
+    for (int r = 0; r < draws; r++) ss += (values[r] - mean) * (values[r] - mean);
+    element[0] = values[0];
+    element[1] = draws > 1 ? mean : values[0];
+    element[2] = draws > 1 ? sqrt(ss / (draws - 1)) : 0.0;
+}
+
 /* The features of `draws` noise rows at x = (phi, p) into out, (draws, k + 1) float64.
  * noise[l] points at draw 0's noise of layer l, draw r's at noise[l] + r * noise_stride[l]
  * (unused for deterministic layers, where draws must be 1).  work holds
- * 3 * draws * max(pad) + 2 * max(pad) floats.  Returns 0, or -1 for a bad layout. */
+ * 3 * draws * max(pad) + 2 * max(pad) floats.  With W (k + 1 weights) also the law's
+ * phi_mean (k + 1) and element = (u_ad, u_ad_mean, u_ad_std) (see law()).
+ * Returns 0, or -1 for a bad layout. */
 KERNEL_API KERNEL_CLONES int
 sdmrac_feature_draws(const FeatureNet *net, double phi, double p, int draws,
                      const float *const *noise, const long *noise_stride, double *out,
-                     float *work) {
+                     float *work, const double *W, double *phi_mean, double *element) {
     if (net->n_layers < 1 || net->n_layers > MAX_LAYERS || net->n_in[0] != 2 || draws < 1
         || (!net->bayesian && draws != 1))
         return -1;
@@ -233,6 +262,7 @@ sdmrac_feature_draws(const FeatureNet *net, double phi, double p, int draws,
         for (int j = 0; j < k; j++) out[(long)r * (k + 1) + j] = h[(long)r * stride + j];
         out[(long)r * (k + 1) + k] = 1.0;
     }
+    if (W) law(out, draws, k + 1, W, phi_mean, element);
     return 0;
 }
 
