@@ -265,6 +265,16 @@ def format_compare(report: dict[str, Any], command_line: str = "") -> str:
         key = "float32"
         lines.append(f"| controller step / its run's float32 floor | {cb / fb['step_us'][key]:.2f}x "
                      f"| {ca / fa['step_us'][key]:.2f}x | - |")
+        if fb.get("kernel_us") and fa.get("kernel_us"):
+            lines.append(f"| C kernel alone, the N draws (this tree's, measured in each run) [us] "
+                         f"| {fb['kernel_us']:.1f} | {fa['kernel_us']:.1f} | - |")
+    nb, na = (s["loop"]["sync"].get("null_fmu_us") for s in (b, a))
+    if nb and na:
+        cb, ca = (s["loop"]["sync"]["controller"]["median_us"] for s in (b, a))
+        lines.append(f"| do-nothing controller FMU (this tree's variables and adapter), a step "
+                     f"(measured in each run) [us] | {nb:.1f} | {na:.1f} | - |")
+        lines.append(f"| controller step / the do-nothing FMU's | {cb / nb:.2f}x | {ca / na:.2f}x "
+                     f"| - |")
     lines += ["", f"| whole run [s] | {rev_b} | {rev_a} | speed-up |", "|---|---|---|---|"]
     for trainer in TRAINERS:
         lb, la = b["loop"][trainer], a["loop"][trainer]

@@ -18,7 +18,6 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -29,6 +28,7 @@ import fmpy
 
 from fmu_common.errors import SdmracError
 from fmu_common.host_protocol import START_TIME_VR
+from fmu_controller.kernel_build import compiler  # the project's one choice of C compiler
 
 SOURCE = Path(__file__).resolve().parent / "native" / "fmu_loader.c"
 #: Everything the loader is compiled from: fmu_loader.c includes the FMI version's functions.
@@ -48,11 +48,6 @@ _FLAGS = ("-std=c11", "-O2", "-Wall", "-Wextra", "-Wno-format-truncation", "-sha
 
 class LoaderError(SdmracError, RuntimeError):
     """The loader could not be compiled or does not fit the FMU's binary."""
-
-
-def compiler() -> str | None:
-    """The C compiler to use: ``$CC`` if set, else ``cc`` on PATH (None if there is none)."""
-    return shutil.which(os.environ.get("CC") or "cc")
 
 
 def loader_unavailable() -> str | None:

@@ -6,7 +6,7 @@ Every ``*.c`` of ``native/`` is compiled into one shared library, :data:`LIBRARY
   native loader (:mod:`cosim.kernel_build`), and it is found there, relative to the bundled
   package (``resources/../binaries/<platform>/``);
 - in the source tree it is compiled on first use into a cache keyed by the sources' digest
-  (:func:`cosim.kernel_build.cached_kernel`), for the tests and the in-process loop.
+  (:func:`fmu_controller.kernel_build.cached_kernel`), for the tests and the in-process loop.
 
 The numpy code the kernels replace stays the reference implementation: the environment
 variable :data:`ENVIRONMENT` set to ``numpy`` selects it (checked when a network is frozen
@@ -26,8 +26,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-#: The kernels' shared library, one per FMU or source tree.
-LIBRARY_NAME = "libsdmrac_kernel.so"
+from .kernel_build import LIBRARY_NAME, KernelError, cached_kernel
+
 #: ``SDMRAC_KERNEL=numpy`` selects the numpy reference implementation.
 ENVIRONMENT = "SDMRAC_KERNEL"
 #: The binaries folders of x86-64 Linux in FMI 2.0 and FMI 3.0.
@@ -53,11 +53,7 @@ def library_path() -> Path | None:
             found = [parent.parent / "binaries" / folder / LIBRARY_NAME
                      for folder in PLATFORM_FOLDERS]
             return next((path for path in found if path.is_file()), None)
-    try:
-        from cosim.kernel_build import KernelError, cached_kernel
-    except ImportError:
-        return None
-    try:
+    try:  # the source tree: compiled on demand
         return cached_kernel()
     except KernelError:
         return None

@@ -8,10 +8,10 @@ import zipfile
 import numpy as np
 import pytest
 
-from cosim import kernel_build
+from cosim import kernel_build as fmu_kernel
 from cosim.inprocess import run_inprocess
 from fmu_common.scenarios import get_scenario
-from fmu_controller import kernel
+from fmu_controller import kernel, kernel_build
 from fmu_controller.config import ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_controller.network import Architecture, FeatureNetwork
@@ -113,14 +113,17 @@ def test_the_cache_is_keyed_by_the_sources(monkeypatch, tmp_path):
 def test_a_bundled_package_finds_the_library_beside_the_fmu_binary(tmp_path):
     """The layout of a built FMU: the package in resources/, the library in binaries/."""
     fmu = tmp_path / "fmu"
-    (fmu / "resources" / "fmu_controller").mkdir(parents=True)
-    (fmu / "resources" / "fmu_controller" / "kernel.py").write_text(
-        (kernel_build.KERNEL_PACKAGE / "kernel.py").read_text())
-    (fmu / "resources" / "fmu_controller" / "__init__.py").write_text("")
+    root = fmu_kernel.KERNEL_PACKAGE.parent
+    for package, modules in (("fmu_controller", ("kernel.py", "kernel_build.py")),
+                             ("fmu_common", ("errors.py",))):
+        (fmu / "resources" / package).mkdir(parents=True)
+        (fmu / "resources" / package / "__init__.py").write_text("")
+        for module in modules:
+            (fmu / "resources" / package / module).write_text((root / package / module).read_text())
     archive = tmp_path / "x.fmu"
     with zipfile.ZipFile(archive, "w") as z:
         z.writestr("modelDescription.xml", "")
-    kernel_build.install_kernel(archive, 3)
+    fmu_kernel.install_kernel(archive, 3)
     with zipfile.ZipFile(archive) as z:
         z.extractall(fmu)
     code = ("import fmu_controller.kernel as k; print(k.library_path()); "
