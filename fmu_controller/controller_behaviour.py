@@ -91,7 +91,6 @@ VARIABLES: tuple[Variable, ...] = (
 _W_NAMES = tuple(f"W_{i}" for i in range(1, MAX_WEIGHTS + 1))
 #: Value reference of delta_a_applied (value references are the positions in VARIABLES).
 _APPLIED_VR = [v.name for v in VARIABLES].index(_APPLIED)
-_STAT_NAMES = ("buffer_size", "train_count", "train_rejected", "train_loss")
 
 
 class SDMRACControllerBehaviour(SlaveCore):
@@ -195,9 +194,7 @@ class SDMRACControllerBehaviour(SlaveCore):
         v["W_norm"] = core.W_norm
         v["n_weights"] = len(w)
         v.update(zip(_W_NAMES, w))
-        stats = core.learner_stats()
-        for name in _STAT_NAMES:
-            v[name] = stats[name]
+        v.update(core.learner_stats())  # buffer_size, train_count, train_rejected, train_loss
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.core is None:
@@ -222,8 +219,11 @@ class SDMRACControllerBehaviour(SlaveCore):
         return None
 
     def _log_core_messages(self) -> None:
+        messages = self.core.drain_messages()
+        if not messages:  # the per-step path
+            return
         log = {"error": self.log_error, "warning": self.log_warning}
-        for level, msg in self.core.drain_messages():
+        for level, msg in messages:
             log.get(level, self.log_event)(msg)
 
     @one_blas_thread

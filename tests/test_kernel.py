@@ -48,6 +48,21 @@ def test_features_match_the_numpy_reference(mode, hidden, draws, activation):
         assert np.max(np.abs(got - want)) < 1e-6
 
 
+@pytest.mark.parametrize("activation", ["tanh", "relu"])
+def test_non_finite_states_give_non_finite_features_as_in_numpy(activation):
+    """A NaN or infinite state reaches the features as numpy's would (the swap at such a state
+    is refused on that), and large finite pre-activations saturate."""
+    arch = Architecture("sdmrac", (8, 16), 4, activation)
+    frozen = FeatureNetwork(arch, 1.0, np.random.default_rng(3), dtype=np.float32).inference()
+    noises = [np.ones((4, w), np.float32) for w in (8, 16, 4)]
+    for x in ([[np.nan, 0.0]], [[np.inf, 0.0]], [[1e30, -1e30]]):
+        got = frozen.basis_draws(np.array(x), noises)
+        want = frozen.reference_basis_draws(np.array(x), noises)
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+        finite = np.isfinite(want)
+        assert np.max(np.abs(got[finite] - want[finite]), initial=0.0) < 1e-6
+
+
 @pytest.mark.parametrize("draws, tau", [(10, 0.0), (10, 0.05), (7, 0.05), (1, 0.05)])
 def test_noise_step_equals_numpy_bit_for_bit(monkeypatch, draws, tau):
     """The same seed gives the same noise on both paths, step after step."""

@@ -56,8 +56,8 @@ static inline v8u select8(v8i mask, v8u a, v8u b) {
 static inline v8u tanh8(v8u x) {
     const float limit = 7.90531110763549805f;
     const v8u zero = {0};
-    x = select8(x < limit, x, zero + limit);
-    x = select8(x > -limit, x, zero - limit);
+    x = select8(x > limit, zero + limit, x);  /* comparisons with NaN are false: NaN stays */
+    x = select8(x < -limit, zero - limit, x);
     const v8u x2 = x * x;
     v8u p = x2 * -2.76076847742355e-16f + 2.00018790482477e-13f;
     p = p * x2 + -8.60467152213735e-11f;
@@ -84,7 +84,7 @@ activate_block(float *restrict h, const float *restrict mean, const float *restr
     for (int half = 0; half < BLOCK; half += 8) {
         v8u a = LOAD(mean + half);
         if (sd) a += LOAD(sd + half) * LOAD(e + half);
-        a = activation == 0 ? tanh8(a) : select8(a > 0.0f, a, zero);
+        a = activation == 0 ? tanh8(a) : select8(a < 0.0f, zero, a);  /* relu(NaN) = NaN */
         STORE(h + half, select8(lane + half < n, a, zero));
     }
 }
