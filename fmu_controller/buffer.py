@@ -59,6 +59,8 @@ import numpy as np
 
 from fmu_common.state_schema import Schema, integer, like, record
 
+from . import kernel
+
 #: Diagonal jitter ``j`` added to the kernel matrix, relative to ``k(x, x) = 1``.
 JITTER = 1e-8
 
@@ -91,6 +93,9 @@ class KernelBuffer:
         self._kinv = np.zeros((p_max + 1, p_max + 1))
         self._diff = np.zeros((p_max + 1, dim))  # work arrays of the kernel vector
         self._kx_work = np.zeros(p_max + 1)
+        # the kernel vector in C (kernel.RbfRow; the numpy lines of _kx are its reference)
+        self._rbf = (kernel.RbfRow(self._x, self._kx_work, self._inv_2w2)
+                     if dim == 2 and kernel.available() else None)
 
     # ------------------------------------------------------------------ views
     @property
@@ -186,6 +191,10 @@ class KernelBuffer:
         """``k(x_m, x)`` of the stored points, ``(M,)`` (a work array, overwritten by the next
         call): ``exp(-|x_m - x|^2 / (2 w^2))``."""
         m = self.size
+        if self._rbf is not None:
+            x0, x1 = x.tolist()
+            self._rbf(m, x0, x1)
+            return self._kx_work[:m]
         d = np.subtract(self._x[:m], x, out=self._diff[:m])
         np.multiply(d, d, out=d)
         kx = self._kx_work[:m]

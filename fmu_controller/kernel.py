@@ -13,8 +13,9 @@ variable :data:`ENVIRONMENT` set to ``numpy`` selects it (checked when a network
 for the control step), and so does a machine without the library.  The kernels take
 numpy's random numbers, drawn in the same order, so a seed fixes a run on either path.
 
-:class:`FeatureKernel` evaluates the ``N`` feature draws of a control step
-(``native/features.c``); :func:`noise_step` makes the next step's noise.
+:class:`FeatureKernel` evaluates the ``N`` feature draws of a control step and the law's
+adaptive element (``native/features.c``), :class:`NoiseStep` makes the next step's noise,
+:class:`RbfRow` the kernel vector of the buffer's independence test (``native/buffer.c``).
 """
 from __future__ import annotations
 
@@ -213,3 +214,23 @@ class NoiseStep:
 
     def __call__(self, correlated: bool, c: float, rho: float) -> None:
         self._call(*self._args, correlated, c, rho)
+
+
+class RbfRow:
+    """``sdmrac_rbf_row`` bound to a buffer's stored points ``(rows, 2)`` and its output row
+    (float64 arrays kept for the run): :meth:`__call__` writes ``exp(-|x_j - x|^2 / (2 w^2))``
+    of the first ``m`` points into the row (:meth:`fmu_controller.buffer.KernelBuffer._kx`, its
+    reference)."""
+
+    def __init__(self, points: np.ndarray, out: np.ndarray, inv_2w2: float) -> None:
+        if (points.dtype != np.float64 or out.dtype != np.float64 or points.ndim != 2
+                or points.shape[1] != 2 or not points.flags.c_contiguous
+                or not out.flags.c_contiguous or out.shape[0] < points.shape[0]):
+            raise ValueError("the RBF kernel needs C-contiguous float64 points (n, 2) and a row")
+        self._call = function("sdmrac_rbf_row", None, ctypes.c_void_p, ctypes.c_int,
+                              ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_void_p)
+        self._points, self._out, self._neg = points.ctypes.data, out.ctypes.data, -inv_2w2
+        self._keep = (points, out)
+
+    def __call__(self, m: int, x0: float, x1: float) -> None:
+        self._call(self._points, m, x0, x1, self._neg, self._out)

@@ -57,7 +57,8 @@ def test_non_finite_states_give_non_finite_features_as_in_numpy(activation):
     noises = [np.ones((4, w), np.float32) for w in (8, 16, 4)]
     for x in ([[np.nan, 0.0]], [[np.inf, 0.0]], [[1e30, -1e30]]):
         got = frozen.basis_draws(np.array(x), noises)
-        want = frozen.reference_basis_draws(np.array(x), noises)
+        with np.errstate(all="ignore"):  # numpy warns of what it computes here on purpose
+            want = frozen.reference_basis_draws(np.array(x), noises)
         np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
         finite = np.isfinite(want)
         assert np.max(np.abs(got[finite] - want[finite]), initial=0.0) < 1e-6
@@ -164,3 +165,26 @@ def test_the_law_in_the_kernel_matches_numpy(mode, draws):
         np.testing.assert_allclose(phi_mean, d.mean(axis=0), rtol=0, atol=1e-14)
         assert abs(u_ad_mean - values.mean()) < 1e-12
         assert abs(u_ad_std - (values.std(ddof=1) if values.size > 1 else 0.0)) < 1e-12
+
+
+def test_the_buffer_kernel_vector_equals_numpy(monkeypatch):
+    """The RBF row of the independence test in C and in numpy: the same numbers (bit for bit on
+    machines whose numpy exp is libm's), so the buffer admits and merges the same points."""
+    from fmu_controller.buffer import KernelBuffer
+
+    rng = np.random.default_rng(2)
+    buffers = []
+    for reference in (False, True):
+        if reference:
+            monkeypatch.setenv(kernel.ENVIRONMENT, "numpy")
+        buffer = KernelBuffer(30, 0.05, 0.2)
+        assert (buffer._rbf is None) == reference
+        buffers.append(buffer)
+    points = rng.uniform(-1.0, 1.0, (400, 2))
+    for x in points:
+        rows = [b._kx(x).copy() if b.size else None for b in buffers]
+        if rows[0] is not None:
+            np.testing.assert_allclose(rows[0], rows[1], rtol=1e-15, atol=0)
+        assert [b.offer(x, float(x[0])) for b in buffers].count(True) in (0, 2)
+    np.testing.assert_array_equal(buffers[0].x, buffers[1].x)
+    np.testing.assert_array_equal(buffers[0].kinv, buffers[1].kinv)
