@@ -9,8 +9,8 @@ training round: ``train_interval = 1000`` s, so the figures are the steps betwee
 * ``step``: ``evaluate`` + ``advance`` of the controller core;
 * ``features and law``: the ``N`` feature draws and ``u_ad``, its mean and spread;
 * ``noise``: the next step's draws (numpy's normals, then the antithetic and
-  Ornstein-Uhlenbeck transform);
-* ``observe``: the learner's bookkeeping (buffer, measured-target window);
+  Ornstein-Uhlenbeck transform), the step's time less that of a step without it;
+* ``observe``: the learner's bookkeeping (buffer, measured-target window), likewise;
 * ``rest``: ``step`` minus the three (the law's update of ``W``, the reference model, checks).
 
 Through FMI (``--fmi``, the FMUs of ``build/fmus``; :mod:`benchmarks.fmu_floor`): one step of
@@ -46,21 +46,38 @@ def _median_us(func, n: int = 3000) -> float:
     return float(np.median(times) * 1e6)
 
 
-def inprocess_parts() -> dict[str, float]:
+def _core():
     import numpy as np
 
-    from fmu_controller import blas_threads
     from fmu_controller.config import ControllerConfig
     from fmu_controller.controller import build_controller
 
     core = build_controller(ControllerConfig(mode="sdmrac", train_interval=1000.0))
-    blas_threads.enter()  # as the in-process loop computes
-    xs = np.random.default_rng(0).uniform(-0.3, 0.3, (3000, 3))
+    xs = np.random.default_rng(0).uniform(-0.3, 0.3, (3300, 3))
     for i in range(300):  # a few points in the buffer, a full measurement window
         core.evaluate(*xs[i])
         core.advance(*xs[i], 0.01)
-    f, learner = core.basis, core.learner
-    parts = {"step": _median_us(lambda i: (core.evaluate(*xs[i]), core.advance(*xs[i], 0.01)))}
+    return core, xs[300:]
+
+
+def inprocess_parts() -> dict[str, float]:
+    import numpy as np
+
+    from fmu_controller import blas_threads
+
+    blas_threads.enter()  # as the in-process loop computes
+
+    def step_us(without: str | None = None) -> float:
+        core, xs = _core()
+        if without == "noise":
+            core.basis.resample = lambda h=0.0: None
+        elif without == "observe":
+            core.learner.observe = lambda *args, **kwargs: None
+        return _median_us(lambda i: (core.evaluate(*xs[i]), core.advance(*xs[i], 0.01)))
+
+    parts = {"step": step_us()}
+    core, xs = _core()
+    f = core.basis
     if f.features_and_law(0.0, 0.0, core.W) is not None:
         parts["features and law"] = _median_us(lambda i: f.features_and_law(*xs[i, :2], core.W))
     else:
@@ -71,10 +88,8 @@ def inprocess_parts() -> dict[str, float]:
             dev = v - float(m @ core.W)
             return float(v[0]), float(dev @ dev)
         parts["features and law"] = _median_us(law)
-    parts["noise"] = _median_us(lambda i: f.resample(0.01))
-    W = core.W
-    parts["observe"] = _median_us(lambda i: learner.observe(
-        core.time, xs[i, :2].copy(), 0.1, W, 0.0, 0.01, None, 0.01))
+    parts["noise"] = parts["step"] - step_us("noise")  # the step's own calls, in its state
+    parts["observe"] = parts["step"] - step_us("observe")
     parts["rest"] = parts["step"] - parts["features and law"] - parts["noise"] - parts["observe"]
     return parts
 
