@@ -25,7 +25,7 @@ from pythonfmu.builder import FmuBuilder
 
 from fmu_common.provenance import package_digest, private_name
 
-from . import native_loader, private_code
+from . import kernel_build, native_loader, private_code
 
 ROOT = Path(__file__).resolve().parent.parent
 FMI_VERSIONS = (2, 3)
@@ -69,6 +69,7 @@ class FmuRecipe:
     def digest(self) -> str:
         loader = native_loader.loader_digest() if native_loader.loader_unavailable() is None else "-"
         h = hashlib.sha256(f"{_builder(self.fmi_version)[0]}\n{self.options}\n{loader}\n".encode())
+        h.update(kernel_build.recipe_digest(self.packages).encode())
         for f in self.sources():
             h.update(str(f.relative_to(ROOT)).encode())
             h.update(f.read_bytes())
@@ -138,6 +139,8 @@ def build_fmu(recipe: FmuRecipe, build_dir: Path = DEFAULT_BUILD_DIR, force: boo
                                recipe.script.stem, recipe.name, recipe.fmi_version)
         if native_loader.loader_unavailable() is None:
             native_loader.install_loader(Path(built), recipe.fmi_version)
+        if kernel_build.carries_kernel(recipe.packages):
+            kernel_build.install_kernel(Path(built), recipe.fmi_version)
         os.replace(built, fmu)  # atomic: a half-written FMU never carries the final name
     stamp.write_text(digest + "\n")
     return fmu, True

@@ -27,8 +27,10 @@ The FMU scripts combine :class:`SDMRACControllerBehaviour` with an FMI
 adapter: :mod:`fmu_controller.controller_fmu` (FMI 2.0) and
 :mod:`fmu_controller.controller_fmu3` (FMI 3.0).
 
-Every callback that computes runs with one BLAS thread and gives the host
-its own thread counts back on return (:mod:`fmu_controller.blas_threads`).
+The callbacks that run large products (initialisation, FMU state, the numpy reference path
+of the features; the core's training rounds limit themselves) run with one BLAS thread and
+give the host its own thread counts back on return (:mod:`fmu_controller.blas_threads`); a
+plain step does not pay for it.
 """
 from __future__ import annotations
 
@@ -38,7 +40,7 @@ from typing import Any
 from fmu_common.slave_core import DefaultExperiment, SlaveCore
 from fmu_common.state_schema import any_record, boolean, finite, optional, record
 from fmu_common.variables import Variable
-from fmu_controller.blas_threads import limiting_available, one_blas_thread
+from fmu_controller.blas_threads import enter, leave, limiting_available, one_blas_thread
 from fmu_controller.config import MAX_WEIGHTS, PARAMETERS, ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_controller.modes import MODES
@@ -100,7 +102,6 @@ VARIABLES: tuple[Variable, ...] = (
 _W_NAMES = tuple(f"W_{i}" for i in range(1, MAX_WEIGHTS + 1))
 #: Value reference of delta_a_applied (value references are the positions in VARIABLES).
 _APPLIED_VR = [v.name for v in VARIABLES].index(_APPLIED)
-_STAT_NAMES = ("buffer_size", "train_count", "train_rejected", "train_loss")
 #: The behaviour's part of an FMU state (the controller's own is AdaptiveController.state_schema).
 _CORE_SCHEMA = optional(record({"controller": any_record, "applied_set": boolean}))
 
@@ -246,7 +247,6 @@ class SDMRACControllerBehaviour(SlaveCore):
         if self.core is not None:
             self.core.retune(**{name: self.values[name]})
 
-    @one_blas_thread
     def compute_outputs(self) -> None:
         core = self.core
         if core is None:
@@ -255,6 +255,16 @@ class SDMRACControllerBehaviour(SlaveCore):
             core = self._provisional_core()
             if core is None:
                 return
+        if core.learner is not None and core.learner.features.uses_blas:
+            enter()
+            try:
+                self._outputs(core)
+            finally:
+                leave()
+        else:
+            self._outputs(core)
+
+    def _outputs(self, core) -> None:
         v = self.values
         ev = core.evaluate(v["phi"], v["p"], v["r"], v[_APPLIED])
         v["delta_a"] = ev.delta_a
@@ -269,11 +279,8 @@ class SDMRACControllerBehaviour(SlaveCore):
         v["W_norm"] = core.W_norm
         v["n_weights"] = len(w)
         v.update(zip(_W_NAMES, w))
-        stats = core.learner_stats()
-        for name in _STAT_NAMES:
-            v[name] = stats[name]
+        v.update(core.learner_stats())  # buffer_size, train_count, train_rejected, train_loss
 
-    @one_blas_thread
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.core is None:
             return self.refuse_step(f"not initialized: {self.config_error or 'no configuration'}")
@@ -297,8 +304,11 @@ class SDMRACControllerBehaviour(SlaveCore):
         return None
 
     def _log_core_messages(self) -> None:
+        messages = self.core.drain_messages()
+        if not messages:  # the per-step path
+            return
         log = {"error": self.log_error, "warning": self.log_warning}
-        for level, msg in self.core.drain_messages():
+        for level, msg in messages:
             log.get(level, self.log_event)(msg)
 
     @one_blas_thread
