@@ -6,7 +6,7 @@ and the adapter's per-call Python, which every mode of the real controller pays 
 """
 from __future__ import annotations
 
-from fmu_common.fmi2_adapter import DescribedSlave, keep_namespace
+from fmu_common.fmi2_adapter import DescribedSlave
 from fmu_common.slave_core import DefaultExperiment, SlaveCore
 from fmu_controller.controller_behaviour import VARIABLES
 
@@ -22,5 +22,3 @@ class NullController(DescribedSlave, SlaveCore):
     def do_step(self, current_time: float, step_size: float) -> bool:
         return True
 
-
-keep_namespace(globals())  # pythonfmu 0.7.0 releases one reference per instantiation

@@ -129,11 +129,11 @@ def privatize(fmu: Path, private: str, package: str, script: str, class_name: st
     packages = {name[len(RESOURCES):].partition("/")[0] for name in names
                 if name.startswith(RESOURCES) and name.endswith("/__init__.py")
                 and name.count("/") == 2}
-    if package not in packages:
-        raise PrivateCodeError(f"{fmu.name}: the script's package {package} is not in {RESOURCES}")
-    module = f"{private}.{package}.{script}"
+    # The script's module is in its package's private copy, or directly in the private package
+    # when its folder is not bundled (e.g. a benchmark's script beside the project packages).
+    module = f"{private}.{package}.{script}" if package in packages else f"{private}.{script}"
     # pythonfmu leaves the script out of its package's copy and puts it beside the packages.
-    moved = {f"{RESOURCES}{script}.py": f"{RESOURCES}{private}/{package}/{script}.py"}
+    moved = {f"{RESOURCES}{script}.py": f"{RESOURCES}{module.replace('.', '/')}.py"}
     if f"{RESOURCES}{package}/{script}.py" in names:
         raise PrivateCodeError(f"{fmu.name}: two copies of the script {script}.py")
     added = {
