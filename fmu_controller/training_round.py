@@ -32,6 +32,12 @@ reparameterisation) comes from a numpy ``Generator`` seeded from
 ``(seed, n)`` (:func:`training_rng`), so a round's result depends only on its
 inputs, whichever thread or process runs it and whenever.  Scheduling the
 rounds (synchronous, or in the background) is :mod:`fmu_controller.training_schedule`'s job.
+
+Each step's loss, gradient and Adam update run in C
+(:class:`~fmu_controller.training_kernel.TrainingKernel`) where the kernel is
+available, on the same minibatches and noise; the numpy code
+(:meth:`FeatureNetwork.loss_and_gradient`, :meth:`Adam.step`) is the
+reference implementation, selected by ``SDMRAC_KERNEL=numpy``.
 """
 from __future__ import annotations
 
@@ -43,6 +49,7 @@ import numpy as np
 
 from .config import ControllerConfig
 from .network import FeatureNetwork, Objective
+from .training_kernel import TrainingKernel
 
 #: Key of the training streams of :func:`training_rng` (other streams use other keys).
 TRAIN_STREAM = 0x7472
@@ -126,6 +133,20 @@ def objective(config: ControllerConfig, points: int, bayesian: bool) -> Objectiv
     return Objective(nll_scale=1.0, l2_weight=config.l2_weight)
 
 
+class _ReferenceStep:
+    """The numpy reference of :class:`~fmu_controller.training_kernel.TrainingKernel`."""
+
+    def __init__(self, net: FeatureNetwork) -> None:
+        self.net = net
+
+    def loss_and_gradient(self, x: np.ndarray, y: np.ndarray, noise: np.ndarray,
+                          noises: list[np.ndarray], objective: Objective) -> float:
+        return self.net.loss_and_gradient(x, y, noises, objective)
+
+    def adam_step(self, optimizer: Adam) -> None:
+        optimizer.step(self.net.theta, self.net.grad)
+
+
 def train_round(net: FeatureNetwork, optimizer: Adam, x: np.ndarray, y: np.ndarray,
                 config: ControllerConfig, rng: np.random.Generator,
                 stop: threading.Event | None = None) -> float:
@@ -148,6 +169,7 @@ def train_round(net: FeatureNetwork, optimizer: Adam, x: np.ndarray, y: np.ndarr
         offset += batch * width
     xb, yb = (x, y) if whole else (np.empty((batch, x.shape[1]), net.dtype),
                                    np.empty(batch, net.dtype))
+    compute = TrainingKernel.create(net) or _ReferenceStep(net)
     total = 0.0
     steps = 0
     for _ in range(config.train_steps):
@@ -160,10 +182,10 @@ def train_round(net: FeatureNetwork, optimizer: Adam, x: np.ndarray, y: np.ndarr
         if not whole:
             np.take(x, idx, axis=0, out=xb)
             np.take(y, idx, out=yb)
-        value = net.loss_and_gradient(xb, yb, noises, loss_weights)
+        value = compute.loss_and_gradient(xb, yb, noise, noises, loss_weights)
         if not np.isfinite(value):
             return float("nan")
-        optimizer.step(net.theta, net.grad)
+        compute.adam_step(optimizer)
         total += value
         steps += 1
     return total / steps if steps else float("nan")

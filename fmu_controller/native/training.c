@@ -27,7 +27,10 @@
 #include <math.h>
 #include <stddef.h>
 
-#pragma GCC optimize("no-math-errno")
+#include "kernel.h"
+
+/* The vector helpers are always inlined: no vector crosses a call, whatever the clone. */
+#pragma GCC diagnostic ignored "-Wpsabi"
 
 #define TRAIN_MAX_LAYERS 16
 
@@ -73,7 +76,7 @@ static const double INVERSE_FACTORIAL[] = {
 #define SQRT sqrt
 #include "training_body.h"
 
-long sdmrac_train_work_size(const int *widths, int n_layers, int bayesian, int batch)
+KERNEL_API long sdmrac_train_work_size(const int *widths, int n_layers, int bayesian, int batch)
 {
     struct work_f64 w;
     if (n_layers < 1 || n_layers > TRAIN_MAX_LAYERS) return -1;

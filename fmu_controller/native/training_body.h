@@ -16,7 +16,7 @@ typedef RI NAME(ivec) __attribute__((vector_size(32)));
 #define IVEC NAME(ivec)
 
 static inline __attribute__((always_inline)) VEC NAME(load)(const R *p) { return *(const NAME(vecu) *)p; }
-static inline void NAME(store)(R *p, VEC v) { *(NAME(vecu) *)p = v; }
+static inline __attribute__((always_inline)) void NAME(store)(R *p, VEC v) { *(NAME(vecu) *)p = v; }
 static inline __attribute__((always_inline)) VEC NAME(splat)(R a) { VEC v = {0}; return v + a; }
 static inline __attribute__((always_inline)) VEC NAME(blend)(IVEC mask, VEC yes, VEC no)
 {
@@ -41,6 +41,7 @@ static inline __attribute__((always_inline)) VEC NAME(reduce)(VEC x, VEC *scale)
 static inline __attribute__((always_inline)) VEC NAME(expm1_reduced)(VEC r)
 {
     VEC p = NAME(splat)((R)INVERSE_FACTORIAL[EXP_TERMS]);
+    #pragma GCC unroll 16
     for (int k = EXP_TERMS - 1; k >= 1; k--) p = p * r + (R)INVERSE_FACTORIAL[k];
     return p * r;
 }
@@ -81,6 +82,7 @@ static inline __attribute__((always_inline)) VEC NAME(log_v)(VEC x)
     VEC s = (m - (R)1) / (m + (R)1);
     VEC s2 = s * s;
     VEC p = NAME(splat)((R)1 / (R)(2 * LOG_TERMS - 1));
+    #pragma GCC unroll 16
     for (int k = LOG_TERMS - 2; k >= 0; k--) p = p * s2 + (R)1 / (R)(2 * k + 1);
     return ef * (R)0.6931471805599453 + (R)2 * s * p;
 }
@@ -88,7 +90,7 @@ static inline __attribute__((always_inline)) VEC NAME(log_v)(VEC x)
 /* tanh(a) = -expm1(-2|a|) / (2 + expm1(-2|a|)) with a's sign. */
 static inline __attribute__((always_inline)) VEC NAME(tanh_v)(VEC a)
 {
-    IVEC sign_bit = (IVEC)NAME(splat)((R)-0.0);
+    IVEC sign_bit = (IVEC)NAME(splat)(-1) ^ (IVEC)NAME(splat)(1);  /* bits of -1 and 1 */
     IVEC sign = (IVEC)a & sign_bit;
     VEC abs_a = (VEC)((IVEC)a & ~sign_bit);
     VEC em = NAME(expm1_v)(abs_a * (R)-2);
@@ -103,7 +105,7 @@ static inline __attribute__((always_inline)) VEC NAME(tanh_v)(VEC a)
         for (; i_ + VL <= (n); i_ += VL) NAME(store)((p) + i_, f(NAME(load)((p) + i_))); \
         if (i_ < (n)) {                                                         \
             R tail_[VL];                                                        \
-            for (int k_ = 0; k_ < VL; k_++) tail_[k_] = i_ + k_ < (n) ? (p)[i_ + k_] : (pad); \
+                        for (int k_ = 0; k_ < VL; k_++) tail_[k_] = i_ + k_ < (n) ? (p)[i_ + k_] : (pad); \
             NAME(store)(tail_, f(NAME(load)(tail_)));                           \
             for (int k_ = 0; i_ + k_ < (n); k_++) (p)[i_ + k_] = tail_[k_];     \
         }                                                                       \
@@ -123,15 +125,18 @@ static inline __attribute__((always_inline)) void NAME(mm_rows)(
         VEC acc[4][2];
         VEC b0 = bias ? NAME(load)(bias + j) : NAME(splat)(0);
         VEC b1 = bias ? NAME(load)(bias + j + VL) : NAME(splat)(0);
+        #pragma GCC unroll 16
         for (int r = 0; r < RB; r++) { acc[r][0] = b0; acc[r][1] = b1; }
         for (int k = 0; k < K; k++) {
             VEC v0 = NAME(load)(B + (long)k * N + j), v1 = NAME(load)(B + (long)k * N + j + VL);
+            #pragma GCC unroll 16
             for (int r = 0; r < RB; r++) {
                 R a = A[(long)(i + r) * ar + (long)k * ac];
                 acc[r][0] += a * v0;
                 acc[r][1] += a * v1;
             }
         }
+        #pragma GCC unroll 16
         for (int r = 0; r < RB; r++) {
             NAME(store)(C + (long)(i + r) * N + j, acc[r][0]);
             NAME(store)(C + (long)(i + r) * N + j + VL, acc[r][1]);
@@ -140,14 +145,18 @@ static inline __attribute__((always_inline)) void NAME(mm_rows)(
     for (; j + VL <= N; j += VL) {
         VEC acc[4];
         VEC b0 = bias ? NAME(load)(bias + j) : NAME(splat)(0);
+        #pragma GCC unroll 16
         for (int r = 0; r < RB; r++) acc[r] = b0;
         for (int k = 0; k < K; k++) {
             VEC v0 = NAME(load)(B + (long)k * N + j);
+            #pragma GCC unroll 16
             for (int r = 0; r < RB; r++) acc[r] += A[(long)(i + r) * ar + (long)k * ac] * v0;
         }
+        #pragma GCC unroll 16
         for (int r = 0; r < RB; r++) NAME(store)(C + (long)(i + r) * N + j, acc[r]);
     }
     for (; j < N; j++) {
+        #pragma GCC unroll 16
         for (int r = 0; r < RB; r++) {
             R s = bias ? bias[j] : 0;
             for (int k = 0; k < K; k++) s += A[(long)(i + r) * ar + (long)k * ac] * B[(long)k * N + j];
@@ -156,7 +165,7 @@ static inline __attribute__((always_inline)) void NAME(mm_rows)(
     }
 }
 
-static void NAME(mm)(int M, int K, int N, const R *A, long ar, long ac, const R *B,
+static inline __attribute__((always_inline)) void NAME(mm)(int M, int K, int N, const R *A, long ar, long ac, const R *B,
                      const R *bias, R *C)
 {
     int i = 0;
@@ -167,13 +176,14 @@ static void NAME(mm)(int M, int K, int N, const R *A, long ar, long ac, const R 
 static inline __attribute__((always_inline)) R NAME(hsum)(VEC v)
 {
     R s = 0;
+    #pragma GCC unroll 16
     for (int k = 0; k < VL; k++) s += v[k];
     return s;
 }
 
 /* C = A B^T: C is M x N, A is M x K and B is N x K (row-major, contiguous), so every entry is
  * a dot product of two contiguous rows; register tiles of 2 rows of A and 4 of B. */
-static void NAME(mm_nt)(int M, int K, int N, const R *A, const R *B, R *C)
+static inline __attribute__((always_inline)) void NAME(mm_nt)(int M, int K, int N, const R *A, const R *B, R *C)
 {
     int kv = K - K % VL;
     for (int i = 0; i < M; i += 2) {
@@ -182,17 +192,21 @@ static void NAME(mm_nt)(int M, int K, int N, const R *A, const R *B, R *C)
         for (int j = 0; j < N; j += 4) {
             int cols = N - j < 4 ? N - j : 4;
             const R *b[4];
+            #pragma GCC unroll 16
             for (int c = 0; c < 4; c++) b[c] = B + (long)(j + (c < cols ? c : cols - 1)) * K;
             VEC acc0[4], acc1[4];
+            #pragma GCC unroll 16
             for (int c = 0; c < 4; c++) acc0[c] = acc1[c] = NAME(splat)(0);
             for (int k = 0; k < kv; k += VL) {
                 VEC x0 = NAME(load)(a0 + k), x1 = NAME(load)(a1 + k);
+                #pragma GCC unroll 16
                 for (int c = 0; c < 4; c++) {
                     VEC y = NAME(load)(b[c] + k);
                     acc0[c] += x0 * y;
                     acc1[c] += x1 * y;
                 }
             }
+            #pragma GCC unroll 16
             for (int c = 0; c < cols; c++) {
                 R s0 = NAME(hsum)(acc0[c]), s1 = NAME(hsum)(acc1[c]);
                 for (int k = kv; k < K; k++) { s0 += a0[k] * b[c][k]; s1 += a1[k] * b[c][k]; }
@@ -203,7 +217,7 @@ static void NAME(mm_nt)(int M, int K, int N, const R *A, const R *B, R *C)
     }
 }
 
-static void NAME(column_sums)(int rows, int cols, const R *a, R *out)
+static inline __attribute__((always_inline)) void NAME(column_sums)(int rows, int cols, const R *a, R *out)
 {
     for (int j = 0; j < cols; j++) out[j] = 0;
     for (int i = 0; i < rows; i++)
@@ -219,7 +233,7 @@ struct NAME(work) {
     R *sigma, *slope, *var, *residual;
 };
 
-static long NAME(carve)(const int *widths, int n_layers, int bayesian, int batch, R *base,
+static inline __attribute__((always_inline)) long NAME(carve)(const int *widths, int n_layers, int bayesian, int batch, R *base,
                         struct NAME(work) *w)
 {
     long used = 0;
@@ -253,7 +267,7 @@ static long NAME(carve)(const int *widths, int n_layers, int bayesian, int batch
 static inline __attribute__((always_inline)) void NAME(softplus_block)(const R *rho, R *sigma, R *slope)
 {
     VEC x = NAME(load)(rho);
-    IVEC sign_bit = (IVEC)NAME(splat)((R)-0.0);
+    IVEC sign_bit = (IVEC)NAME(splat)(-1) ^ (IVEC)NAME(splat)(1);  /* bits of -1 and 1 */
     IVEC negative = x < (R)0;
     VEC e = NAME(exp_v)((VEC)((IVEC)x | sign_bit));
     VEC u = e + (R)1;
@@ -263,12 +277,13 @@ static inline __attribute__((always_inline)) void NAME(softplus_block)(const R *
     NAME(store)(slope, NAME(blend)(negative, e, NAME(splat)(1)) / u);
 }
 
-static void NAME(softplus_all)(long n, const R *rho, R *sigma, R *slope)
+static inline __attribute__((always_inline)) void NAME(softplus_all)(long n, const R *rho, R *sigma, R *slope)
 {
     long i = 0;
     for (; i + VL <= n; i += VL) NAME(softplus_block)(rho + i, sigma + i, slope + i);
     if (i < n) {
         R r[VL], s[VL], d[VL];
+        #pragma GCC unroll 16
         for (int k = 0; k < VL; k++) r[k] = i + k < n ? rho[i + k] : 0;
         NAME(softplus_block)(r, s, d);
         for (int k = 0; i + k < n; k++) { sigma[i + k] = s[k]; slope[i + k] = d[k]; }
@@ -276,34 +291,40 @@ static void NAME(softplus_all)(long n, const R *rho, R *sigma, R *slope)
 }
 
 /* sum log(p[i]) over n positive normal numbers, in double */
-static double NAME(sum_log)(long n, const R *p)
+static inline __attribute__((always_inline)) double NAME(sum_log)(long n, const R *p)
 {
     double lane[VL] = {0};
     long i = 0;
     for (; i + VL <= n; i += VL) {
         VEC l = NAME(log_v)(NAME(load)(p + i));
+        #pragma GCC unroll 16
         for (int k = 0; k < VL; k++) lane[k] += l[k];
     }
     if (i < n) {
         R t[VL];
+        #pragma GCC unroll 16
         for (int k = 0; k < VL; k++) t[k] = i + k < n ? p[i + k] : 1;
         VEC l = NAME(log_v)(NAME(load)(t));
+        #pragma GCC unroll 16
         for (int k = 0; k < VL; k++) lane[k] += l[k];
     }
     double s = 0;
+    #pragma GCC unroll 16
     for (int k = 0; k < VL; k++) s += lane[k];
     return s;
 }
 
 /* sum a[i] b[i] in double, in 8 independent lanes (which vectorise) */
-static double NAME(dot)(long n, const R *a, const R *b)
+static inline __attribute__((always_inline)) double NAME(dot)(long n, const R *a, const R *b)
 {
     double lane[8] = {0};
     long i = 0;
     for (; i + 8 <= n; i += 8)
+        #pragma GCC unroll 16
         for (int k = 0; k < 8; k++) lane[k] += (double)a[i + k] * b[i + k];
     double s = 0;
     for (; i < n; i++) s += (double)a[i] * b[i];
+    #pragma GCC unroll 16
     for (int k = 0; k < 8; k++) s += lane[k];
     return s;
 }
@@ -314,7 +335,7 @@ static inline __attribute__((always_inline)) VEC NAME(relu_v)(VEC a)
     return NAME(blend)(a > zero, a, zero);
 }
 
-int NAME(sdmrac_train_gradient)(const int *widths, int n_layers, int bayesian, int relu,
+KERNEL_API KERNEL_CLONES int NAME(sdmrac_train_gradient)(const int *widths, int n_layers, int bayesian, int relu,
                                 const R *theta, R *grad, int batch, const R *x, const R *y,
                                 const R *noise, const double *weights, R *work, double *loss)
 {
@@ -441,7 +462,7 @@ int NAME(sdmrac_train_gradient)(const int *widths, int n_layers, int bayesian, i
 }
 
 /* Adam (training_round.Adam) with t the step count after this step. */
-void NAME(sdmrac_adam_step)(long n, R *theta, const R *grad, R *m, R *v, long t, double lr)
+KERNEL_API KERNEL_CLONES void NAME(sdmrac_adam_step)(long n, R *theta, const R *grad, R *m, R *v, long t, double lr)
 {
     const double b1 = 0.9, b2 = 0.999;
     const R c1 = (R)(1.0 - b1), c2 = (R)(1.0 - b2), rb1 = (R)b1, rb2 = (R)b2;
