@@ -290,27 +290,23 @@ static inline __attribute__((always_inline)) void NAME(softplus_all)(long n, con
     }
 }
 
-/* sum log(p[i]) over n positive normal numbers, in double */
+/* sum log(p[i]) over n positive normal numbers: in R over blocks of 32 vectors, in double
+ * across blocks */
 static inline __attribute__((always_inline)) double NAME(sum_log)(long n, const R *p)
 {
-    double lane[VL] = {0};
+    double s = 0;
     long i = 0;
-    for (; i + VL <= n; i += VL) {
-        VEC l = NAME(log_v)(NAME(load)(p + i));
-        #pragma GCC unroll 16
-        for (int k = 0; k < VL; k++) lane[k] += l[k];
+    while (i + VL <= n) {
+        VEC acc = NAME(splat)(0);
+        for (int b = 0; b < 32 && i + VL <= n; b++, i += VL) acc += NAME(log_v)(NAME(load)(p + i));
+        s += NAME(hsum)(acc);
     }
     if (i < n) {
         R t[VL];
-        #pragma GCC unroll 16
+#pragma GCC unroll 16
         for (int k = 0; k < VL; k++) t[k] = i + k < n ? p[i + k] : 1;
-        VEC l = NAME(log_v)(NAME(load)(t));
-        #pragma GCC unroll 16
-        for (int k = 0; k < VL; k++) lane[k] += l[k];
+        s += NAME(hsum)(NAME(log_v)(NAME(load)(t)));
     }
-    double s = 0;
-    #pragma GCC unroll 16
-    for (int k = 0; k < VL; k++) s += lane[k];
     return s;
 }
 
