@@ -52,6 +52,8 @@ static const double INVERSE_FACTORIAL[] = {
 #define EXP_TERMS 7
 #define LOG_TERMS 5
 #define SQRT sqrtf
+#define EVEN_LANES {0, 2, 4, 6, 8, 10, 12, 14}
+#define ODD_LANES {1, 3, 5, 7, 9, 11, 13, 15}
 #include "training_body.h"
 #undef R
 #undef RI
@@ -64,6 +66,8 @@ static const double INVERSE_FACTORIAL[] = {
 #undef EXP_TERMS
 #undef LOG_TERMS
 #undef SQRT
+#undef EVEN_LANES
+#undef ODD_LANES
 
 #define R double
 #define RI long long
@@ -76,6 +80,8 @@ static const double INVERSE_FACTORIAL[] = {
 #define EXP_TERMS 13
 #define LOG_TERMS 11
 #define SQRT sqrt
+#define EVEN_LANES {0, 2, 4, 6}
+#define ODD_LANES {1, 3, 5, 7}
 #include "training_body.h"
 
 KERNEL_API long sdmrac_train_work_size(const int *widths, int n_layers, int bayesian, int batch)

@@ -181,10 +181,35 @@ static inline __attribute__((always_inline)) R NAME(hsum)(VEC v)
     return s;
 }
 
-/* C = A B^T: C is M x N, A is M x K and B is N x K (row-major, contiguous), so every entry is
- * a dot product of two contiguous rows; register tiles of 2 rows of A and 4 of B. */
-static inline __attribute__((always_inline)) void NAME(mm_nt)(int M, int K, int N, const R *A, const R *B, R *C)
+/* Pairwise sums of two vectors' neighbouring lanes: (a0 + a1, a2 + a3, ..., b0 + b1, ...). */
+static inline __attribute__((always_inline)) VEC NAME(pair_sums)(VEC a, VEC b)
 {
+    const IVEC even = EVEN_LANES, odd = ODD_LANES;
+    return __builtin_shuffle(a, b, even) + __builtin_shuffle(a, b, odd);
+}
+
+/* The sums of the lanes of v0 .. v3 in the first four lanes. */
+static inline __attribute__((always_inline)) VEC NAME(sum4)(VEC v0, VEC v1, VEC v2, VEC v3)
+{
+    VEC s = NAME(pair_sums)(NAME(pair_sums)(v0, v1), NAME(pair_sums)(v2, v3));
+#if VL == 8
+    s = NAME(pair_sums)(s, s);
+#endif
+    return s;
+}
+
+/* C = A B^T: C is M x N, A is M x K and B is N x K (row-major, contiguous), so every entry is
+ * a dot product of two contiguous rows; register tiles of 2 rows of A and 4 of B.  For short
+ * rows (K < 4 VL) B is transposed into bt (K x N) and C = A bt by mm instead. */
+static inline __attribute__((always_inline)) void NAME(mm_nt)(int M, int K, int N, const R *A,
+                                                               const R *B, R *bt, R *C)
+{
+    if (K < 4 * VL) {
+        for (int j = 0; j < N; j++)
+            for (int k = 0; k < K; k++) bt[(long)k * N + j] = B[(long)j * K + k];
+        NAME(mm)(M, K, N, A, K, 1, bt, NULL, C);
+        return;
+    }
     int kv = K - K % VL;
     for (int i = 0; i < M; i += 2) {
         int rows = M - i < 2 ? 1 : 2;
@@ -206,12 +231,13 @@ static inline __attribute__((always_inline)) void NAME(mm_nt)(int M, int K, int 
                     acc1[c] += x1 * y;
                 }
             }
-            #pragma GCC unroll 16
+            VEC s0 = NAME(sum4)(acc0[0], acc0[1], acc0[2], acc0[3]);
+            VEC s1 = NAME(sum4)(acc1[0], acc1[1], acc1[2], acc1[3]);
             for (int c = 0; c < cols; c++) {
-                R s0 = NAME(hsum)(acc0[c]), s1 = NAME(hsum)(acc1[c]);
-                for (int k = kv; k < K; k++) { s0 += a0[k] * b[c][k]; s1 += a1[k] * b[c][k]; }
-                C[(long)i * N + j + c] = s0;
-                if (rows == 2) C[(long)(i + 1) * N + j + c] = s1;
+                R t0 = s0[c], t1 = s1[c];
+                for (int k = kv; k < K; k++) { t0 += a0[k] * b[c][k]; t1 += a1[k] * b[c][k]; }
+                C[(long)i * N + j + c] = t0;
+                if (rows == 2) C[(long)(i + 1) * N + j + c] = t1;
             }
         }
     }
@@ -227,7 +253,7 @@ static inline __attribute__((always_inline)) void NAME(column_sums)(int rows, in
 /* ---------------------------------------------------------------- the training step */
 
 /* Work arrays of one step, carved from one block (layout shared with train_work_size). */
-struct NAME(layer_work) { R *sq, *sd, *h, *ga, *gv, *t1; };
+struct NAME(layer_work) { R *sq, *sd, *h, *ga, *gv, *t1, *bt; };
 struct NAME(work) {
     struct NAME(layer_work) layer[TRAIN_MAX_LAYERS];
     R *sigma, *slope, *var, *residual;
@@ -245,6 +271,7 @@ static inline __attribute__((always_inline)) long NAME(carve)(const int *widths,
         n_means += in * out + out;
         TAKE(lw->h, batch * out);
         TAKE(lw->ga, batch * out);
+        if (l > 0) TAKE(lw->bt, in * out);
         if (bayesian) {
             TAKE(lw->sq, batch * in);
             TAKE(lw->sd, batch * out);
@@ -426,9 +453,9 @@ KERNEL_API KERNEL_CLONES int NAME(sdmrac_train_gradient)(const int *widths, int 
         }
         if (l > 0) {
             R *gx = w.layer[l - 1].ga;
-            NAME(mm_nt)(batch, out, in, lw->ga, means + offset, gx);   /* g_a mu^T */
+            NAME(mm_nt)(batch, out, in, lw->ga, means + offset, lw->bt, gx);   /* g_a mu^T */
             if (bayesian) {
-                NAME(mm_nt)(batch, out, in, lw->gv, w.var + offset, lw->t1);
+                NAME(mm_nt)(batch, out, in, lw->gv, w.var + offset, lw->bt, lw->t1);
                 for (long i = 0; i < (long)batch * in; i++) gx[i] += (R)2 * xin[i] * lw->t1[i];
             }
         }
