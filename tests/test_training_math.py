@@ -107,11 +107,16 @@ def test_adam_state_round_trips_and_copies_are_independent():
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", DEEP_MODES)
 @pytest.mark.parametrize("points", [12, 40])
-def test_a_whole_float64_round_equals_torch_training_with_the_same_draws(mode, points):
+@pytest.mark.parametrize("path", ["kernel", "numpy"])
+def test_a_whole_float64_round_equals_torch_training_with_the_same_draws(monkeypatch, mode,
+                                                                          points, path):
     """train_round's minibatches and noise come from the round's rng in a fixed order (the
     whole buffer while it has at most batch_size = 16 points, else 16 indices drawn with
     replacement, then the noise); replaying them through the torch reference and
-    torch.optim.Adam gives the same network."""
+    torch.optim.Adam gives the same network, on the C kernel's path and on the numpy
+    reference's (SDMRAC_KERNEL=numpy)."""
+    if path == "numpy":
+        monkeypatch.setenv("SDMRAC_KERNEL", "numpy")
     config = ControllerConfig.from_values({**SMALL, "mode": mode, "training_precision": "float64",
                                            "train_steps": 30, "batch_size": 16,
                                            "learning_rate": 0.01, "prior_sigma": 0.7})
