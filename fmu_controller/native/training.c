@@ -51,6 +51,7 @@ static const double INVERSE_FACTORIAL[] = {
 #define RHO_MIN -87.0
 #define EXP_TERMS 7
 #define LOG_TERMS 5
+#define LOG1P_TERMS 8
 #define SQRT sqrtf
 #define EVEN_LANES {0, 2, 4, 6, 8, 10, 12, 14}
 #define ODD_LANES {1, 3, 5, 7, 9, 11, 13, 15}
@@ -65,6 +66,7 @@ static const double INVERSE_FACTORIAL[] = {
 #undef RHO_MIN
 #undef EXP_TERMS
 #undef LOG_TERMS
+#undef LOG1P_TERMS
 #undef SQRT
 #undef EVEN_LANES
 #undef ODD_LANES
@@ -79,6 +81,7 @@ static const double INVERSE_FACTORIAL[] = {
 #define RHO_MIN -708.0
 #define EXP_TERMS 13
 #define LOG_TERMS 11
+#define LOG1P_TERMS 17
 #define SQRT sqrt
 #define EVEN_LANES {0, 2, 4, 6}
 #define ODD_LANES {1, 3, 5, 7}

@@ -289,19 +289,23 @@ static inline __attribute__((always_inline)) long NAME(carve)(const int *widths,
     return used;
 }
 
-/* sigma = softplus(rho) = max(rho, 0) + log1p(e), e = exp(-|rho|), with log1p(e) as
- * log(u) - ((u - 1) - e) / u, u = 1 + e; slope = sigmoid(rho) = (rho >= 0 ? 1 : e) / u. */
+/* sigma = softplus(rho) = max(rho, 0) + log1p(e), e = exp(-|rho|) in (0, 1], with
+ * log1p(e) = 2 atanh(s) = 2 (s + s^3/3 + s^5/5 + ...), s = e / (2 + e) <= 1/3 (LOG1P_TERMS
+ * terms); slope = sigmoid(rho) = (rho >= 0 ? 1 : e) / (1 + e). */
 static inline __attribute__((always_inline)) void NAME(softplus_block)(const R *rho, R *sigma, R *slope)
 {
     VEC x = NAME(load)(rho);
     IVEC sign_bit = (IVEC)NAME(splat)(-1) ^ (IVEC)NAME(splat)(1);  /* bits of -1 and 1 */
     IVEC negative = x < (R)0;
     VEC e = NAME(exp_v)((VEC)((IVEC)x | sign_bit));
-    VEC u = e + (R)1;
-    VEC l1p = NAME(log_v)(u) - ((u - (R)1) - e) / u;
+    VEC s = e / (e + (R)2);
+    VEC s2 = s * s;
+    VEC p = NAME(splat)((R)1 / (R)(2 * LOG1P_TERMS - 1));
+    #pragma GCC unroll 16
+    for (int k = LOG1P_TERMS - 2; k >= 0; k--) p = p * s2 + (R)1 / (R)(2 * k + 1);
     VEC zero = NAME(splat)(0);
-    NAME(store)(sigma, NAME(blend)(negative, zero, x) + l1p);
-    NAME(store)(slope, NAME(blend)(negative, e, NAME(splat)(1)) / u);
+    NAME(store)(sigma, NAME(blend)(negative, zero, x) + (R)2 * s * p);
+    NAME(store)(slope, NAME(blend)(negative, e, NAME(splat)(1)) / (e + (R)1));
 }
 
 static inline __attribute__((always_inline)) void NAME(softplus_all)(long n, const R *rho, R *sigma, R *slope)
@@ -317,23 +321,33 @@ static inline __attribute__((always_inline)) void NAME(softplus_all)(long n, con
     }
 }
 
-/* sum log(p[i]) over n positive normal numbers: in R over blocks of 32 vectors, in double
- * across blocks */
+/* sum log(p[i]) over n positive normal numbers: with p = 2^e m, m in [1, 2), the sum of the
+ * exponents plus the logarithms of products of 8 mantissas (below 256, rounded 8 times). */
 static inline __attribute__((always_inline)) double NAME(sum_log)(long n, const R *p)
 {
+    const RI mant_mask = ((RI)1 << MANT) - 1;
+    const IVEC one = (IVEC){0} + ((RI)EXP_BIAS << MANT);
     double s = 0;
     long i = 0;
     while (i + VL <= n) {
-        VEC acc = NAME(splat)(0);
-        for (int b = 0; b < 32 && i + VL <= n; b++, i += VL) acc += NAME(log_v)(NAME(load)(p + i));
-        s += NAME(hsum)(acc);
+        VEC logs = NAME(splat)(0);
+        IVEC exps = (IVEC){0};
+        for (int b = 0; b < 64 && i + VL <= n; b++) {
+            VEC prod = NAME(splat)(1);
+            for (int m = 0; m < 8 && i + VL <= n; m++, i += VL) {
+                IVEC bits = (IVEC)NAME(load)(p + i);
+                exps += (bits >> MANT) - EXP_BIAS;
+                prod *= (VEC)((bits & mant_mask) | one);
+            }
+            logs += NAME(log_v)(prod);
+        }
+        s += NAME(hsum)(logs);
+        RI e = 0;
+        #pragma GCC unroll 16
+        for (int k = 0; k < VL; k++) e += exps[k];
+        s += (double)e * 0.6931471805599453;
     }
-    if (i < n) {
-        R t[VL];
-#pragma GCC unroll 16
-        for (int k = 0; k < VL; k++) t[k] = i + k < n ? p[i + k] : 1;
-        s += NAME(hsum)(NAME(log_v)(NAME(load)(t)));
-    }
+    for (; i < n; i++) s += log(p[i]);
     return s;
 }
 
