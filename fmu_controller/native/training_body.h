@@ -122,7 +122,7 @@ static inline __attribute__((always_inline)) void NAME(mm_rows)(
 {
     int j = 0;
     for (; j + 2 * VL <= N; j += 2 * VL) {
-        VEC acc[4][2];
+        VEC acc[6][2];
         VEC b0 = bias ? NAME(load)(bias + j) : NAME(splat)(0);
         VEC b1 = bias ? NAME(load)(bias + j + VL) : NAME(splat)(0);
         #pragma GCC unroll 16
@@ -143,7 +143,7 @@ static inline __attribute__((always_inline)) void NAME(mm_rows)(
         }
     }
     for (; j + VL <= N; j += VL) {
-        VEC acc[4];
+        VEC acc[6];
         VEC b0 = bias ? NAME(load)(bias + j) : NAME(splat)(0);
         #pragma GCC unroll 16
         for (int r = 0; r < RB; r++) acc[r] = b0;
@@ -169,6 +169,7 @@ static inline __attribute__((always_inline)) void NAME(mm)(int M, int K, int N, 
                      const R *bias, R *C)
 {
     int i = 0;
+    for (; i + 6 <= M; i += 6) NAME(mm_rows)(6, i, K, N, A, ar, ac, B, bias, C);
     for (; i + 4 <= M; i += 4) NAME(mm_rows)(4, i, K, N, A, ar, ac, B, bias, C);
     for (; i < M; i++) NAME(mm_rows)(1, i, K, N, A, ar, ac, B, bias, C);
 }
