@@ -131,6 +131,7 @@ class AdaptiveController:
         self._pb = (float(self.PB[0]), float(self.PB[1]))
         self.learner = learner
         self.basis = learner.features if learner is not None else make_basis(config)
+        self._fused_law = learner.features.features_and_law if learner is not None else None
         self.W = np.zeros(self.basis.size) if self.basis is not None else np.zeros(0)
         if learner is not None:
             self.W = learner.initial_weights(self.W)
@@ -139,6 +140,8 @@ class AdaptiveController:
             learner.origin = self.start_time
         self.started = False
         self._last: Evaluation | None = None
+        self._norm_of: np.ndarray | None = None  # the W whose norm _norm is
+        self._norm = 0.0
 
     # ------------------------------------------------------------------ step
     def evaluate(self, phi: float, p: float, r: float, applied: float | None = None) -> Evaluation:
@@ -155,7 +158,10 @@ class AdaptiveController:
             x_m, hedge, applied_before = now.x_m, now.hedge, now.applied
         else:
             x_m, hedge, applied_before = x, 0.0, None
-        if self.basis is None:
+        law = None if self._fused_law is None else self._fused_law(phi, p, self.W)
+        if law is not None:  # the deep modes' kernel: the draws and the lines below in one call
+            phi_mean, u_ad, u_ad_mean, u_ad_std = law
+        elif self.basis is None:
             phi_mean, u_ad, u_ad_mean, u_ad_std = None, 0.0, 0.0, 0.0
         else:
             draws = self.basis.features(phi, p)
@@ -201,8 +207,9 @@ class AdaptiveController:
         except ValueError as exc:
             return f"the controller's actuator model: {exc}"
         # |W| <= W_max after the projected law, so W @ W is finite exactly when W is.
-        if not (math.isfinite(float(W @ W)) and math.isfinite(float(x_m[0]))
-                and math.isfinite(float(x_m[1]))):
+        x0, x1 = x_m.tolist()
+        if not ((not W.size or math.isfinite(float(W @ W))) and math.isfinite(x0)
+                and math.isfinite(x1)):
             return (f"the step from t = {self.time:g} s would make the adaptive weights or the "
                     f"reference model non-finite (inputs phi = {phi!r}, p = {p!r}, r = {r!r})")
         self.W, self.ref.x_m, self.started = W, x_m, True
@@ -281,7 +288,10 @@ class AdaptiveController:
 
     @property
     def W_norm(self) -> float:
-        return math.sqrt(float(self.W @ self.W))
+        W = self.W
+        if self._norm_of is not W:  # the norm of the same array is asked for at every read
+            self._norm_of, self._norm = W, math.sqrt(float(W @ W)) if W.size else 0.0
+        return self._norm
 
     def learner_stats(self) -> dict[str, float]:
         """Buffer and training counters (zeros without a learner)."""

@@ -20,14 +20,16 @@ The FMU scripts combine :class:`SDMRACControllerBehaviour` with an FMI
 adapter: :mod:`fmu_controller.controller_fmu` (FMI 2.0) and
 :mod:`fmu_controller.controller_fmu3` (FMI 3.0).
 
-Every callback that computes runs with one BLAS thread and gives the host
-its own thread counts back on return (:mod:`fmu_controller.blas_threads`).
+The callbacks that run large products (initialisation, FMU state, the numpy reference path
+of the features; the core's training rounds limit themselves) run with one BLAS thread and
+give the host its own thread counts back on return (:mod:`fmu_controller.blas_threads`); a
+plain step does not pay for it.
 """
 from __future__ import annotations
 
 from fmu_common.slave_core import DefaultExperiment, SlaveCore
 from fmu_common.variables import Variable
-from fmu_controller.blas_threads import limiting_available, one_blas_thread
+from fmu_controller.blas_threads import enter, leave, limiting_available, one_blas_thread
 from fmu_controller.config import MAX_WEIGHTS, PARAMETERS, ConfigError, ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_controller.modes import MODES
@@ -107,17 +109,19 @@ class SDMRACControllerBehaviour(SlaveCore):
         #: Whether the host ever set delta_a_applied (hedging = measured needs it).
         self.applied_set = False
 
-    # Whether delta_a_applied was ever set, seen on both ways in: the per-step bulk setter and
-    # the single-variable one (the check costs one attribute test once it has been set).
-    def _set(self, vrs, values, type_, function) -> None:
-        super()._set(vrs, values, type_, function)
-        if not self.applied_set and type_ == "Real":
+    # Whether delta_a_applied was ever set (by a call that was applied), seen on both ways in:
+    # the per-step bulk setter and the single-variable one (one attribute test once it is set).
+    def _set(self, vrs, values, type_, function) -> bool:
+        applied = super()._set(vrs, values, type_, function)
+        if applied and not self.applied_set and type_ == "Real":
             self.applied_set = any(vr & 0xFFFFFFFF == _APPLIED_VR for vr in vrs)
+        return applied
 
-    def _write(self, name, value, function) -> None:
-        super()._write(name, value, function)
-        if name == _APPLIED:
+    def _write(self, name, value, function) -> bool:
+        applied = super()._write(name, value, function)
+        if applied and name == _APPLIED:
             self.applied_set = True
+        return applied
 
     @one_blas_thread
     def exit_initialization_mode(self) -> None:
@@ -163,11 +167,20 @@ class SDMRACControllerBehaviour(SlaveCore):
         if self.core is not None:
             self.core.retune(**{name: self.values[name]})
 
-    @one_blas_thread
     def compute_outputs(self) -> None:
         core = self.core
         if core is None:
             return
+        if core.learner is not None and core.learner.features.uses_blas:
+            enter()
+            try:
+                self._outputs(core)
+            finally:
+                leave()
+        else:
+            self._outputs(core)
+
+    def _outputs(self, core) -> None:
         v = self.values
         ev = core.evaluate(v["phi"], v["p"], v["r"], v[_APPLIED])
         v["delta_a"] = ev.delta_a
@@ -186,7 +199,6 @@ class SDMRACControllerBehaviour(SlaveCore):
         for name in _STAT_NAMES:
             v[name] = stats[name]
 
-    @one_blas_thread
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.core is None:
             return self.refuse_step(f"not initialized: {self.config_error or 'no configuration'}")

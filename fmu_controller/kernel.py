@@ -6,7 +6,7 @@ Every ``*.c`` of ``native/`` is compiled into one shared library, :data:`LIBRARY
   native loader (:mod:`cosim.kernel_build`), and it is found there, relative to the bundled
   package (``resources/../binaries/<platform>/``);
 - in the source tree it is compiled on first use into a cache keyed by the sources' digest
-  (:func:`cosim.kernel_build.cached_kernel`), for the tests and the in-process loop.
+  (:func:`fmu_controller.kernel_build.cached_kernel`), for the tests and the in-process loop.
 
 The numpy code the kernels replace stays the reference implementation: the environment
 variable :data:`ENVIRONMENT` set to ``numpy`` selects it (checked when a network is frozen
@@ -26,8 +26,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-#: The kernels' shared library, one per FMU or source tree.
-LIBRARY_NAME = "libsdmrac_kernel.so"
+from .kernel_build import LIBRARY_NAME, KernelError, cached_kernel
+
 #: ``SDMRAC_KERNEL=numpy`` selects the numpy reference implementation.
 ENVIRONMENT = "SDMRAC_KERNEL"
 #: The binaries folders of x86-64 Linux in FMI 2.0 and FMI 3.0.
@@ -53,11 +53,7 @@ def library_path() -> Path | None:
             found = [parent.parent / "binaries" / folder / LIBRARY_NAME
                      for folder in PLATFORM_FOLDERS]
             return next((path for path in found if path.is_file()), None)
-    try:
-        from cosim.kernel_build import KernelError, cached_kernel
-    except ImportError:
-        return None
-    try:
+    try:  # the source tree: compiled on demand
         return cached_kernel()
     except KernelError:
         return None
@@ -109,6 +105,7 @@ class FeatureKernel:
     def __init__(self, layers: Sequence[Layer], activation: str) -> None:
         self._call = function("sdmrac_feature_draws", ctypes.c_int, ctypes.c_void_p,
                               ctypes.c_double, ctypes.c_double, ctypes.c_int, ctypes.c_void_p,
+                              ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
                               ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
         bayesian = layers[0][2] is not None
         self._keep: list[np.ndarray] = []  # the padded arrays the structure points into
@@ -132,6 +129,11 @@ class FeatureKernel:
         self._stride = max(int(net.pad[i]) for i in range(len(layers)))
         self._draws = 0
         self._noises: list[np.ndarray] | None = None
+        # the law's weights (copied in) and results, at fixed addresses
+        self._w, self._mean, self._element = (np.empty(self.features + 1),
+                                              np.empty(self.features + 1), np.empty(3))
+        self._w_ptr, self._mean_ptr, self._element_ptr = (
+            self._w.ctypes.data, self._mean.ctypes.data, self._element.ctypes.data)
 
     @classmethod
     def create(cls, layers: Sequence[Layer], activation: str) -> "FeatureKernel | None":
@@ -152,9 +154,26 @@ class FeatureKernel:
         if noises is not self._noises:
             self._bind(noises)
         if self._call(self._net_ptr, phi, p, self._draws, self._noise_ptrs, self._noise_strides,
-                      self._out_ptr, self._work_ptr):
+                      self._out_ptr, self._work_ptr, None, None, None):
             raise ValueError("the feature kernel rejected the network's layout")
         return self._out.copy()
+
+    def draws_and_law(self, phi: float, p: float, noises: list[np.ndarray],
+                      W: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+        """:meth:`basis_draws` and, in the same call, the MRAC law's adaptive element for the
+        weights ``W`` ``(k + 1,)``: ``(phi_mean, u_ad, u_ad_mean, u_ad_std)`` as
+        :meth:`fmu_controller.controller.AdaptiveController.evaluate` computes them in numpy
+        (``phi_mean`` the mean of the draws, ``u_ad = W^T Phi_1``, ``u_ad_std`` the sample
+        standard deviation of ``W^T Phi_i``)."""
+        if noises is not self._noises:
+            self._bind(noises)
+        self._w[...] = W
+        if self._call(self._net_ptr, phi, p, self._draws, self._noise_ptrs, self._noise_strides,
+                      self._out_ptr, self._work_ptr, self._w_ptr, self._mean_ptr,
+                      self._element_ptr):
+            raise ValueError("the feature kernel rejected the network's layout")
+        u_ad, u_ad_mean, u_ad_std = self._element.tolist()
+        return self._mean.copy(), u_ad, u_ad_mean, u_ad_std
 
     def _bind(self, noises: list[np.ndarray]) -> None:
         draws = noises[0].shape[0] if noises else 1
@@ -168,21 +187,29 @@ class FeatureKernel:
         if draws != self._draws:
             self._draws = draws
             self._out = np.empty((draws, self.features + 1))
-            self._work = np.empty(2 * (draws + 1) * self._stride, np.float32)
+            self._work = np.empty((3 * draws + 2) * self._stride, np.float32)
             self._out_ptr, self._work_ptr = self._out.ctypes.data, self._work.ctypes.data
         self._noises = noises
 
 
-def noise_step(noise: np.ndarray, fresh: np.ndarray, correlated: bool, c: float,
-               rho: float) -> None:
-    """The next step's noise ``(N, width)`` in place from the fresh normals ``fresh``
-    (``N // 2`` rows, one more for an odd ``N``): antithetic pairs, then with ``correlated``
-    ``c new + rho old`` in float32 (:meth:`fmu_controller.learner.DeepFeatures.resample`)."""
-    _noise_step()(noise.ctypes.data, fresh.ctypes.data, noise.shape[0],
-                                noise.shape[1], int(correlated), c, rho)
+class NoiseStep:
+    """``sdmrac_noise_step`` bound to the noise ``(N, width)`` and the fresh normals
+    (``N // 2`` rows, one more for an odd ``N``), both float32 arrays kept for the run:
+    :meth:`__call__` makes the next step's noise in place, antithetic pairs, then with
+    ``correlated`` ``c new + rho old`` in float32
+    (:meth:`fmu_controller.learner.DeepFeatures.resample`, its reference)."""
 
+    def __init__(self, noise: np.ndarray, fresh: np.ndarray) -> None:
+        if (noise.dtype != np.float32 or fresh.dtype != np.float32 or not noise.flags.c_contiguous
+                or not fresh.flags.c_contiguous or fresh.shape != (noise.shape[0] // 2
+                                                                   + noise.shape[0] % 2,
+                                                                   noise.shape[1])):
+            raise ValueError("the noise kernel needs C-contiguous float32 noise and fresh rows")
+        self._call = function("sdmrac_noise_step", None, ctypes.c_void_p, ctypes.c_void_p,
+                              ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_float,
+                              ctypes.c_float)
+        self._args = (noise.ctypes.data, fresh.ctypes.data, noise.shape[0], noise.shape[1])
+        self._keep = (noise, fresh)
 
-@functools.lru_cache(maxsize=1)
-def _noise_step() -> Any:
-    return function("sdmrac_noise_step", None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
-                    ctypes.c_int, ctypes.c_int, ctypes.c_float, ctypes.c_float)
+    def __call__(self, correlated: bool, c: float, rho: float) -> None:
+        self._call(*self._args, correlated, c, rho)

@@ -143,6 +143,7 @@ from typing import Any
 
 import numpy as np
 from . import kernel
+from .blas_threads import one_blas_thread
 from .buffer import KernelBuffer
 from .config import ControllerConfig
 from .head_refit import gain_ratio, refit_head
@@ -190,16 +191,22 @@ class DeepFeatures:
             self.noises.append(self._noise[:, offset:offset + width])
             offset += width
         self._x = np.empty((1, 2))
-        # The compiled noise transform (kernel.noise_step) takes the fresh normals here; the
+        # The compiled noise transform (kernel.NoiseStep) takes the fresh normals here; the
         # numpy code of resample and _fresh is its reference.
-        self._fresh_rows = (np.empty((draws // 2 + draws % 2, self._noise.shape[1]), net.dtype)
-                            if self.noises and net.dtype == np.float32 and kernel.available()
-                            else None)
+        self._fresh_rows = self._noise_step = None
+        if self.noises and net.dtype == np.float32 and kernel.available():
+            self._fresh_rows = np.empty((draws // 2 + draws % 2, self._noise.shape[1]), net.dtype)
+            self._noise_step = kernel.NoiseStep(self._noise, self._fresh_rows)
         self.resample()
 
     @property
     def network(self) -> NumpyFeatures:
         return self._net
+
+    @property
+    def uses_blas(self) -> bool:
+        """Whether :meth:`features` runs numpy's products (the reference path), not the kernel."""
+        return self._net.kernel is None
 
     def set_network(self, net: NumpyFeatures) -> None:
         self._net = net
@@ -213,6 +220,14 @@ class DeepFeatures:
         x[0, 0], x[0, 1] = phi, p
         return self._net.basis_draws(x, self.noises)
 
+    def features_and_law(self, phi: float, p: float,
+                         W: np.ndarray) -> tuple[np.ndarray, float, float, float] | None:
+        """``(phi_mean, u_ad, u_ad_mean, u_ad_std)`` of the law for the weights ``W``, by the
+        kernel in one call (:meth:`fmu_controller.kernel.FeatureKernel.draws_and_law`);
+        ``None`` on the numpy path, where the controller computes them from :meth:`features`."""
+        kernel_ = self._net.kernel
+        return None if kernel_ is None else kernel_.draws_and_law(phi, p, self.noises, W)
+
     def resample(self, h: float = 0.0) -> None:
         """Draw the noise of the next step, ``h`` [s] after this one (see :meth:`_fresh`); with a
         correlation time ``tau > 0`` the noise is an Ornstein-Uhlenbeck process,
@@ -220,11 +235,10 @@ class DeepFeatures:
         each step's draw is still a standard normal (a posterior draw), but it moves by
         ``sqrt(2 (1 - rho))`` of its spread per step instead of ``sqrt(2)``."""
         correlated = bool(self.tau and h)
-        if self._fresh_rows is not None:  # the same normals, one call, then the kernel
+        if self._noise_step is not None:  # the same normals, one call, then the kernel
             rho = math.exp(-h / self.tau) if correlated else 0.0
-            self._rng.standard_normal(out=self._fresh_rows, dtype=self._fresh_rows.dtype)
-            kernel.noise_step(self._noise, self._fresh_rows, correlated,
-                              math.sqrt(1.0 - rho * rho), rho)
+            self._rng.standard_normal(out=self._fresh_rows, dtype=np.float32)
+            self._noise_step(correlated, math.sqrt(1.0 - rho * rho), rho)
             return
         if not correlated:
             self._fresh()
@@ -355,7 +369,7 @@ class DeepLearner:
         t_tol = t + _TIME_TOL * max(1.0, abs(t))
         if self._apply_at is not None and t_tol >= self._apply_at:
             self._apply_at = None
-            new_w = self._finish(self.trainer.collect(), t, x)  # computed here if still running
+            new_w = self._swap_in(t, x)
         interval = self.config.train_interval
         elapsed = t_tol - self.origin
         due = self._next_round * interval
@@ -493,6 +507,13 @@ class DeepLearner:
                         for x, u, h in state["window"]]
 
     # ------------------------------------------------------------------ rounds
+    # A round and its swap-in are the learner's only work with large products: one BLAS
+    # thread there (fmu_controller.blas_threads), none of its cost at the other steps.
+    @one_blas_thread
+    def _swap_in(self, t: float, x: np.ndarray) -> np.ndarray | None:
+        return self._finish(self.trainer.collect(), t, x)  # computed here if still running
+
+    @one_blas_thread
     def _start_round(self, t: float, x: np.ndarray, new_w: np.ndarray | None) -> np.ndarray | None:
         if self._apply_at is not None:
             self._messages.append(("info", f"training round due at t = {t:g} s skipped: the "

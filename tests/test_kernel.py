@@ -8,10 +8,10 @@ import zipfile
 import numpy as np
 import pytest
 
-from cosim import kernel_build
+from cosim import kernel_build as fmu_kernel
 from cosim.inprocess import run_inprocess
 from fmu_common.scenarios import get_scenario
-from fmu_controller import kernel
+from fmu_controller import kernel, kernel_build
 from fmu_controller.config import ControllerConfig
 from fmu_controller.controller import build_controller
 from fmu_controller.network import Architecture, FeatureNetwork
@@ -113,14 +113,17 @@ def test_the_cache_is_keyed_by_the_sources(monkeypatch, tmp_path):
 def test_a_bundled_package_finds_the_library_beside_the_fmu_binary(tmp_path):
     """The layout of a built FMU: the package in resources/, the library in binaries/."""
     fmu = tmp_path / "fmu"
-    (fmu / "resources" / "fmu_controller").mkdir(parents=True)
-    (fmu / "resources" / "fmu_controller" / "kernel.py").write_text(
-        (kernel_build.KERNEL_PACKAGE / "kernel.py").read_text())
-    (fmu / "resources" / "fmu_controller" / "__init__.py").write_text("")
+    root = fmu_kernel.KERNEL_PACKAGE.parent
+    for package, modules in (("fmu_controller", ("kernel.py", "kernel_build.py")),
+                             ("fmu_common", ("errors.py",))):
+        (fmu / "resources" / package).mkdir(parents=True)
+        (fmu / "resources" / package / "__init__.py").write_text("")
+        for module in modules:
+            (fmu / "resources" / package / module).write_text((root / package / module).read_text())
     archive = tmp_path / "x.fmu"
     with zipfile.ZipFile(archive, "w") as z:
         z.writestr("modelDescription.xml", "")
-    kernel_build.install_kernel(archive, 3)
+    fmu_kernel.install_kernel(archive, 3)
     with zipfile.ZipFile(archive) as z:
         z.extractall(fmu)
     code = ("import fmu_controller.kernel as k; print(k.library_path()); "
@@ -130,3 +133,19 @@ def test_a_bundled_package_finds_the_library_beside_the_fmu_binary(tmp_path):
     assert done.returncode == 0, done.stderr
     where, loaded = done.stdout.split()
     assert where == str(fmu / "binaries" / "x86_64-linux" / kernel.LIBRARY_NAME) and loaded == "True"
+
+
+@pytest.mark.parametrize("mode, draws", [("sdmrac", 10), ("sdmrac", 7), ("dmrac", 1)])
+def test_the_law_in_the_kernel_matches_numpy(mode, draws):
+    """``phi_mean``, ``u_ad``, ``u_ad_mean``, ``u_ad_std`` against the controller's numpy lines."""
+    f = build_controller(ControllerConfig(mode=mode, mc_samples=draws)).learner.features
+    rng = np.random.default_rng(1)
+    for phi, p in rng.uniform(-1.0, 1.0, (10, 2)):
+        W = rng.uniform(-2.0, 2.0, f.size)
+        phi_mean, u_ad, u_ad_mean, u_ad_std = f.features_and_law(phi, p, W)
+        d = f.features(phi, p)
+        values = d @ W
+        assert abs(u_ad - values[0]) < 1e-12
+        np.testing.assert_allclose(phi_mean, d.mean(axis=0), rtol=0, atol=1e-14)
+        assert abs(u_ad_mean - values.mean()) < 1e-12
+        assert abs(u_ad_std - (values.std(ddof=1) if values.size > 1 else 0.0)) < 1e-12

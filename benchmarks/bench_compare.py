@@ -6,10 +6,10 @@ from round to round so that a drift in the machine's load hits both alike:
 
 * the closed loop through FMI, once with ``trainer = sync`` and once with
   ``trainer = async``, each run in a fresh process by this tree's master
-  (:mod:`cosim.bench_loop`, which imports no FMU package, so each revision's
+  (:mod:`benchmarks.bench_loop`, which imports no FMU package, so each revision's
   FMUs run the code they bundle): the per-step parts (exchange, controller
   step, plant step), the training rounds and the wall time, with the floors
-  of :mod:`cosim.bench_floor` measured in each process;
+  of :mod:`benchmarks.bench_floor` measured in each process;
 * optionally whole commands (``paper``, ``compare``), each revision's own
   ``sdmrac`` in its own tree with its own FMUs and default settings.
 
@@ -32,7 +32,8 @@ import time
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
-from .archive import read_model_description
+from cosim.archive import read_model_description
+
 from .bench import ROOT, loop_spec, median_run, run_loop
 
 #: Whole commands that can be timed, with the options each revision's ``sdmrac`` gets.
@@ -264,6 +265,16 @@ def format_compare(report: dict[str, Any], command_line: str = "") -> str:
         key = "float32"
         lines.append(f"| controller step / its run's float32 floor | {cb / fb['step_us'][key]:.2f}x "
                      f"| {ca / fa['step_us'][key]:.2f}x | - |")
+        if fb.get("kernel_us") and fa.get("kernel_us"):
+            lines.append(f"| C kernel alone, the N draws (this tree's, measured in each run) [us] "
+                         f"| {fb['kernel_us']:.1f} | {fa['kernel_us']:.1f} | - |")
+    nb, na = (s["loop"]["sync"].get("null_fmu_us") for s in (b, a))
+    if nb and na:
+        cb, ca = (s["loop"]["sync"]["controller"]["median_us"] for s in (b, a))
+        lines.append(f"| do-nothing controller FMU (this tree's variables and adapter), a step "
+                     f"(measured in each run) [us] | {nb:.1f} | {na:.1f} | - |")
+        lines.append(f"| controller step / the do-nothing FMU's | {cb / nb:.2f}x | {ca / na:.2f}x "
+                     f"| - |")
     lines += ["", f"| whole run [s] | {rev_b} | {rev_a} | speed-up |", "|---|---|---|---|"]
     for trainer in TRAINERS:
         lb, la = b["loop"][trainer], a["loop"][trainer]
