@@ -5,7 +5,7 @@ For the paper network (``sdmrac``, 2-100-200-10 tanh, float32 unless
 (:func:`fmu_controller.training_round.train_round`, ``train_steps`` Adam steps)
 alternately with the kernel and with ``SDMRAC_KERNEL=numpy``, on the same
 inputs and random stream, ``--repeat`` times; prints the median time of each,
-their ratio and the round's FLOP floor (:func:`cosim.bench_floor.round_floor`:
+their ratio and the round's FLOP floor (:func:`benchmarks.bench_floor.round_floor`:
 the same matrix products alone, in numpy), and how far the two rounds'
 parameters end apart.  BLAS runs on one thread, as in the controller.
 
@@ -22,7 +22,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from cosim.bench_floor import round_floor, training_rows  # noqa: E402
+from benchmarks.bench_floor import round_floor, training_rows  # noqa: E402
 from fmu_controller import kernel  # noqa: E402
 from fmu_controller.config import ControllerConfig  # noqa: E402
 from fmu_controller.network import Architecture, FeatureNetwork  # noqa: E402

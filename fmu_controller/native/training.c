@@ -29,8 +29,6 @@
 
 #include "kernel.h"
 
-#pragma GCC optimize("O3")
-
 /* The vector helpers are always inlined: no vector crosses a call, whatever the clone. */
 #pragma GCC diagnostic ignored "-Wpsabi"
 
