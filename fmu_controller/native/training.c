@@ -1,8 +1,8 @@
 /* The training step of the feature network in C: loss and gradient of Bayes by Backprop
  * (sdmrac) or of the L2-regularised mean squared error (dmrac), and the Adam update.
  *
- * The same equations, in the same order, as the numpy reference implementation (which stays
- * the reference the tests compare against):
+ * The equations of the numpy reference implementation (which stays the reference the tests
+ * compare against):
  *   - the network, its flat parameter layout theta = [means | rho | head] and the loss
  *     nll_scale mean_b (y_b - f(x_b))^2 + kl_scale KL(q || p) + l2_weight |theta|^2:
  *     fmu_controller/network.py (FeatureNetwork.loss_and_gradient, Objective);
@@ -20,8 +20,11 @@
  *                               noise, weights, work, &loss)
  *       weights = {nll_scale, kl_scale, l2_weight, prior_sigma}; work has
  *       sdmrac_train_work_size(widths, n_layers, bayesian, batch) elements of R.  Returns 0,
- *       or 1 if some rho is below the range of this kernel (exp(rho) not a normal number) or
- *       not a number: the caller then computes the step with the reference implementation.
+ *       1 if some rho is below the range of this kernel (exp(rho) not a normal number) or
+ *       not a number: the caller then computes the step with the reference implementation,
+ *       2 for more than TRAIN_MAX_LAYERS layers.  Matrix products in register tiles of 6 rows
+ *       by two vectors of outputs; dL/dx = g_a mu^T + 2 x (g_v (sigma^2)^T) as dot products of
+ *       rows, so no weight matrix is transposed.
  *   void sdmrac_adam_step_*(n, theta, grad, exp_avg, exp_avg_sq, t, learning_rate)
  */
 #include <math.h>

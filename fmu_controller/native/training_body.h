@@ -3,7 +3,8 @@
  * Before inclusion: R (float or double), NAME(x) (x with the precision's suffix),
  * VL (lanes of a 32-byte vector of R), RI (the signed integer type of R's size),
  * MANT (mantissa bits), EXP_BIAS, EXP_LO (smallest argument of exp_v with a normal result),
- * EXP_TERMS and LOG_TERMS (polynomial lengths for R's precision).
+ * RHO_MIN (smallest rho the kernel takes), EXP_TERMS, LOG_TERMS and LOG1P_TERMS (series
+ * lengths for R's precision), SQRT (R's square root), EVEN_LANES and ODD_LANES (shuffle masks).
  *
  * The equations are those of fmu_controller/network.py (FeatureNetwork.loss_and_gradient),
  * fmu_controller/bayes_layers.py and fmu_controller/training_round.py (Adam); see training.c.
@@ -519,3 +520,4 @@ KERNEL_API KERNEL_CLONES void NAME(sdmrac_adam_step)(long n, R *theta, const R *
 
 #undef VEC
 #undef IVEC
+#undef APPLY
