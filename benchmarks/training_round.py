@@ -7,9 +7,11 @@ alternately with the kernel and with ``SDMRAC_KERNEL=numpy``, on the same
 inputs and random stream, ``--repeat`` times; prints the median time of each,
 their ratio and the round's FLOP floor (:func:`benchmarks.bench_floor.round_floor`:
 the same matrix products alone, in numpy), and how far the two rounds'
-parameters end apart.  BLAS runs on one thread, as in the controller.
+parameters end apart.  ``--paper-run`` instead times all the rounds of the 100 s paper run
+(in process, ``trainer = sync``), alternately on either path, and prints the best of each.
+BLAS runs on one thread, as in the controller.
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/training_round.py [--points 3 10 30 100 200]
+    python benchmarks/training_round.py [--points 3 10 30 100 200] [--paper-run]
 """
 from __future__ import annotations
 
@@ -32,15 +34,49 @@ from fmu_controller.training_round import Adam, train_round, training_rng  # noq
 def timed_round(config: ControllerConfig, net: FeatureNetwork, x: np.ndarray, y: np.ndarray,
                 reference: bool) -> tuple[float, FeatureNetwork]:
     """Wall time [s] of one round on a copy of ``net``, and the trained copy."""
-    if reference:
-        os.environ[kernel.ENVIRONMENT] = "numpy"
-    else:
-        os.environ.pop(kernel.ENVIRONMENT, None)
+    select_path(reference)
     trained = net.copy()
     optimizer = Adam(net.size, config.learning_rate, net.dtype)
     start = time.perf_counter()
     train_round(trained, optimizer, x, y, config, training_rng(config.seed, 1))
     return time.perf_counter() - start, trained
+
+
+def select_path(reference: bool) -> None:
+    if reference:
+        os.environ[kernel.ENVIRONMENT] = "numpy"
+    else:
+        os.environ.pop(kernel.ENVIRONMENT, None)
+
+
+def paper_run_rounds(repeat: int) -> None:
+    """Total time of the paper run's training rounds, kernel against numpy."""
+    from cosim.inprocess import run_inprocess
+    from fmu_common.scenarios import get_scenario
+    from fmu_controller import training_schedule
+
+    spent: list[float] = []
+    train = training_schedule.train_round
+
+    def timed(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return train(*args, **kwargs)
+        finally:
+            spent.append(time.perf_counter() - start)
+
+    training_schedule.train_round = timed
+    totals: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(repeat):
+        for reference in (False, True):
+            select_path(reference)
+            spent.clear()
+            run_inprocess(get_scenario("paper"), 0.01, {"mode": "sdmrac", "trainer": "sync"})
+            totals[reference].append(sum(spent))
+    select_path(False)
+    k, n = min(totals[False]), min(totals[True])
+    print(f"paper run, {len(spent)} rounds, best of {repeat}: kernel {k:.3f} s, numpy {n:.3f} s, "
+          f"numpy / kernel {n / k:.2f}")
 
 
 def main() -> None:
@@ -49,9 +85,13 @@ def main() -> None:
     parser.add_argument("--precision", choices=("float32", "float64"), default="float32")
     parser.add_argument("--mode", choices=("sdmrac", "dmrac"), default="sdmrac")
     parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--paper-run", action="store_true")
     args = parser.parse_args()
     if kernel.library() is None:
         raise SystemExit("no C kernel on this machine")
+    if args.paper_run:
+        paper_run_rounds(min(args.repeat, 3))
+        return
     config = ControllerConfig.from_values({"mode": args.mode,
                                            "training_precision": args.precision})
     arch = Architecture.from_config(config)
@@ -74,7 +114,7 @@ def main() -> None:
                     ref_theta = trained.theta
                 else:
                     theta = trained.theta
-        os.environ.pop(kernel.ENVIRONMENT, None)
+        select_path(False)
         moved = float(np.abs(ref_theta - net.theta).max())
         apart = float(np.abs(theta.astype(float) - ref_theta).max()) / moved
         k, n = (statistics.median(times[r]) * 1e3 for r in (False, True))
