@@ -293,34 +293,49 @@ static inline __attribute__((always_inline)) long NAME(carve)(const int *widths,
 
 /* sigma = softplus(rho) = max(rho, 0) + log1p(e), e = exp(-|rho|) in (0, 1], with
  * log1p(e) = 2 atanh(s) = 2 (s + s^3/3 + s^5/5 + ...), s = e / (2 + e) <= 1/3 (LOG1P_TERMS
- * terms); slope = sigmoid(rho) = (rho >= 0 ? 1 : e) / (1 + e). */
-static inline __attribute__((always_inline)) void NAME(softplus_block)(const R *rho, R *sigma, R *slope)
+ * terms); slope = sigmoid(rho) = (rho >= 0 ? 1 : e) / (1 + e) (both quotients from the one
+ * reciprocal of (1 + e)(2 + e)); var = sigma^2.  Returns the lanes with rho below RHO_MIN or
+ * not a number. */
+static inline __attribute__((always_inline)) IVEC NAME(softplus_block)(
+    const R *rho, R *sigma, R *slope, R *var)
 {
     VEC x = NAME(load)(rho);
     IVEC sign_bit = (IVEC)NAME(splat)(-1) ^ (IVEC)NAME(splat)(1);  /* bits of -1 and 1 */
     IVEC negative = x < (R)0;
     VEC e = NAME(exp_v)((VEC)((IVEC)x | sign_bit));
-    VEC s = e / (e + (R)2);
+    VEC e1 = e + (R)1, e2 = e + (R)2;
+    VEC r = (R)1 / (e1 * e2);
+    VEC s = e * e1 * r;
     VEC s2 = s * s;
     VEC p = NAME(splat)((R)1 / (R)(2 * LOG1P_TERMS - 1));
     #pragma GCC unroll 16
     for (int k = LOG1P_TERMS - 2; k >= 0; k--) p = p * s2 + (R)1 / (R)(2 * k + 1);
     VEC zero = NAME(splat)(0);
-    NAME(store)(sigma, NAME(blend)(negative, zero, x) + (R)2 * s * p);
-    NAME(store)(slope, NAME(blend)(negative, e, NAME(splat)(1)) / (e + (R)1));
+    VEC sg = NAME(blend)(negative, zero, x) + (R)2 * s * p;
+    NAME(store)(sigma, sg);
+    NAME(store)(var, sg * sg);
+    NAME(store)(slope, NAME(blend)(negative, e, NAME(splat)(1)) * e2 * r);
+    return ~(x >= (R)RHO_MIN);
 }
 
-static inline __attribute__((always_inline)) void NAME(softplus_all)(long n, const R *rho, R *sigma, R *slope)
+/* softplus_block over n elements; returns 1 if some rho is below RHO_MIN or not a number. */
+static inline __attribute__((always_inline)) int NAME(softplus_all)(long n, const R *rho, R *sigma,
+                                                                     R *slope, R *var)
 {
+    IVEC outside = (IVEC){0};
     long i = 0;
-    for (; i + VL <= n; i += VL) NAME(softplus_block)(rho + i, sigma + i, slope + i);
+    for (; i + VL <= n; i += VL) outside |= NAME(softplus_block)(rho + i, sigma + i, slope + i, var + i);
     if (i < n) {
-        R r[VL], s[VL], d[VL];
+        R r[VL], s[VL], d[VL], v[VL];
         #pragma GCC unroll 16
         for (int k = 0; k < VL; k++) r[k] = i + k < n ? rho[i + k] : 0;
-        NAME(softplus_block)(r, s, d);
-        for (int k = 0; i + k < n; k++) { sigma[i + k] = s[k]; slope[i + k] = d[k]; }
+        outside |= NAME(softplus_block)(r, s, d, v);
+        for (int k = 0; i + k < n; k++) { sigma[i + k] = s[k]; slope[i + k] = d[k]; var[i + k] = v[k]; }
     }
+    RI any = 0;
+    #pragma GCC unroll 16
+    for (int k = 0; k < VL; k++) any |= outside[k];
+    return any != 0;
 }
 
 /* sum log(p[i]) over n positive normal numbers: with p = 2^e m, m in [1, 2), the sum of the
@@ -353,18 +368,17 @@ static inline __attribute__((always_inline)) double NAME(sum_log)(long n, const 
     return s;
 }
 
-/* sum a[i] b[i] in double, in 8 independent lanes (which vectorise) */
+/* sum a[i] b[i]: in R over blocks of 32 vectors, in double across blocks */
 static inline __attribute__((always_inline)) double NAME(dot)(long n, const R *a, const R *b)
 {
-    double lane[8] = {0};
-    long i = 0;
-    for (; i + 8 <= n; i += 8)
-        #pragma GCC unroll 16
-        for (int k = 0; k < 8; k++) lane[k] += (double)a[i + k] * b[i + k];
     double s = 0;
+    long i = 0;
+    while (i + VL <= n) {
+        VEC acc = NAME(splat)(0);
+        for (int k = 0; k < 32 && i + VL <= n; k++, i += VL) acc += NAME(load)(a + i) * NAME(load)(b + i);
+        s += NAME(hsum)(acc);
+    }
     for (; i < n; i++) s += (double)a[i] * b[i];
-    #pragma GCC unroll 16
-    for (int k = 0; k < 8; k++) s += lane[k];
     return s;
 }
 
@@ -391,11 +405,7 @@ KERNEL_API KERNEL_CLONES int NAME(sdmrac_train_gradient)(const int *widths, int 
     R *g_means = grad, *g_rho = grad + n_means, *g_head = grad + size - k - 1;
 
     if (bayesian) {
-        int outside = 0;
-        for (long i = 0; i < n_means; i++) outside |= !(rho[i] >= (R)RHO_MIN);  /* or NaN */
-        if (outside) return 1;
-        NAME(softplus_all)(n_means, rho, w.sigma, w.slope);
-        for (long i = 0; i < n_means; i++) w.var[i] = w.sigma[i] * w.sigma[i];
+        if (NAME(softplus_all)(n_means, rho, w.sigma, w.slope, w.var)) return 1;
     }
 
     /* forward */
@@ -479,7 +489,7 @@ KERNEL_API KERNEL_CLONES int NAME(sdmrac_train_gradient)(const int *widths, int 
 
     if (bayesian) {
         /* KL term: n (log ps - 1/2) - sum log sigma + (sum sigma^2 + sum mu^2) / (2 ps^2) */
-        double sum_var = NAME(dot)(n_means, w.sigma, w.sigma);
+        double sum_var = NAME(dot)(n_means, w.sigma, w.sigma);  /* sum sigma^2 */
         double sum_mu2 = NAME(dot)(n_means, means, means);
         double kl = n_means * (log(prior_sigma) - 0.5) - NAME(sum_log)(n_means, w.sigma)
                     + (sum_var + sum_mu2) * (0.5 / (prior_sigma * prior_sigma));
