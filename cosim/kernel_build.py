@@ -9,11 +9,10 @@ controller FMU's build digest.
 """
 from __future__ import annotations
 
-import tempfile
 import zipfile
 from pathlib import Path
 
-from fmu_controller.kernel_build import (LIBRARY_NAME, SOURCE_DIR, KernelError, compile_kernel,
+from fmu_controller.kernel_build import (LIBRARY_NAME, SOURCE_DIR, KernelError, cached_kernel,
                                          kernel_digest)
 
 from .native_loader import PLATFORM_FOLDER
@@ -34,9 +33,10 @@ def recipe_digest(packages: tuple[Path, ...]) -> str:
 
 
 def install_kernel(fmu: Path, fmi_version: int) -> None:
-    """Add the library to ``fmu``'s ``binaries/<platform>/``, compiled afresh for it."""
-    with tempfile.TemporaryDirectory(prefix="sdmrac-kernel-") as tmp:
-        data = compile_kernel(Path(tmp) / LIBRARY_NAME).read_bytes()
+    """Add the library to ``fmu``'s ``binaries/<platform>/``: the build of the current sources,
+    compiler and flags (:func:`~fmu_controller.kernel_build.cached_kernel`; a compile takes
+    half a minute, and every controller FMU of one build carries the same library)."""
+    data = cached_kernel().read_bytes()
     name = f"binaries/{PLATFORM_FOLDER[fmi_version]}/{LIBRARY_NAME}"
     with zipfile.ZipFile(fmu, "a", zipfile.ZIP_DEFLATED) as z:
         if name in z.namelist():

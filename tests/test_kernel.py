@@ -118,6 +118,7 @@ def test_a_compiler_that_fails_is_refused_in_one_line(monkeypatch, tmp_path):
     assert "\n" not in str(info.value) and "cannot build the controller's kernel" in str(info.value)
 
 
+@pytest.mark.slow  # a fresh compile: half a minute
 def test_the_cache_is_keyed_by_the_sources(monkeypatch, tmp_path):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     path = kernel_build.cached_kernel()
