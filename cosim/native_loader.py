@@ -37,6 +37,8 @@ SOURCES = (SOURCE, SOURCE.with_name("fmi2_functions.c"), SOURCE.with_name("fmi3_
 WRAPPED_NAME = "libpythonfmu-export.so"
 #: The interpreter that built the FMU, one line, read by the loader.
 INTERPRETER_FILE = "python-interpreter.txt"
+#: The FMU's GUID (FMI 3.0: instantiationToken), one line: the loader refuses any other.
+TOKEN_FILE = "instantiation-token.txt"
 #: The environment variable that points a native host's FMU at a Python.
 PYTHON_VARIABLE = "SDMRAC_FMU_PYTHON"
 #: Binaries folder of the loader, by FMI major version.
@@ -150,7 +152,8 @@ def install_loader(fmu: Path, fmi_version: int, interpreter: str | None = None) 
             raise LoaderError(f"the loader does not forward {sorted(missing)} of {fmu.name}'s binary")
         replaced = {binary: loader.read_bytes(), folder + WRAPPED_NAME: original.read_bytes(),
                     f"resources/{INTERPRETER_FILE}":
-                        f"{interpreter or recorded_interpreter()}\n".encode()}
+                        f"{interpreter or recorded_interpreter()}\n".encode(),
+                    f"resources/{TOKEN_FILE}": f"{_token(entries)}\n".encode()}
         rewritten = Path(tmp) / fmu.name
         with zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as z:
             for info, data in entries:
@@ -162,3 +165,11 @@ def install_loader(fmu: Path, fmi_version: int, interpreter: str | None = None) 
                 info.compress_type = zipfile.ZIP_DEFLATED
                 z.writestr(info, data)
         os.replace(rewritten, fmu)
+
+
+def _token(entries) -> str:
+    """The GUID (FMI 2.0) or instantiationToken (FMI 3.0) of the FMU's modelDescription.xml."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(next(data for info, data in entries if info.filename == "modelDescription.xml"))
+    return root.get("guid") or root.get("instantiationToken") or ""

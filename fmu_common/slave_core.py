@@ -169,6 +169,8 @@ class SlaveCore:
     def _get(self, vrs: list[int], type_: str, function: str) -> list[Any]:
         names = self._names_for.get((type_, *vrs))  # a master asks for the same references
         if names is None:
+            if len(vrs) == 1 and vrs[0] & _U32 == START_TIME_VR and type_ in ("Real", "Float64"):
+                return [self.time]  # the loader's question (a host's is refused by the loader)
             names = self._checked_names(vrs, type_, function)
             if names is None:
                 return [_PLACEHOLDER[type_]] * len(vrs)

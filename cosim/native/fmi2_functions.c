@@ -44,6 +44,7 @@ static void emit_for(const Tracked *t, int status, const char *text) {
 static void log_message2(fmi2ComponentEnvironment environment, fmi2String instanceName,
                          fmi2Status status, fmi2String category, fmi2String message, ...) {
     Tracked *t = environment;
+    if (status == fmi2Fatal && t->instantiating) status = fmi2Error;  /* the host goes on */
     if (status >= fmi2Error) t->errors++;
     category = category_of(status, category);
     if (!t->host.logger || !passes(t, status, category)) return;
@@ -63,8 +64,10 @@ typedef struct {
 /* The wrapped binary logs everything (loggingOn); log_message2 filters for the host. */
 static void *make_instance2(Tracked *t, const void *request) {
     const Request2 *r = request;
-    return real_fmi2Instantiate(r->instanceName, r->fmuType, r->fmuGUID, r->fmuResourceLocation,
-                                &t->ours, r->visible, fmi2True);
+    char location[PATH_MAX + 8];  /* the checked folder, as a URI that pythonfmu takes */
+    snprintf(location, sizeof location, "file://%s", t->resources);
+    return real_fmi2Instantiate(r->instanceName, r->fmuType, r->fmuGUID, location, &t->ours,
+                                r->visible, fmi2True);
 }
 
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
@@ -87,7 +90,8 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
         t->name = strdup(instanceName ? instanceName : "");
     }
     const Request2 request = {instanceName, fmuType, fmuGUID, fmuResourceLocation, visible};
-    return instantiate(t, make_instance2, &request, emit2, &logger, loggingOn);
+    return instantiate(t, make_instance2, &request, instanceName, fmuGUID, fmuResourceLocation,
+                       emit2, &logger, loggingOn);
 }
 
 static void free_wrapped2(Tracked *t) {
@@ -160,7 +164,9 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint
                            Value value[]) {                                                  \
         Tracked *t = begin_call(c);                                                          \
         if (!t) return fmi2Error;                                                            \
-        if (arrays_missing(t, #name, vr, nvr, value)) return fmi2Error;                      \
+        if (arrays_missing(t, #name, vr, nvr, value)                                         \
+            || reserved_reference(t, #name, vr, nvr))                                        \
+            return fmi2Error;                                                                \
         return end_call(t, real_##name(c, vr, nvr, value));                                  \
     }
 GET_SET(fmi2GetReal, fmi2Real)
@@ -176,7 +182,9 @@ EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], 
     Tracked *t = begin_call(c);
     if (!t) return fmi2Error;
     if (arrays_missing(t, "fmi2SetString", vr, nvr, value)
-        || string_missing(t, "fmi2SetString", value, nvr))
+        || reserved_reference(t, "fmi2SetString", vr, nvr)
+        || string_missing(t, "fmi2SetString", value, nvr)
+        || string_not_utf8(t, "fmi2SetString", value, nvr))
         return fmi2Error;
     return end_call(t, real_fmi2SetString(c, vr, nvr, value));
 }
@@ -275,20 +283,24 @@ EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
 }
 
 /* Bytes that are not a state of this FMU are refused here, not at fmi2SetFMUstate: the
- * Python side marks them (see fmu_common/slave_core.py), the loader frees the mark. */
+ * Python side marks them (see fmu_common/slave_core.py), the loader frees the mark.  The
+ * host's *state is replaced (and a live state there freed, as in fmi2GetFMUstate) only when
+ * the bytes are accepted: a refusal leaves it as it was. */
 static fmi2Status deserialize2(Tracked *t, fmi2Component c, const fmi2Byte bytes[], size_t size,
                                fmi2FMUstate *state) {
-    if (*state && has_state(t, *state)) {  /* replaced, as in fmi2GetFMUstate */
-        untrack_state(t, *state);
-        real_fmi2FreeFMUstate(c, state);
-    }
-    *state = NULL;
-    fmi2Status status = real_fmi2DeSerializeFMUstate(c, bytes, size, state);
+    fmi2FMUstate made = NULL;
+    fmi2Status status = real_fmi2DeSerializeFMUstate(c, bytes, size, &made);
     char why[MESSAGE_SIZE] = "";
-    if (status > fmi2Warning || !*state) return status;
-    if (!invalid_state(*state, why, sizeof why) && track_state(t, *state) == 0) return status;
-    real_fmi2FreeFMUstate(c, state);
-    *state = NULL;
+    if (status > fmi2Warning || !made) return status;
+    if (!invalid_state(made, why, sizeof why) && track_state(t, made) == 0) {
+        if (*state && has_state(t, *state)) {
+            untrack_state(t, *state);
+            real_fmi2FreeFMUstate(c, state);
+        }
+        *state = made;
+        return status;
+    }
+    real_fmi2FreeFMUstate(c, &made);
     return (fmi2Status)refuse(t, "fmi2DeSerializeFMUstate", "%zu bytes refused: %s", size,
                               why[0] ? why : "out of memory");
 }
@@ -346,7 +358,20 @@ EXPORT fmi2Status fmi2CancelStep(fmi2Component c) {
         return end_call(t, real_##name(c, s, value));                                        \
     }
 STATUS_INQUIRY(fmi2GetStatus, fmi2Status)
-STATUS_INQUIRY(fmi2GetRealStatus, fmi2Real)
 STATUS_INQUIRY(fmi2GetIntegerStatus, fmi2Integer)
 STATUS_INQUIRY(fmi2GetBooleanStatus, fmi2Boolean)
 STATUS_INQUIRY(fmi2GetStringStatus, fmi2String)
+
+/* fmi2LastSuccessfulTime is the FMU's own time, the end of its last accepted step (or its
+ * start time): pythonfmu answers the communication point of the last doStep, even a refused
+ * one (NaN after doStep(NaN, h)). */
+EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    Tracked *t = begin_call(c);
+    if (!t) return fmi2Error;
+    if (pointer_missing(t, "fmi2GetRealStatus", value, "the value pointer")) return fmi2Error;
+    const fmi2ValueReference vr = START_TIME_VR;
+    if (s == fmi2LastSuccessfulTime && real_fmi2GetReal(c, &vr, 1, value) == fmi2OK && !t->errors)
+        return fmi2OK;
+    t->errors = 0;
+    return end_call(t, real_fmi2GetRealStatus(c, s, value));
+}

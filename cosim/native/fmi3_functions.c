@@ -30,6 +30,7 @@ static void emit_for(const Tracked *t, int status, const char *text) {
 static void log_message3(fmi3InstanceEnvironment environment, fmi3Status status, fmi3String category,
                          fmi3String message) {
     Tracked *t = environment;
+    if (status == fmi3Fatal && t->instantiating) status = fmi3Error;  /* the host goes on */
     if (status >= fmi3Error) t->errors++;
     category = category_of(status, category);
     if (t->logMessage && passes(t, status, category))
@@ -59,7 +60,7 @@ typedef struct {
 static void *make_instance3(Tracked *t, const void *request) {
     const Request3 *r = request;
     return real_fmi3InstantiateCoSimulation(
-        r->instanceName, r->instantiationToken, r->resourcePath, r->visible, fmi3True,
+        r->instanceName, r->instantiationToken, t->resources, r->visible, fmi3True,
         r->eventModeUsed, r->earlyReturnAllowed, r->requiredIntermediateVariables,
         r->nRequiredIntermediateVariables, t, log_message3, t->intermediateUpdate ? update3 : NULL);
 }
@@ -87,7 +88,8 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(
     const Request3 request = {instanceName, instantiationToken, resourcePath, visible, eventModeUsed,
                               earlyReturnAllowed, requiredIntermediateVariables,
                               nRequiredIntermediateVariables};
-    return instantiate(t, make_instance3, &request, emit3, &logger, loggingOn);
+    return instantiate(t, make_instance3, &request, instanceName, instantiationToken, resourcePath,
+                       emit3, &logger, loggingOn);
 }
 
 EXPORT fmi3Instance fmi3InstantiateModelExchange(
@@ -142,6 +144,9 @@ static fmi3Status enter_initialization3(const Tracked *t, fmi3Instance instance,
                                         fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
                                         fmi3Float64 startTime, fmi3Boolean stopTimeDefined,
                                         fmi3Float64 stopTime) {
+    if (!isfinite(startTime))  /* refused before the FMU enters initialization mode */
+        return (fmi3Status)refuse(t, "fmi3EnterInitializationMode", "start time %.17g is not finite",
+                                  startTime);
     fmi3Status status = real_fmi3EnterInitializationMode(instance, toleranceDefined, tolerance,
                                                          startTime, stopTimeDefined, stopTime);
     if (status > fmi3Warning || t->errors) return status;  /* refused: the start time stays */
@@ -178,15 +183,26 @@ EXPORT fmi3Status fmi3Reset(fmi3Instance instance) {
 }
 
 /* pythonfmu3 sets only lastSuccessfulTime (and terminateSimulation if asked): the other outputs
- * are set here, as this FMU never needs event handling and never returns early. */
-static fmi3Status do_step3(fmi3Instance instance, fmi3Float64 t, fmi3Float64 h, fmi3Boolean noSetPrior,
-                           fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
-                           fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
+ * are set here, as this FMU never needs event handling and never returns early.  After a step
+ * that was not accepted, pythonfmu3's lastSuccessfulTime is the requested communication point
+ * (even NaN or inf): it is replaced by the FMU's own time, read through START_TIME_VR. */
+static fmi3Status do_step3(Tracked *tracked, fmi3Instance instance, fmi3Float64 t, fmi3Float64 h,
+                           fmi3Boolean noSetPrior, fmi3Boolean *eventHandlingNeeded,
+                           fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
+                           fmi3Float64 *lastSuccessfulTime) {
     *eventHandlingNeeded = fmi3False;
     *terminateSimulation = fmi3False;
     *earlyReturn = fmi3False;
-    return real_fmi3DoStep(instance, t, h, noSetPrior, eventHandlingNeeded, terminateSimulation,
-                           earlyReturn, lastSuccessfulTime);
+    fmi3Status status = real_fmi3DoStep(instance, t, h, noSetPrior, eventHandlingNeeded,
+                                        terminateSimulation, earlyReturn, lastSuccessfulTime);
+    if (status == fmi3OK && !tracked->errors) return status;
+    int errors = tracked->errors;
+    const fmi3ValueReference vr = START_TIME_VR;
+    fmi3Float64 time;
+    if (real_fmi3GetFloat64(instance, &vr, 1, &time, 1) == fmi3OK && tracked->errors == errors)
+        *lastSuccessfulTime = time;
+    tracked->errors = errors;
+    return status;
 }
 
 EXPORT fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
@@ -201,7 +217,7 @@ EXPORT fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunica
         || pointer_missing(t, "fmi3DoStep", earlyReturn, "earlyReturn")
         || pointer_missing(t, "fmi3DoStep", lastSuccessfulTime, "lastSuccessfulTime"))
         return fmi3Error;
-    return end_call(t, do_step3(instance, currentCommunicationPoint, communicationStepSize,
+    return end_call(t, do_step3(t, instance, currentCommunicationPoint, communicationStepSize,
                                 noSetFMUStatePriorToCurrentPoint, eventHandlingNeeded,
                                 terminateSimulation, earlyReturn, lastSuccessfulTime));
 }
@@ -222,7 +238,8 @@ static int not_scalars(const Tracked *t, const char *function, size_t nvr, size_
         Tracked *t = begin_call(instance);                                                   \
         if (!t) return fmi3Error;                                                            \
         if (arrays_missing(t, #name, valueReferences, nValueReferences, values)              \
-            || not_scalars(t, #name, nValueReferences, nValues))                             \
+            || not_scalars(t, #name, nValueReferences, nValues)                              \
+            || reserved_reference(t, #name, valueReferences, nValueReferences))              \
             return fmi3Error;                                                                \
         return end_call(t, real_##name(instance, valueReferences, nValueReferences, values,  \
                                        nValues));                                            \
@@ -241,7 +258,9 @@ EXPORT fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference 
     if (!t) return fmi3Error;
     if (arrays_missing(t, "fmi3SetString", valueReferences, nValueReferences, values)
         || not_scalars(t, "fmi3SetString", nValueReferences, nValues)
-        || string_missing(t, "fmi3SetString", values, nValues))
+        || reserved_reference(t, "fmi3SetString", valueReferences, nValueReferences)
+        || string_missing(t, "fmi3SetString", values, nValues)
+        || string_not_utf8(t, "fmi3SetString", values, nValues))
         return fmi3Error;
     return end_call(t, real_fmi3SetString(instance, valueReferences, nValueReferences, values,
                                           nValues));
@@ -402,17 +421,19 @@ EXPORT fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUS
  * Python side marks them (see fmu_common/slave_core.py), the loader frees the mark. */
 static fmi3Status deserialize3(Tracked *t, fmi3Instance instance, const fmi3Byte bytes[], size_t size,
                                fmi3FMUState *state) {
-    if (*state && has_state(t, *state)) {  /* replaced, as in fmi3GetFMUState */
-        untrack_state(t, *state);
-        real_fmi3FreeFMUState(instance, state);
-    }
-    *state = NULL;
-    fmi3Status status = real_fmi3DeserializeFMUState(instance, bytes, size, state);
+    fmi3FMUState made = NULL;  /* *state is replaced only when the bytes are accepted */
+    fmi3Status status = real_fmi3DeserializeFMUState(instance, bytes, size, &made);
     char why[MESSAGE_SIZE] = "";
-    if (status > fmi3Warning || !*state) return status;
-    if (!invalid_state(*state, why, sizeof why) && track_state(t, *state) == 0) return status;
-    real_fmi3FreeFMUState(instance, state);
-    *state = NULL;
+    if (status > fmi3Warning || !made) return status;
+    if (!invalid_state(made, why, sizeof why) && track_state(t, made) == 0) {
+        if (*state && has_state(t, *state)) {  /* replaced, as in fmi3GetFMUState */
+            untrack_state(t, *state);
+            real_fmi3FreeFMUState(instance, state);
+        }
+        *state = made;
+        return status;
+    }
+    real_fmi3FreeFMUState(instance, &made);
     return (fmi3Status)refuse(t, "fmi3DeserializeFMUState", "%zu bytes refused: %s", size,
                               why[0] ? why : "out of memory");
 }

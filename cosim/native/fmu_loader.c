@@ -47,6 +47,7 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <limits.h>
+#include <math.h>
 #include <poll.h>
 #include <pthread.h>
 #include <signal.h>
@@ -65,13 +66,13 @@
 #error "pythonfmu ships its Linux binary for x86-64 only: build the loader for x86-64 Linux"
 #endif
 
+#ifndef START_TIME_VR
+#error "define START_TIME_VR (fmu_common.host_protocol.START_TIME_VR)"
+#endif
 #if FMI_MAJOR == 2
 #include "fmi2Functions.h"
 #elif FMI_MAJOR == 3
 #include "fmi3Functions.h"
-#ifndef START_TIME_VR
-#error "define START_TIME_VR (fmu_common.host_protocol.START_TIME_VR)"
-#endif
 #else
 #error "define FMI_MAJOR as 2 or 3"
 #endif
@@ -80,6 +81,7 @@
 #define ENV_PYTHON "SDMRAC_FMU_PYTHON"
 #define WRAPPED "libpythonfmu-export.so"
 #define RECORDED "python-interpreter.txt"
+#define TOKEN "instantiation-token.txt"   /* the FMU's GUID / instantiationToken, one line */
 #define PROBE_SECONDS 120
 #define MESSAGE_SIZE 4096
 
@@ -330,20 +332,88 @@ static void release_python_state(void) {
     if (finalize_wrapped) finalize_wrapped();
 }
 
-/* ---- Python's C API, for the one look into a Python object (an FMU state) -------------- */
+/* ---- Python's C API: a look into an FMU state, and the import check at instantiation ---- */
 
 typedef struct { int (*ensure)(void); void (*release)(int); void *(*get_item)(void *, const char *);
-                 const char *(*utf8)(void *); } PythonApi;
+                 const char *(*utf8)(void *); void *(*new_dict)(void);
+                 int (*set_item)(void *, const char *, void *); void *(*from_utf8)(const char *);
+                 void *(*run)(const char *, int, void *, void *); void (*decref)(void *);
+                 void (*clear_error)(void); } PythonApi;
 static PythonApi api;
 
 static int find_api(Message *m) {
-    api.ensure = (int (*)(void))dlsym(python_symbols, "PyGILState_Ensure");
-    api.release = (void (*)(int))dlsym(python_symbols, "PyGILState_Release");
-    api.get_item = (void *(*)(void *, const char *))dlsym(python_symbols, "PyDict_GetItemString");
-    api.utf8 = (const char *(*)(void *))dlsym(python_symbols, "PyUnicode_AsUTF8");
-    if (api.ensure && api.release && api.get_item && api.utf8) return 0;
-    say(m, "the running Python lacks PyGILState_Ensure, PyDict_GetItemString or PyUnicode_AsUTF8");
+#define API(field, name) api.field = (__typeof__(api.field))dlsym(python_symbols, name)
+    API(ensure, "PyGILState_Ensure"); API(release, "PyGILState_Release");
+    API(get_item, "PyDict_GetItemString"); API(utf8, "PyUnicode_AsUTF8");
+    API(new_dict, "PyDict_New"); API(set_item, "PyDict_SetItemString");
+    API(from_utf8, "PyUnicode_FromString"); API(run, "PyRun_String"); API(decref, "Py_DecRef");
+    API(clear_error, "PyErr_Clear");
+#undef API
+    if (api.ensure && api.release && api.get_item && api.utf8 && api.new_dict && api.set_item
+        && api.from_utf8 && api.run && api.decref && api.clear_error) return 0;
+    say(m, "the running Python lacks a function of its C API (PyGILState_Ensure, PyDict_GetItemString, "
+        "PyUnicode_AsUTF8, PyRun_String, ...)");
     return -1;
+}
+
+/* Run in the host's Python before the wrapped instantiate: the FMU's module (slavemodule.txt)
+ * is imported as pythonfmu would import it.  pythonfmu reports a failed import as Fatal
+ * (pythonfmu3 throws while it holds the GIL: the host hangs); here it is an error that names
+ * the missing module, the interpreter and how to choose another.  The folder put on sys.path
+ * for the import is taken off again (pythonfmu puts it there itself). */
+static const char IMPORT_CHECK[] =
+    "import importlib, os, sys\n"
+    "problem = ''\n"
+    "sys.path.insert(0, resources)\n"
+    "try:\n"
+    "    importlib.import_module(module)\n"
+    "except BaseException as exc:\n"
+    "    chosen = os.environ.get('" ENV_PYTHON "')\n"
+    "    problem = ('the FMU\\'s Python code cannot be imported: %s: %s (Python %s at %s; %s). '\n"
+    "               % (type(exc).__name__, exc, '%d.%d.%d' % sys.version_info[:3], sys.executable,\n"
+    "                  '" ENV_PYTHON "=%s' % chosen if chosen else '" ENV_PYTHON " is not set'))\n"
+    "    if isinstance(exc, ImportError):\n"
+    "        problem += ('Install %s in that Python, or point the FMU at a Python that has it '\n"
+    "                    'by setting " ENV_PYTHON "=/path/to/bin/python before starting the host.'\n"
+    "                    % ((exc.name or '').partition('.')[0] or 'the missing package'))\n"
+    "finally:\n"
+    "    for i, entry in enumerate(sys.path):\n"
+    "        if entry is resources:\n"
+    "            del sys.path[i]\n"
+    "            break\n";
+
+/* Whether the FMU's module in `resources` imports in the running Python; if not, why in `m`. */
+static int importable(const char *resources, Message *m) {
+    char path[PATH_MAX], module[256] = "";
+    snprintf(path, sizeof path, "%s/slavemodule.txt", resources);
+    FILE *f = fopen(path, "r");
+    if (f) {
+        if (!fgets(module, sizeof module, f)) module[0] = '\0';
+        fclose(f);
+    }
+    module[strcspn(module, "\r\n")] = '\0';
+    int gil = api.ensure();
+    void *globals = api.new_dict();
+    void *folder = api.from_utf8(resources), *name = api.from_utf8(module);
+    int ok = 0;
+    if (globals && folder && name && api.set_item(globals, "resources", folder) == 0
+        && api.set_item(globals, "module", name) == 0) {
+        void *done = api.run(IMPORT_CHECK, 257 /* Py_file_input */, globals, globals);
+        void *problem = done ? api.get_item(globals, "problem") : NULL;
+        const char *text = problem ? api.utf8(problem) : NULL;
+        if (!done || !text) say(m, "the import check of the FMU's Python code failed");
+        else if (text[0]) say(m, "%s", text);
+        else ok = 1;
+        if (done) api.decref(done);
+    } else {
+        say(m, "the running Python cannot run the import check of the FMU's Python code");
+    }
+    api.clear_error();
+    if (name) api.decref(name);
+    if (folder) api.decref(folder);
+    if (globals) api.decref(globals);
+    api.release(gil);
+    return ok ? 0 : -1;
 }
 
 /* Why the FMU state `state` (a Python dict made by the FMU's _fmu_state_from_bytes) is not one
@@ -430,6 +500,9 @@ typedef struct Tracked {
     struct Tracked *next;
     void *instance;          /* the wrapped binary's handle, which the host holds too */
     int errors;              /* messages of status Error or Fatal logged during the current call */
+    int instantiating;       /* in the wrapped instantiate: its Fatal messages are logged as Error */
+    char *resources;         /* the resource folder as pythonfmu is given it (a plain path) */
+    char *alias;             /* a folder of ours holding a link to the resources, or NULL */
     int logging_on;          /* the host's debug logging ... */
     size_t n_categories;     /* ... restricted to these categories, if any */
     char **categories;
@@ -465,6 +538,14 @@ static void free_categories(Tracked *t) {
 
 static void forget(Tracked *t) {
     free_categories(t);
+    if (t->alias) {
+        char link[PATH_MAX];
+        snprintf(link, sizeof link, "%s/resources", t->alias);
+        unlink(link);
+        rmdir(t->alias);
+        free(t->alias);
+    }
+    free(t->resources);
     free(t->name);
     free(t->states);
     free(t);
@@ -552,22 +633,200 @@ static void report(Emit *emit, void *context, int created, int loggingOn, const 
     }
 }
 
+/* ---- the arguments of an instantiation ------------------------------------------------ */
+
+/* Whether `s` is UTF-8 as Python decodes it strictly (no overlong forms, no surrogates, at most
+ * U+10FFFF): pythonfmu turns every string of the host into a Python str, and a failure is Fatal. */
+static int is_utf8(const char *s) {
+    const unsigned char *p = (const unsigned char *)s;
+    while (*p) {
+        unsigned c = *p++;
+        if (c < 0x80) continue;
+        int more = c >= 0xF0 ? 3 : c >= 0xE0 ? 2 : c >= 0xC2 ? 1 : -1;
+        if (more < 0 || c > 0xF4) return 0;
+        unsigned code = c & (0x3F >> more);
+        for (int i = 0; i < more; i++, p++) {
+            if ((*p & 0xC0) != 0x80) return 0;
+            code = code << 6 | (*p & 0x3F);
+        }
+        if ((more == 2 && (code < 0x800 || (code >= 0xD800 && code <= 0xDFFF)))
+            || (more == 3 && (code < 0x10000 || code > 0x10FFFF)))
+            return 0;
+    }
+    return 1;
+}
+
+static int hex_digit(char c) {
+    return c >= '0' && c <= '9' ? c - '0' : c >= 'a' && c <= 'f' ? c - 'a' + 10
+         : c >= 'A' && c <= 'F' ? c - 'A' + 10 : -1;
+}
+
+/* The local path of a file URI (file:///p, file://localhost/p, file:/p), percent-decoded. */
+static int path_of_uri(const char *uri, char *path, size_t size, Message *m) {
+    const char *rest = uri + 5;  /* after "file:" */
+    if (!strncmp(rest, "//", 2)) {
+        const char *host = rest + 2, *slash = strchr(host, '/');
+        size_t n = slash ? (size_t)(slash - host) : strlen(host);
+        if (!slash || (n && !(n == 9 && !strncasecmp(host, "localhost", 9)))) {
+            say(m, "the resource location %s names no local folder (file:///path or "
+                "file://localhost/path)", uri);
+            return -1;
+        }
+        rest = slash;
+    } else if (rest[0] != '/') {
+        say(m, "the resource location %s is not an absolute file URI (file:///path)", uri);
+        return -1;
+    }
+    size_t j = 0;
+    for (const char *p = rest; *p; p++) {
+        int hi, lo;
+        char c = *p;
+        if (c == '%') {
+            if ((hi = hex_digit(p[1])) < 0 || (lo = hex_digit(p[2])) < 0 || (hi == 0 && lo == 0)) {
+                say(m, "the resource location %s has an invalid percent-encoding at \"%.3s\"", uri, p);
+                return -1;
+            }
+            c = (char)(hi << 4 | lo);
+            p += 2;
+        }
+        if (j + 1 >= size) {
+            say(m, "the resource location %s is too long", uri);
+            return -1;
+        }
+        path[j++] = c;
+    }
+    path[j] = '\0';
+    return 0;
+}
+
+/* The first line of `folder`/`file` into `out` ("" if it cannot be read). */
+static void first_line(const char *folder, const char *file, char *out, size_t size) {
+    char path[PATH_MAX];
+    out[0] = '\0';
+    if (snprintf(path, sizeof path, "%s/%s", folder, file) >= (int)sizeof path) return;
+    FILE *f = fopen(path, "r");
+    if (!f) return;
+    if (!fgets(out, (int)size, f)) out[0] = '\0';
+    fclose(f);
+    out[strcspn(out, "\r\n")] = '\0';
+}
+
+/* The location as pythonfmu takes it: it replaces every "%20" by a space and drops the first
+ * "file://", nothing else; a folder whose path has either is reached through a link of ours. */
+static int pythonfmu_path(Tracked *t, const char *folder, Message *m) {
+    if (!strstr(folder, "%20") && !strstr(folder, "file://")) {
+        t->resources = strdup(folder);
+        return t->resources ? 0 : -1;
+    }
+    const char *tmp = getenv("TMPDIR");
+    char alias[PATH_MAX], link[PATH_MAX];
+    snprintf(alias, sizeof alias, "%s/sdmrac-fmu-XXXXXX", tmp && tmp[0] == '/' ? tmp : "/tmp");
+    if (strstr(alias, "%20") || strstr(alias, "file://") || !mkdtemp(alias)) {
+        say(m, "the resource folder %s has \"%%20\" or \"file://\" in its path, which pythonfmu "
+            "cannot take, and no folder for a link to it could be made (%s)", folder, strerror(errno));
+        return -1;
+    }
+    snprintf(link, sizeof link, "%s/resources", alias);
+    t->alias = strdup(alias);
+    if (!t->alias || symlink(folder, link) != 0) {
+        say(m, "cannot link %s from %s (%s)", folder, link, strerror(errno));
+        if (!t->alias) rmdir(alias);
+        return -1;
+    }
+    t->resources = strdup(link);
+    return t->resources ? 0 : -1;
+}
+
+/* Check what the host passes to fmi*Instantiate*: the instance name, the GUID / token (this
+ * FMU's, from resources/instantiation-token.txt, which the build writes) and the resource
+ * location (FMI 2.0: a file URI; FMI 3.0: a path), which must be this FMU's resources folder.
+ * pythonfmu crashes, aborts or hangs on most bad values.  Fills t->resources; 0 if all pass. */
+static int checked_instantiation(Tracked *t, const char *name, const char *token,
+                                 const char *location, Message *m) {
+    const char *kind = FMI_MAJOR == 2 ? "GUID" : "instantiationToken";
+    char folder[PATH_MAX], own[PATH_MAX], expected[512], found[512];
+    if (!name || !is_utf8(name)) {
+        say(m, "the instance name is %s", name ? "not UTF-8" : "NULL");
+        return -1;
+    }
+    if (!location || !location[0]) {
+        say(m, "the resource location is %s: this FMU needs its resources folder", location ? "empty" : "NULL");
+        return -1;
+    }
+    if (!strncasecmp(location, "file:", 5)) {
+        if (path_of_uri(location, folder, sizeof folder, m) != 0) return -1;
+    } else if (FMI_MAJOR == 2) {
+        say(m, "the resource location %s is not a file URI (file:///path/to/resources)", location);
+        return -1;
+    } else if (snprintf(folder, sizeof folder, "%s", location) >= (int)sizeof folder) {
+        say(m, "the resource path is too long");
+        return -1;
+    }
+    for (size_t n = strlen(folder); n > 1 && folder[n - 1] == '/'; n--) folder[n - 1] = '\0';
+    struct stat st;
+    if (!is_utf8(folder)) {
+        say(m, "the resource folder %s is not a UTF-8 path, which Python cannot take", folder);
+        return -1;
+    }
+    if (stat(folder, &st) != 0 || !S_ISDIR(st.st_mode)) {
+        say(m, "the resource folder %s (from \"%s\") %s", folder, location,
+            stat(folder, &st) != 0 ? "does not exist" : "is not a folder");
+        return -1;
+    }
+    if (own_folder(own, sizeof own) != 0 || strlen(own) + 16 >= sizeof own) {
+        say(m, "cannot locate this FMU's binaries folder");
+        return -1;
+    }
+    strcat(own, "/../../resources");
+    first_line(own, TOKEN, expected, sizeof expected);
+    if (!expected[0]) {
+        say(m, "this FMU's %s is missing (%s/%s): the FMU is incomplete", kind, own, TOKEN);
+        return -1;
+    }
+    if (!token || strcmp(token, expected) != 0) {
+        say(m, "the %s %s%s%s is not this FMU's, %s (see its modelDescription.xml)", kind,
+            token ? "\"" : "", token ? token : "NULL", token ? "\"" : "", expected);
+        return -1;
+    }
+    first_line(folder, TOKEN, found, sizeof found);
+    if (strcmp(found, expected) != 0) {
+        say(m, "the resource folder %s is not this FMU's (%s)", folder,
+            found[0] ? "it belongs to another FMU" : "it has no " TOKEN);
+        return -1;
+    }
+    return pythonfmu_path(t, folder, m);
+}
+
+/* checked_instantiation, with a refusal's message prefixed by the function's name. */
+static int check_instantiation(Tracked *t, const char *name, const char *token,
+                               const char *location, Message *m) {
+    char text[MESSAGE_SIZE] = "";
+    Message why = {text, sizeof text, 0};
+    if (checked_instantiation(t, name, token, location, &why) == 0) return 0;
+    say(m, "%s: %s", FMI_MAJOR == 2 ? "fmi2Instantiate" : "fmi3InstantiateCoSimulation", text);
+    return -1;
+}
+
 /* The wrapped binary's instantiate function, called with `t`'s callbacks and the rest of the
  * host's arguments in `request`: the instance it makes, or NULL. */
 typedef void *MakeInstance(Tracked *t, const void *request);
 
 /* Load Python and the wrapped binary, then make the instance with `make` and count it; tell the
  * host's logger (`emit`) how that went.  `t` is kept while the instance lives, else freed. */
-static void *instantiate(Tracked *t, MakeInstance *make, const void *request, Emit *emit,
-                         void *context, int loggingOn) {
+static void *instantiate(Tracked *t, MakeInstance *make, const void *request, const char *name,
+                         const char *token, const char *location, Emit *emit, void *context,
+                         int loggingOn) {
     char error_text[MESSAGE_SIZE] = "", skipped_text[MESSAGE_SIZE] = "";
     Message error = {error_text, sizeof error_text, 0};
     Message skipped = {skipped_text, sizeof skipped_text, 0};
     void *instance = NULL;
     pthread_mutex_lock(&lock);
-    if (!t) say(&error, "out of memory");
-    else if (load(&error, &skipped) == 0) {
+    if (!t || !t->name) say(&error, "out of memory");
+    else if (check_instantiation(t, name, token, location, &error) == 0
+             && load(&error, &skipped) == 0 && importable(t->resources, &error) == 0) {
+        t->instantiating = 1;
         instance = make(t, request);
+        t->instantiating = 0;
         if (instance) {
             live_instances++;
             t->instance = instance;
@@ -667,6 +926,31 @@ static int string_missing(const Tracked *t, const char *function, const char *co
     for (size_t i = 0; i < n; i++)
         if (!values[i]) {
             refuse(t, function, "a value is a NULL string");
+            return 1;
+        }
+    return 0;
+}
+
+/* A string that is not UTF-8 cannot reach Python (pythonfmu's conversion fails: Fatal). */
+static int string_not_utf8(const Tracked *t, const char *function, const char *const values[],
+                           size_t n) {
+    for (size_t i = 0; i < n; i++)
+        if (!is_utf8(values[i])) {
+            refuse(t, function, "value %zu is not a UTF-8 string; nothing was set", i + 1);
+            return 1;
+        }
+    return 0;
+}
+
+/* START_TIME_VR is the loader's own way into the FMU (the FMI 3.0 start time, the FMU's time),
+ * in no modelDescription: a host's get or set of it is refused as any unknown reference is. */
+static int reserved_reference(const Tracked *t, const char *function, const unsigned int vr[],
+                              size_t n) {
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] == START_TIME_VR) {
+            int get = strstr(function, "Get") != NULL;
+            refuse(t, function, "value reference %u (asked for as %s) is not a variable of this FMU; "
+                   "nothing was %s", vr[i], function + 7, get ? "read" : "set");
             return 1;
         }
     return 0;
