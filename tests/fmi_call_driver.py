@@ -37,7 +37,10 @@ import ctypes
 import gc
 import json
 import math
+import os
+import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
 
@@ -241,6 +244,46 @@ class Instance:
                           len(data), ctypes.byref(state))
             return status, {"kept": state.value == before} if status > 1 else None
         raise ValueError(f"unknown call {name!r}")
+
+
+@dataclass
+class Run:
+    """What the driver reported: one record per call made, and how the process ended."""
+
+    records: list[dict]
+    ending: str  # "done", "crash (signal 11)", "exit 1", "hang (> 60 s)"
+    stderr: str
+
+    @property
+    def results(self) -> list[tuple[str | None, list[str]]]:
+        """``(status, message texts)`` of each call."""
+        return [(r["status"], [m[1] for m in r["messages"]]) for r in self.records]
+
+
+def run_calls(fmus, calls: list, hide=(), timeout: float = 120.0) -> Run:
+    """Run ``calls`` on ``fmus`` (paths) in a driver process; a crash or hang is its ending."""
+    request = json.dumps({"fmus": [str(f) for f in fmus], "calls": calls, "hide": list(hide)})
+    root = str(Path(__file__).resolve().parent.parent)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    try:
+        done = subprocess.run([sys.executable, "-m", "tests.fmi_call_driver"], input=request,
+                              capture_output=True, text=True, timeout=timeout, env=env, cwd=root)
+        stdout, stderr, code = done.stdout, done.stderr, done.returncode
+    except subprocess.TimeoutExpired as exc:
+        stdout = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+        stderr = exc.stderr.decode() if isinstance(exc.stderr, bytes) else (exc.stderr or "")
+        code = None
+    lines = [json.loads(line) for line in stdout.splitlines() if line.startswith("{")]
+    records = [line for line in lines if "call" in line]
+    if any(line.get("done") for line in lines):
+        ending = "done"
+    elif code is None:
+        ending = f"hang (> {timeout:g} s)"
+    elif code < 0:
+        ending = f"crash (signal {-code})"
+    else:
+        ending = f"exit {code}"
+    return Run(records, ending, stderr[-2000:])
 
 
 def make_blob(blobs: dict, name: str, kind: str, source: str, *edit) -> None:

@@ -23,6 +23,7 @@ import pytest
 
 from cosim.native_loader import PLATFORM_FOLDER, PYTHON_VARIABLE, exported_functions, loader_unavailable
 from tests import native_hosts
+from tests.fmi_call_driver import run_calls
 from tests.fmi_driver import STATUS, Driven
 
 pytestmark = pytest.mark.skipif(loader_unavailable() is not None, reason=str(loader_unavailable()))
@@ -499,6 +500,62 @@ def s_never(lab, names):
     return results
 
 
+# The loader's own refusals, each in a driver process (a regression would crash the host).
+def driver_results(lab, calls, role="controller", hide=()) -> list:
+    run = run_calls([lab.built[role]], calls, hide=hide)
+    assert run.ending == "done", (run.ending, run.stderr)
+    return run.results
+
+
+def s_instance_name(lab, names):
+    return driver_results(lab, [["instantiate", {"name": None}],
+                                ["instantiate", {"name": {"hex": "6e61ff6d65"}}]])
+
+
+def s_wrong_token(lab, names):
+    return driver_results(lab, [["instantiate", {"token": None}],
+                                ["instantiate", {"token": "{00000000-0000-0000-0000-000000000000}"}]])
+
+
+def s_no_folder(lab, names):
+    missing = lab.tmp / "no such folder"
+    locations = [None, str(missing)] if lab.version == 3 else \
+        [None, "http://example.org/resources", f"uri:{missing}", f"file://otherhost{missing}"]
+    return driver_results(lab, [["instantiate", {"location": location}] for location in locations])
+
+
+def s_other_resources(lab, names):
+    other = Path(lab.built["plant"]).with_suffix("")
+    with zipfile.ZipFile(lab.built["plant"]) as z:
+        z.extractall(other)
+    resources = other / "resources"
+    location = f"{resources}/" if lab.version == 3 else f"uri:{resources}"
+    return driver_results(lab, [["instantiate", {"location": location}]])
+
+
+def s_missing_package(lab, names):
+    return driver_results(lab, [["instantiate"]], hide=["scipy"])
+
+
+def s_reserved_reference(lab, names):
+    calls = [["instantiate"], ["setup", 0.0], ["enter", 0.0]] if lab.version == 2 else \
+        [["instantiate"], ["enter", 0.0]]
+    value = {"String": "x", "Boolean": 1}
+    accesses = [["get", type_of(n), [0xFFFFFFF0]] if "Get" in n else
+                ["set", type_of(n), [0xFFFFFFF0], [value.get(type_of(n), 123)]] for n in names]
+    return driver_results(lab, calls + accesses)[len(calls):]
+
+
+def s_not_utf8(lab, names):
+    f = lab.instance("instantiated")
+    string = next((v.valueReference for v in f.md.modelVariables if v.type == "String"), 9999)
+    calls = [["instantiate"], ["set", "String", [string], [{"hex": "c3"}]],
+             ["set", "String", [9999], [{"hex": "eda080"}]], ["gc"]]  # a truncated and a surrogate
+    results = driver_results(lab, calls)
+    assert results[-1] == (None, [])
+    return results[1:3]
+
+
 SCENARIOS = {
     "the handle is not a live instance of this FMU (NULL, freed, another FMU's); `fmi*FreeInstance` ignores it": s_foreign_handle,
     "an array or pointer argument the call reads or writes is NULL": s_null_pointer,
@@ -540,6 +597,15 @@ SCENARIOS = {
     "always (pythonfmu's answer)": s_status_kind,
     "always (after initialization the FMU is in step mode)": s_not_available,
     "never": s_never,
+    "`instanceName` is NULL or not UTF-8": s_instance_name,
+    "the GUID is NULL or not this FMU's": s_wrong_token,
+    "the instantiationToken is NULL or not this FMU's": s_wrong_token,
+    "`fmuResourceLocation` is NULL, not a file URI of this machine, or names no folder": s_no_folder,
+    "`resourcePath` is NULL or names no folder": s_no_folder,
+    "the folder is not this FMU's resources (another FMU's)": s_other_resources,
+    "the FMU's Python code does not import in the host's Python (a package is missing)": s_missing_package,
+    "a value reference is 4294967280 (0xFFFFFFF0), which the loader keeps for itself": s_reserved_reference,
+    "a value is not UTF-8": s_not_utf8,
 }
 #: Rows whose "always" is the FMI 3.0 instantiation of another kind of FMU.
 OTHER_INSTANTIATION = ("fmi3InstantiateModelExchange", "fmi3InstantiateScheduledExecution")
