@@ -1,9 +1,9 @@
 """Run a list of raw FMI calls on one FMU in this process and report each call as a JSON line.
 
-``python -m tests.fmi_call_driver`` reads ``{"fmus": [path, ...], "calls": [call, ...]}`` from
-stdin (an FMU is a ``.fmu`` archive or its unpacked folder) and calls the FMU's C functions
-through fmpy's ctypes table, with no status check in between, as a host that does everything
-wrong would.  After every call it prints one line::
+``python -m tests.fmi_call_driver`` reads ``{"fmus": [path, ...]}`` from the first line of
+stdin (an FMU is a ``.fmu`` archive or its unpacked folder), then one call per line, and calls
+the FMU's C functions through fmpy's ctypes table, with no status check in between, as a host
+that does everything wrong would.  After every call it prints one line::
 
     {"call": i, "status": "ok" | "warning" | "discard" | "error" | "fatal" | "NULL" | null,
      "messages": [[status, text], ...], "values": {"<type>:<vr>": value, ...} | null, "out": ...}
@@ -13,9 +13,9 @@ while there is no instance); ``out`` is what the call returned besides its statu
 lastSuccessfulTime, a value read).  A crash or a hang of the FMU ends this process: the caller
 runs it as a subprocess with a timeout, and the lines printed so far say where it happened.
 
-``"hide": [package, ...]`` makes the packages uninstalled for this process (a host Python
-that lacks them).  A call is a list ``[name, *arguments]``, on instance 0 (the first FMU) unless it ends in an
-``{"i": n}`` dict:
+``"hide": [package, ...]`` in the first line makes the packages uninstalled for this process
+(a host Python that lacks them).  A call is a list ``[name, *arguments]``, on instance 0 (the
+first FMU) unless it ends in an ``{"i": n}`` dict:
 
 - ``instantiate`` ``{name, token, location}``: each ``"default"`` (the FMU's own), ``null``
   (NULL) or a value; the location is a path for FMI 3.0, a URI for FMI 2.0 (or ``"uri:<path>"``,
@@ -28,18 +28,22 @@ that lacks them).  A call is a list ``[name, *arguments]``, on instance 0 (the f
 - ``get_state`` slot, ``set_state`` slot, ``free_state`` slot, ``serialize`` slot (into the
   blob of the same name), ``deserialize`` blob slot; ``blob`` name kind source [field, value]
   makes a blob from the blob ``source``: ``truncated`` (half of it), ``garbage`` (its bytes
-  reversed), ``field`` (the JSON document with ``state.<field>`` set to ``value``: corrupt but
-  well formed), ``empty``.
+  reversed), ``field`` (the JSON document with ``state.<field>`` set to ``value``, a dotted path:
+  corrupt but well formed), ``empty``.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import gc
 import json
 import math
 import os
+import select
+import shutil
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
@@ -129,8 +133,8 @@ class Instance:
         else:
             handle = self.fn("Instantiate")(name, 1, token, location, ctypes.byref(self._callbacks),
                                             False, True)
-        self.handle = handle or None
-        self.fmu.component = self.handle
+        if handle:  # a refused instantiation leaves the live instance, if any
+            self.handle = self.fmu.component = handle
         return "ok" if handle else "NULL", None
 
     @staticmethod
@@ -260,14 +264,38 @@ class Run:
         return [(r["status"], [m[1] for m in r["messages"]]) for r in self.records]
 
 
-def run_calls(fmus, calls: list, hide=(), timeout: float = 120.0) -> Run:
-    """Run ``calls`` on ``fmus`` (paths) in a driver process; a crash or hang is its ending."""
-    request = json.dumps({"fmus": [str(f) for f in fmus], "calls": calls, "hide": list(hide)})
+def _command() -> tuple[list[str], dict, str]:
     root = str(Path(__file__).resolve().parent.parent)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    return [sys.executable, "-m", "tests.fmi_call_driver"], env, root
+
+
+_UNPACKED: dict[str, str] = {}
+
+
+def unpacked(fmu) -> str:
+    """An FMU archive's folder, unpacked once per process (removed at exit); a folder as it is."""
+    path = str(fmu)
+    if Path(path).is_dir():
+        return path
+    if path not in _UNPACKED:
+        folder = tempfile.mkdtemp(prefix="sdmrac-fuzzed-")
+        atexit.register(shutil.rmtree, folder, True)
+        _UNPACKED[path] = str(extract(path, unzipdir=folder))
+    return _UNPACKED[path]
+
+
+def _header(fmus, hide) -> str:
+    return json.dumps({"fmus": [unpacked(f) for f in fmus], "hide": list(hide)}) + "\n"
+
+
+def run_calls(fmus, calls: list, hide=(), timeout: float = 120.0) -> Run:
+    """Run ``calls`` on ``fmus`` (paths) in a driver process; a crash or hang is its ending."""
+    command, env, root = _command()
+    request = _header(fmus, hide) + "".join(json.dumps(call) + "\n" for call in calls)
     try:
-        done = subprocess.run([sys.executable, "-m", "tests.fmi_call_driver"], input=request,
-                              capture_output=True, text=True, timeout=timeout, env=env, cwd=root)
+        done = subprocess.run(command, input=request, capture_output=True, text=True,
+                              timeout=timeout, env=env, cwd=root)
         stdout, stderr, code = done.stdout, done.stderr, done.returncode
     except subprocess.TimeoutExpired as exc:
         stdout = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
@@ -275,15 +303,57 @@ def run_calls(fmus, calls: list, hide=(), timeout: float = 120.0) -> Run:
         code = None
     lines = [json.loads(line) for line in stdout.splitlines() if line.startswith("{")]
     records = [line for line in lines if "call" in line]
-    if any(line.get("done") for line in lines):
-        ending = "done"
-    elif code is None:
-        ending = f"hang (> {timeout:g} s)"
-    elif code < 0:
-        ending = f"crash (signal {-code})"
-    else:
-        ending = f"exit {code}"
-    return Run(records, ending, stderr[-2000:])
+    return Run(records, "done" if any(line.get("done") for line in lines) else _ending(code, timeout),
+               stderr[-2000:])
+
+
+def _ending(code: int | None, timeout: float) -> str:
+    if code is None:
+        return f"hang (> {timeout:g} s)"
+    return f"crash (signal {-code})" if code < 0 else f"exit {code}"
+
+
+class Session:
+    """A driver process that takes one call at a time (a state machine decides the next)."""
+
+    def __init__(self, fmus, hide=(), timeout: float = 60.0) -> None:
+        command, env, root = _command()
+        self.timeout = timeout
+        self.stderr = tempfile.TemporaryFile(mode="w+")
+        self.proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=self.stderr, text=True, env=env, cwd=root)
+        self.proc.stdin.write(_header(fmus, hide))
+        self.proc.stdin.flush()
+
+    def call(self, call: list) -> dict | str:
+        """The call's record, or how the process ended instead ("crash (signal 11)", "hang ...")."""
+        try:
+            self.proc.stdin.write(json.dumps(call) + "\n")
+            self.proc.stdin.flush()
+        except BrokenPipeError:
+            pass
+        ready, _, _ = select.select([self.proc.stdout], [], [], self.timeout)
+        line = self.proc.stdout.readline() if ready else None
+        if line:
+            return json.loads(line)
+        if line is None:
+            self.proc.kill()
+        self.proc.wait()
+        return _ending(None if line is None else self.proc.returncode, self.timeout)
+
+    def error_output(self) -> str:
+        self.stderr.seek(0)
+        return self.stderr.read()[-2000:]
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.close()
+                self.proc.wait(timeout=self.timeout)
+            except (BrokenPipeError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait()
+        self.stderr.close()
 
 
 def make_blob(blobs: dict, name: str, kind: str, source: str, *edit) -> None:
@@ -295,9 +365,16 @@ def make_blob(blobs: dict, name: str, kind: str, source: str, *edit) -> None:
     elif kind == "empty":
         blobs[name] = b""
     elif kind == "field":
-        doc = json.loads(data.decode())
-        doc["state"][edit[0]] = edit[1]
-        blobs[name] = json.dumps(doc).encode()
+        try:
+            doc = top = json.loads(data.decode())
+            *path, last = ["state", *edit[0].split(".")]
+            for key in path:
+                doc = doc[key]
+            doc[last] = edit[1]
+        except (ValueError, TypeError, KeyError):  # not a state document: nothing to edit
+            blobs[name] = data
+            return
+        blobs[name] = json.dumps(top).encode()
     else:
         raise ValueError(f"unknown blob kind {kind!r}")
 
@@ -315,13 +392,15 @@ class _Hidden:
 
 
 def main() -> int:
-    request = json.load(sys.stdin)
+    request = json.loads(sys.stdin.readline())
     if request.get("hide"):  # a host Python without these packages
         sys.meta_path.insert(0, _Hidden(request["hide"]))
     instances = [Instance(path) for path in request["fmus"]]
     blobs: dict[str, bytes] = {}
     out = sys.stdout
-    for i, call in enumerate(request["calls"]):
+    i = 0
+    while line := sys.stdin.readline():
+        call = json.loads(line)
         on = call[-1] if len(call) > 1 and isinstance(call[-1], dict) and "i" in call[-1] else None
         args, target = (call[1:-1], on["i"]) if on else (call[1:], 0)
         fmu = instances[target]
@@ -336,6 +415,7 @@ def main() -> int:
                   "out": extra}
         out.write(json.dumps(record) + "\n")
         out.flush()
+        i += 1
     out.write(json.dumps({"done": True}) + "\n")
     out.flush()
     return 0
