@@ -36,7 +36,8 @@ import pytest
 from fmpy import read_model_description
 from hypothesis import HealthCheck, Phase, seed, settings
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, precondition, rule, run_state_machine_as_test
+from hypothesis.stateful import (RuleBasedStateMachine, initialize, precondition, rule,
+                                 run_state_machine_as_test)
 
 from cosim.native_loader import loader_unavailable
 from tests.fmi_call_driver import Session
@@ -126,7 +127,7 @@ class Model:
     bad_inputs: frozenset = frozenset()
     bad_parameters: frozenset = frozenset()
     #: slot -> "null" | "stale" | Saved (a live state)
-    slots: dict = field(default_factory=lambda: {"a": "null", "b": "null"})
+    slots: dict = field(default_factory=lambda: {"a": "null", "b": "null", "z": "null"})
     #: blob name -> Saved (bytes of a state of this FMU) or the kind of bad bytes
     blobs: dict = field(default_factory=dict)
 
@@ -238,6 +239,16 @@ class FmiCalls(RuleBasedStateMachine):
         return {"ok"} if condition else {"error"}
 
     # ------------------------------------------------------------ instances
+    @initialize(phase=st.sampled_from([INSTANTIATED, INITIALIZATION, SIMULATING, SIMULATING]))
+    def start(self, phase: str) -> None:
+        """Most sequences start from a live instance in one of its modes."""
+        self.instantiate()
+        if phase != INSTANTIATED:
+            self.setup_experiment(0.0)
+            self.enter_initialization(0.0)
+        if phase == SIMULATING:
+            self.exit_initialization()
+
     @precondition(lambda self: not self.live())
     @rule()
     def instantiate(self) -> None:
@@ -323,7 +334,8 @@ class FmiCalls(RuleBasedStateMachine):
         self.do(["get", type_, vrs], self.error_unless(self.live() and kind == "valid"))
 
     @rule(data=st.data(), kind=st.sampled_from(["input", "input", "parameter", "parameter",
-                                                 "output", "mixed", "unknown", "reserved", "time"]))
+                                                 "output", "mixed", "mixed", "unknown", "reserved",
+                                                 "time"]))
     def set(self, data, kind: str) -> None:
         settable = self.fmu.of(causality=("input", "parameter"))
         pool = {"input": self.fmu.of(causality=("input",)) or settable,
@@ -436,24 +448,14 @@ class FmiCalls(RuleBasedStateMachine):
         if ok:
             self.model.blobs[slot] = saved
 
-    @rule(data=st.data(), kind=st.sampled_from(["truncated", "garbage", "empty", "field", "field",
-                                                 "foreign"]))
-    def make_bytes(self, data, kind: str) -> None:
-        sources = [name for name, blob in self.model.blobs.items() if isinstance(blob, Saved)]
-        if kind == "foreign":
-            self.make_foreign()
-            return
-        if not sources:
-            return
-        source = data.draw(st.sampled_from(sources))
-        edit = list(data.draw(st.sampled_from(CORRUPT_FIELDS))) if kind == "field" else []
-        if kind == "field" and data.draw(st.booleans()):
-            var = data.draw(st.sampled_from(self.fmu.variables))
-            edit = [f"values.{var.name}", data.draw(st.sampled_from(
-                ["x", [1.0], {"a": 1}, None] if var.type != "String" else [3, [1], None]))]
-        name = f"{kind}:{len(self.model.blobs)}"
-        self.do(["blob", name, kind, source, *edit], {None})
-        self.model.blobs[name] = f"{kind} {edit}"
+    def valid_bytes(self, data) -> str | None:
+        """The name of the bytes of a state of this FMU (serialized now if there are none)."""
+        sources = sorted(name for name, blob in self.model.blobs.items() if isinstance(blob, Saved))
+        if not sources and self.live():
+            self.get_state("z")
+            self.serialize("z")
+            sources = ["z"]
+        return data.draw(st.sampled_from(sources)) if sources else None
 
     def make_foreign(self) -> None:
         """The bytes of a state of the other FMU (instance 1), once per sequence."""
@@ -467,11 +469,31 @@ class FmiCalls(RuleBasedStateMachine):
                 raise finding("the other FMU failed", call[0], f"{call} -> {record}")
         self.model.blobs["foreign"] = "another FMU's state"
 
-    @rule(data=st.data(), slot=SLOTS)
-    def deserialize(self, data, slot: str) -> None:
-        if not self.model.blobs:
+    def bad_bytes(self, data, kind: str) -> str | None:
+        """The name of bytes of ``kind`` that are no state of this FMU, made from a valid one."""
+        if kind == "foreign":
+            self.make_foreign()
+            return "foreign"
+        source = self.valid_bytes(data)
+        if source is None:
+            return None
+        edit = list(data.draw(st.sampled_from(CORRUPT_FIELDS))) if kind == "field" else []
+        if kind == "value":  # a value of the wrong type where a variable's belongs
+            var = data.draw(st.sampled_from(self.fmu.variables))
+            wrong = ["x", [1.0], {"a": 1}, None] if var.type != "String" else [3, [1], None]
+            kind, edit = "field", [f"values.{var.name}", data.draw(st.sampled_from(wrong))]
+        name = f"{kind}:{len(self.model.blobs)}"
+        self.do(["blob", name, kind, source, *edit], {None})
+        self.model.blobs[name] = f"{kind} {edit}"
+        return name
+
+    @rule(data=st.data(), slot=SLOTS, kind=st.sampled_from(
+        ["saved", "saved", "truncated", "garbage", "empty", "field", "field", "value", "value",
+         "foreign"]))
+    def deserialize(self, data, slot: str, kind: str) -> None:
+        name = self.valid_bytes(data) if kind == "saved" else self.bad_bytes(data, kind)
+        if name is None:
             return
-        name = data.draw(st.sampled_from(sorted(self.model.blobs)))
         blob = self.model.blobs[name]
         ok = self.live() and isinstance(blob, Saved)
         record = self.do(["deserialize", name, slot], self.error_unless(ok))
