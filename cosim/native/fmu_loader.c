@@ -16,10 +16,22 @@
  *      pythonfmu never calls Py_Finalize.  Any failure makes fmi*Instantiate* return NULL with a
  *      message through the host's logger that names what is missing and how to point the FMU
  *      at a Python; nothing is started that could abort the host;
+ *      Before that, fmi*Instantiate* checks the host's arguments, which pythonfmu crashes,
+ *      aborts or hangs on: the instance name (not NULL, UTF-8), the GUID / instantiationToken
+ *      (this FMU's, from resources/instantiation-token.txt), the resource location (a file URI
+ *      decoded in full, or an FMI 3.0 path: an existing folder with this FMU's token).  pythonfmu
+ *      decodes only "%20", so a folder whose path holds "%20" reaches it through a symbolic link
+ *      in a temporary folder of ours (removed with the instance).  Once Python runs, the FMU's
+ *      module is imported first: a missing package is an error naming it, the interpreter and
+ *      SDMRAC_FMU_PYTHON (pythonfmu would log Fatal; pythonfmu3 hangs with the GIL held), and a
+ *      Fatal message of the wrapped instantiate reaches the host as Error;
  *   2. opens the wrapped binary RTLD_LOCAL and implements every FMI function (fmi2_functions.c,
  *      fmi3_functions.c): a call the FMU can serve goes to the wrapped binary, one it cannot
  *      (a variable type or interface it does not have) is refused here with Error and a
- *      message, as are a handle that is not a live instance of this FMU and null arrays;
+ *      message, as are a handle that is not a live instance of this FMU, null arrays, strings
+ *      that are not UTF-8 (pythonfmu's conversion would be Fatal) and the value reference
+ *      START_TIME_VR, which is the loader's own: through it the loader passes the FMI 3.0
+ *      start time and reads the FMU's time for lastSuccessfulTime;
  *   3. gives the wrapped binary its own logger, with debug logging always on: it counts the
  *      messages of status Error or Fatal, and passes every message on to the host's logger as
  *      the host asked (Error and Fatal always; the others only with logging on and in one of
