@@ -7,7 +7,8 @@ the loader of ``native/fmu_loader.c`` for the FMU's FMI version, puts it in
 the FMU under the binary's name (the model identifier), keeps pythonfmu's
 binary beside it as ``libpythonfmu-export.so``, and records the interpreter
 that builds the FMU in ``resources/python-interpreter.txt`` as the default
-Python for native hosts.  The loader's docstring says how it finds and
+Python for native hosts, and the FMU's GUID in ``resources/instantiation-token.txt``
+(the loader refuses another).  The loader's docstring says how it finds and
 starts Python.  Windows binaries are left as pythonfmu built them.
 
 It needs a C compiler (``$CC``, else ``cc``) and the FMI headers that fmpy
