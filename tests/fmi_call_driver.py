@@ -21,7 +21,8 @@ first FMU) unless it ends in an ``{"i": n}`` dict:
   (NULL) or a value; the location is a path for FMI 3.0, a URI for FMI 2.0 (or ``"uri:<path>"``,
   which is percent-encoded here as fmpy does);
 - ``setup`` t0 (FMI 2.0), ``enter`` t0 (FMI 3.0: the start time; FMI 2.0: none), ``exit``,
-  ``terminate``, ``reset``, ``free``, ``last_time`` (FMI 2.0 ``fmi2GetRealStatus``), ``gc``;
+  ``terminate``, ``reset``, ``free`` (the states of the instance keep dangling pointers that no
+  later state can have), ``last_time`` (FMI 2.0 ``fmi2GetRealStatus``), ``gc``;
 - ``get`` type [vr...]; ``set`` type [vr...] [value...]: a float may be ``"nan"``, ``"inf"``,
   ``"-inf"``; a string is ``{"hex": "ff00"}`` for bytes that need not be UTF-8;
 - ``step`` t h: ``out`` is FMI 3.0's lastSuccessfulTime;
@@ -192,6 +193,9 @@ class Instance:
         if name == "free":
             self.fn("FreeInstance")(self.handle)
             self.handle = self.fmu.component = None
+            for k, state in enumerate(self.states.values()):  # the states died with it: the
+                if state.value:  # host keeps dangling pointers that no later state can equal
+                    state.value = 0x1000 + 16 * k
             return None, None
         if name == "gc":
             gc.collect()
