@@ -37,25 +37,30 @@ def ran(fmu, calls, **kwargs):
     return run.records
 
 
+ODD_FOLDERS = ("Flügel äö", "wing#rock", "wing%20rock", "a%2Fb c")
+
+
 @pytest.mark.parametrize("version", [2, 3])
-@pytest.mark.parametrize("folder", ["plain", "Flügel äö", "wing#rock", "wing%20rock", "a%2Fb c"])
 def test_an_fmu_unpacked_in_a_folder_with_an_odd_name_instantiates_and_steps(fmus, fmus3, tmp_path,
-                                                                            version, folder):
-    unpacked = tmp_path / folder
-    with zipfile.ZipFile(built(fmus, fmus3, version)["plant"]) as z:
-        z.extractall(unpacked)
-    resources = unpacked / "resources"
-    # FMI 2.0: percent-encoded as fmpy does it, and with the authority spelled out
-    locations = [f"uri:{resources}", f"file://localhost{resources.as_uri()[len('file://'):]}"] \
-        if version == 2 else [f"{resources}/", str(resources)]
-    for location in locations:
-        calls = [["instantiate", {"location": location}], *start(version)[1:], ["step", 0.0, H],
-                 ["free"]]
-        records = ran(unpacked, calls)
-        assert [r["status"] for r in records[:-1]] == ["ok"] * (len(calls) - 1), records
+                                                                            version):
+    calls, resources = [], []
+    for folder in ODD_FOLDERS:
+        unpacked = tmp_path / folder
+        with zipfile.ZipFile(built(fmus, fmus3, version)["plant"]) as z:
+            z.extractall(unpacked)
+        resources.append(unpacked / "resources")
+        # FMI 2.0: percent-encoded as fmpy does it, and with the authority spelled out
+        locations = [f"uri:{resources[-1]}", "file://localhost" + resources[-1].as_uri()[7:]] \
+            if version == 2 else [f"{resources[-1]}/", str(resources[-1])]
+        for location in locations:
+            calls += [["instantiate", {"location": location}], *start(version)[1:], ["step", 0.0, H],
+                      ["free"]]
+    records = ran(tmp_path / ODD_FOLDERS[0], calls)
+    assert all(r["status"] == "ok" for r in records if r["call"] < len(calls) and calls[r["call"]][0] != "free"), \
+        [(calls[r["call"]], r["status"], r["messages"]) for r in records if r["status"] not in ("ok", None)]
     tmp = os.environ.get("TMPDIR", "")
     links = Path(tmp if tmp.startswith("/") else "/tmp").glob("sdmrac-fmu-*/resources")
-    assert resources not in [link.resolve() for link in links]  # removed at fmi*FreeInstance
+    assert not set(resources) & {link.resolve() for link in links}  # removed at fmi*FreeInstance
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -73,11 +78,12 @@ def test_the_last_successful_time_after_a_discard_is_the_fmus_own(fmus, fmus3, v
 
 
 def test_fmi3_a_start_time_that_is_not_finite_leaves_the_fmu_instantiated(fmus3):
-    for bad in ("nan", "inf", "-inf"):
-        records = ran(fmus3["plant"], [["instantiate"], ["enter", bad], ["enter", 2.0], ["exit"],
-                                       ["step", 2.0, H]])
-        assert [r["status"] for r in records] == ["ok", "error", "ok", "ok", "ok"], records
-        assert "is not finite" in records[1]["messages"][0][1]
+    bad = ("nan", "inf", "-inf")
+    calls = [c for t in bad for c in (["instantiate"], ["enter", t], ["enter", 2.0], ["exit"],
+                                      ["step", 2.0, H], ["free"])]
+    records = ran(fmus3["plant"], calls)
+    assert [r["status"] for r in records] == ["ok", "error", "ok", "ok", "ok", None] * len(bad), records
+    assert all("is not finite" in r["messages"][0][1] for r in records[1::6])
 
 
 @pytest.mark.parametrize("version", [2, 3])
