@@ -19,7 +19,8 @@ Each failure is reported once per kind and function, shrunk to a minimal sequenc
 
 Settings (environment variables): ``SDMRAC_FUZZ_EXAMPLES`` (sequences per FMU and version),
 ``SDMRAC_FUZZ_STEPS`` (calls per sequence), ``SDMRAC_FUZZ_SEED``, ``SDMRAC_FUZZ_TIMEOUT``,
-``SDMRAC_FUZZ_SKIP`` (rules left out, comma-separated: to look past a finding), and
+``SDMRAC_FUZZ_SKIP`` (rules left out, comma-separated: to look past a finding),
+``SDMRAC_FUZZ_SHRINK=0`` (report the sequences as found: a build with many findings), and
 ``SDMRAC_FUZZ_BUILD``: a folder of built FMUs to test instead of this tree's (e.g. another
 commit's ``sdmrac build --build-dir DIR`` and ``--fmi 3`` output).  The smoke test runs a few
 sequences with a fixed seed; ``-m slow`` runs the campaign over the three FMUs, FMI 2.0 and 3.0.
@@ -167,7 +168,7 @@ VALUES = {"Real": FLOATS, "Float64": FLOATS, "Integer": INTEGERS, "Int32": INTEG
           "Boolean": st.sampled_from([0, 1]), "String": STRINGS}
 TIMES = st.sampled_from([0.0, 1.5, -3.0, "nan", "inf"])
 STEP_TIMES = st.sampled_from(["now", "now", "now", "ahead", "back", "nan", "inf"])
-STEP_SIZES = st.sampled_from([0.01, 0.01, 0.1, 1.0, 0.0, -0.01, "nan", "inf", 1e9])
+STEP_SIZES = st.sampled_from([0.01, 0.01, 0.1, 1.0, 10.0, 0.0, -0.01, "nan", "inf", 1e9])
 CORRUPT_FIELDS = [("time", "x"), ("start_time", [1]), ("initialized", "yes"), ("core", "garbage"),
                   ("values", "x"), ("phase", "flying"), ("model", "another"), ("config_error", 7)]
 SLOTS = st.sampled_from(["a", "b"])
@@ -538,7 +539,8 @@ def fuzz(path: Path, foreign: Path, examples: int, steps: int, seed_value: int) 
     machine = machine_for(path, foreign, seed_value, float(setting("TIMEOUT", 60)))
     run_state_machine_as_test(machine, settings=settings(
         max_examples=examples, stateful_step_count=steps, deadline=None, database=None,
-        report_multiple_bugs=True, phases=(Phase.generate, Phase.shrink),
+        report_multiple_bugs=True,
+        phases=(Phase.generate, Phase.shrink) if setting("SHRINK", 1) else (Phase.generate,),
         suppress_health_check=list(HealthCheck)))
 
 
