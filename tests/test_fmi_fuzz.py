@@ -20,13 +20,16 @@ Each failure is reported once per kind and function, shrunk to a minimal sequenc
 Settings (environment variables): ``SDMRAC_FUZZ_EXAMPLES`` (sequences per FMU and version),
 ``SDMRAC_FUZZ_STEPS`` (calls per sequence), ``SDMRAC_FUZZ_SEED``, ``SDMRAC_FUZZ_TIMEOUT``,
 ``SDMRAC_FUZZ_SKIP`` (rules left out, comma-separated: to look past a finding),
-``SDMRAC_FUZZ_SHRINK=0`` (report the sequences as found: a build with many findings), and
+``SDMRAC_FUZZ_SHRINK=0`` (report the sequences as found), ``SDMRAC_FUZZ_COLLECT=1`` (note
+every finding and go on in a new driver process; the test fails at the end with a count of
+each kind: a survey of a build with many findings), and
 ``SDMRAC_FUZZ_BUILD``: a folder of built FMUs to test instead of this tree's (e.g. another
 commit's ``sdmrac build --build-dir DIR`` and ``--fmi 3`` output).  The smoke test runs a few
 sequences with a fixed seed; ``-m slow`` runs the campaign over the three FMUs, FMI 2.0 and 3.0.
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -149,6 +152,14 @@ class Finding(AssertionError):
     """A call that did not do what FMI and docs/fmi-statuses.md say."""
 
 
+class Restarted(Exception):
+    """A finding was noted (collect mode) and the driver restarted: the rule ends here."""
+
+
+#: Collect mode's findings: ``{"kind: function": (count, first text, the calls before it)}``.
+FOUND: dict[str, tuple[int, str, list]] = {}
+
+
 def finding(kind: str, function: str, text: str) -> Finding:
     """A failure of its own class per kind and function, so Hypothesis reports (and shrinks)
     each one separately."""
@@ -156,6 +167,17 @@ def finding(kind: str, function: str, text: str) -> Finding:
     if key not in _KINDS:
         _KINDS[key] = type(re.sub(r"\W+", "_", key).strip("_"), (Finding,), {})
     return _KINDS[key](f"{key}: {text}")
+
+
+def collected(rule_function):
+    """A rule that ends quietly when collect mode noted a finding (see FmiCalls.report)."""
+    @functools.wraps(rule_function)
+    def run(self, *args, **kwargs):
+        try:
+            rule_function(self, *args, **kwargs)
+        except Restarted:
+            pass
+    return run
 
 
 # ---------------------------------------------------------------- the values drawn
@@ -206,19 +228,32 @@ class FmiCalls(RuleBasedStateMachine):
     def teardown(self) -> None:
         self.session.close()
 
+    def report(self, kind: str, function: str, text: str) -> None:
+        """Fail with the finding; in collect mode (``SDMRAC_FUZZ_COLLECT=1``) note it and go on
+        in a new driver process, from no instance (what follows a finding would only echo it)."""
+        if not setting("COLLECT", 0):
+            raise finding(kind, function, text)
+        key = f"{kind}: {function}"
+        count, first, calls = FOUND.get(key, (0, text, self.calls[-12:]))
+        FOUND[key] = (count + 1, first, calls)
+        self.session.close()
+        self.session = Session([self.fmu.path, self.foreign], timeout=self.timeout)
+        self.model, self.values, self.calls = Model(), None, []
+        raise Restarted
+
     # ------------------------------------------------------------ running one call
     def do(self, call: list, expected: set, *, keeps_values: bool = True) -> dict:
         function = call[0]
         self.calls.append(call)
         record = self.session.call(call)
         if isinstance(record, str):
-            raise finding(record.split(" ")[0], function,
+            self.report(record.split(" ")[0], function,
                           f"{record} at {call}\n{self.session.error_output()}")
         status, messages = record["status"], record["messages"]
         if status == "fatal" or any(m[0] == "fatal" for m in messages):
-            raise finding("Fatal", function, f"{call} -> {status} {messages}")
+            self.report("Fatal", function, f"{call} -> {status} {messages}")
         if status not in expected:
-            raise finding("unexpected status", function,
+            self.report("unexpected status", function,
                           f"{call} -> {status}, the model expects {sorted(map(str, expected))} "
                           f"({self.model.phase}); messages {messages}")
         refused = status in ("error", "discard", "NULL")
@@ -226,9 +261,9 @@ class FmiCalls(RuleBasedStateMachine):
                 and record["values"] != self.values:
             changed = {k: (self.values[k], v) for k, v in record["values"].items()
                        if self.values.get(k) != v}
-            raise finding("a refused call changed values", function, f"{call} -> {status}: {changed}")
+            self.report("a refused call changed values", function, f"{call} -> {status}: {changed}")
         if refused and self.model.phase != NONE and not any(m[0] in ("error", "discard") for m in messages):
-            raise finding("a refusal without a message", function, f"{call} -> {status}")
+            self.report("a refusal without a message", function, f"{call} -> {status}")
         if record["values"] is not None or function == "free":
             self.values = record["values"]
         return record
@@ -241,6 +276,7 @@ class FmiCalls(RuleBasedStateMachine):
 
     # ------------------------------------------------------------ instances
     @initialize(phase=st.sampled_from([INSTANTIATED, INITIALIZATION, SIMULATING, SIMULATING]))
+    @collected
     def start(self, phase: str) -> None:
         """Most sequences start from a live instance in one of its modes."""
         self.instantiate()
@@ -252,6 +288,7 @@ class FmiCalls(RuleBasedStateMachine):
 
     @precondition(lambda self: not self.live())
     @rule()
+    @collected
     def instantiate(self) -> None:
         self.do(["instantiate"], {"ok"})
         self.model = Model(INSTANTIATED, blobs=self.model.blobs,
@@ -260,18 +297,21 @@ class FmiCalls(RuleBasedStateMachine):
     @rule(variant=st.sampled_from([{"name": None}, {"token": None}, {"token": "{not-this-fmu}"},
                                    {"location": None}, {"location": "/no/such/folder/"},
                                    {"location": "file:///no/such%20folder"}, {"name": {"hex": "ff"}}]))
+    @collected
     def instantiate_wrongly(self, variant: dict) -> None:
         record = self.do(["instantiate", variant], {"NULL"})
         if not any(m[0] == "error" for m in record["messages"]):
-            raise finding("a refusal without a message", "instantiate", f"{variant}")
+            self.report("a refusal without a message", "instantiate", f"{variant}")
 
     @rule()
+    @collected
     def free(self) -> None:
         self.do(["free"], {None})
         self.model.phase = NONE
         self.model.slots = {k: "stale" if v != "null" else v for k, v in self.model.slots.items()}
 
     @rule()
+    @collected
     def reset(self) -> None:
         self.do(["reset"], self.error_unless(self.live()), keeps_values=False)
         if self.live():
@@ -280,6 +320,7 @@ class FmiCalls(RuleBasedStateMachine):
 
     # ------------------------------------------------------------ the state machine
     @rule(t0=TIMES)
+    @collected
     def setup_experiment(self, t0) -> None:
         if self.fmu.version == 3:
             return
@@ -289,6 +330,7 @@ class FmiCalls(RuleBasedStateMachine):
             self.model.time = t0
 
     @rule(t0=TIMES)
+    @collected
     def enter_initialization(self, t0) -> None:
         ok = self.model.phase == INSTANTIATED and (self.fmu.version == 2 or finite_number(t0))
         self.do(["enter", t0], self.error_unless(ok))
@@ -298,6 +340,7 @@ class FmiCalls(RuleBasedStateMachine):
                 self.model.time = t0
 
     @rule()
+    @collected
     def exit_initialization(self) -> None:
         if self.model.phase != INITIALIZATION:
             self.do(["exit"], {"error"})
@@ -309,6 +352,7 @@ class FmiCalls(RuleBasedStateMachine):
         self.model.config_failed = record["status"] == "error"
 
     @rule()
+    @collected
     def terminate(self) -> None:
         ok = self.model.phase == SIMULATING
         self.do(["terminate"], self.error_unless(ok))
@@ -317,6 +361,7 @@ class FmiCalls(RuleBasedStateMachine):
 
     # ------------------------------------------------------------ values
     @rule(data=st.data(), kind=st.sampled_from(["valid", "valid", "other type", "unknown", "reserved"]))
+    @collected
     def get(self, data, kind: str) -> None:
         variables = list(self.fmu.variables)
         var = data.draw(st.sampled_from(variables))
@@ -337,6 +382,7 @@ class FmiCalls(RuleBasedStateMachine):
     @rule(data=st.data(), kind=st.sampled_from(["input", "input", "parameter", "parameter",
                                                  "output", "mixed", "mixed", "unknown", "reserved",
                                                  "time"]))
+    @collected
     def set(self, data, kind: str) -> None:
         settable = self.fmu.of(causality=("input", "parameter"))
         pool = {"input": self.fmu.of(causality=("input",)) or settable,
@@ -386,6 +432,7 @@ class FmiCalls(RuleBasedStateMachine):
 
     # ------------------------------------------------------------ steps
     @rule(when=STEP_TIMES, h=STEP_SIZES)
+    @collected
     def step(self, when: str, h) -> None:
         m = self.model
         t = {"now": m.time, "ahead": m.time + 1.0, "back": m.time - 1.0}.get(when, when)
@@ -400,28 +447,31 @@ class FmiCalls(RuleBasedStateMachine):
         if record["status"] == "ok":
             m.time = t + h
         elif when == "now" and valid_h and any(CLOCK_REFUSAL.search(x[1]) for x in record["messages"]):
-            raise finding("the FMU lost the host's clock", "step", f"{record['messages']}")
+            self.report("the FMU lost the host's clock", "step", f"{record['messages']}")
         if self.fmu.version == 3 and m.phase == SIMULATING and record["out"] != m.time:
-            raise finding("lastSuccessfulTime is not the FMU's time", "step",
+            self.report("lastSuccessfulTime is not the FMU's time", "step",
                           f"doStep({t}, {h}) -> {record['status']}: {record['out']}, the FMU is at {m.time}")
 
     @rule()
+    @collected
     def last_successful_time(self) -> None:
         if self.fmu.version == 3:
             return
         record = self.do(["last_time"], self.error_unless(self.live()))
         if self.live() and record["out"] != self.model.time:
-            raise finding("lastSuccessfulTime is not the FMU's time", "fmi2GetRealStatus",
+            self.report("lastSuccessfulTime is not the FMU's time", "fmi2GetRealStatus",
                           f"{record['out']}, the FMU is at {self.model.time}")
 
     # ------------------------------------------------------------ FMU states
     @rule(slot=SLOTS)
+    @collected
     def get_state(self, slot: str) -> None:
         self.do(["get_state", slot], self.error_unless(self.live()))
         if self.live():
             self.model.slots[slot] = self.model.saved(self.values)
 
     @rule(slot=SLOTS)
+    @collected
     def set_state(self, slot: str) -> None:
         saved = self.model.slots[slot]
         ok = self.live() and isinstance(saved, Saved)
@@ -431,9 +481,10 @@ class FmiCalls(RuleBasedStateMachine):
             if saved.values is not None and record["values"] != saved.values:
                 changed = {k: (saved.values.get(k), v) for k, v in record["values"].items()
                            if saved.values.get(k) != v}
-                raise finding("a restored state reads other values", "set_state", f"{changed}")
+                self.report("a restored state reads other values", "set_state", f"{changed}")
 
     @rule(slot=SLOTS)
+    @collected
     def free_state(self, slot: str) -> None:
         held = self.model.slots[slot]
         ok = self.live() and held != "stale"
@@ -442,6 +493,7 @@ class FmiCalls(RuleBasedStateMachine):
             self.model.slots[slot] = "null"
 
     @rule(slot=SLOTS)
+    @collected
     def serialize(self, slot: str) -> None:
         saved = self.model.slots[slot]
         ok = self.live() and isinstance(saved, Saved)
@@ -467,7 +519,7 @@ class FmiCalls(RuleBasedStateMachine):
             self.calls.append(call)
             record = self.session.call(call)
             if isinstance(record, str) or record["status"] != "ok":
-                raise finding("the other FMU failed", call[0], f"{call} -> {record}")
+                self.report("the other FMU failed", call[0], f"{call} -> {record}")
         self.model.blobs["foreign"] = "another FMU's state"
 
     def bad_bytes(self, data, kind: str) -> str | None:
@@ -491,6 +543,7 @@ class FmiCalls(RuleBasedStateMachine):
     @rule(data=st.data(), slot=SLOTS, kind=st.sampled_from(
         ["saved", "saved", "truncated", "garbage", "empty", "field", "field", "value", "value",
          "foreign"]))
+    @collected
     def deserialize(self, data, slot: str, kind: str) -> None:
         name = self.valid_bytes(data) if kind == "saved" else self.bad_bytes(data, kind)
         if name is None:
@@ -501,10 +554,11 @@ class FmiCalls(RuleBasedStateMachine):
         if ok:
             self.model.slots[slot] = blob
         elif self.live() and record["out"] != {"kept": True}:
-            raise finding("a refused deserialization changed *FMUstate", "deserialize",
+            self.report("a refused deserialization changed *FMUstate", "deserialize",
                           f"{blob}: {record['out']}")
 
     @rule()
+    @collected
     def collect_garbage(self) -> None:
         self.do(["gc"], {None})
 
@@ -537,11 +591,17 @@ def machine_for(path: Path, foreign: Path, seed_value: int, timeout: float) -> t
 
 def fuzz(path: Path, foreign: Path, examples: int, steps: int, seed_value: int) -> None:
     machine = machine_for(path, foreign, seed_value, float(setting("TIMEOUT", 60)))
+    FOUND.clear()
     run_state_machine_as_test(machine, settings=settings(
         max_examples=examples, stateful_step_count=steps, deadline=None, database=None,
         report_multiple_bugs=True,
         phases=(Phase.generate, Phase.shrink) if setting("SHRINK", 1) else (Phase.generate,),
         suppress_health_check=list(HealthCheck)))
+    if FOUND:  # collect mode
+        lines = [f"{count:4d} x {key}\n       first: {text[:400]}\n       after: {calls}"
+                 for key, (count, text, calls) in sorted(FOUND.items())]
+        FOUND.clear()
+        pytest.fail(f"{len(lines)} kinds of findings on {path.name}:\n" + "\n".join(lines), pytrace=False)
 
 
 @pytest.mark.parametrize("role, version", [("plant", 2), ("command", 3)])
