@@ -30,6 +30,7 @@ sequences with a fixed seed; ``-m slow`` runs the campaign over the three FMUs, 
 from __future__ import annotations
 
 import functools
+import json
 import math
 import os
 import re
@@ -239,11 +240,14 @@ class FmiCalls(RuleBasedStateMachine):
         self.session.close()
         self.session = Session([self.fmu.path, self.foreign], timeout=self.timeout)
         self.model, self.values, self.calls = Model(), None, []
+        if not function.startswith("instantiate"):  # (else it would find the same again)
+            self.start(SIMULATING)
         raise Restarted
 
     # ------------------------------------------------------------ running one call
-    def do(self, call: list, expected: set, *, keeps_values: bool = True) -> dict:
-        function = call[0]
+    def do(self, call: list, expected: set, *, keeps_values: bool = True, what: str = "") -> dict:
+        """Make ``call`` and check it; ``what`` names the case drawn (for the findings' kinds)."""
+        function = f"{call[0]} ({what})" if what else call[0]
         self.calls.append(call)
         record = self.session.call(call)
         if isinstance(record, str):
@@ -299,7 +303,7 @@ class FmiCalls(RuleBasedStateMachine):
                                    {"location": "file:///no/such%20folder"}, {"name": {"hex": "ff"}}]))
     @collected
     def instantiate_wrongly(self, variant: dict) -> None:
-        record = self.do(["instantiate", variant], {"NULL"})
+        record = self.do(["instantiate", variant], {"NULL"}, what=json.dumps(variant))
         if not any(m[0] == "error" for m in record["messages"]):
             self.report("a refusal without a message", "instantiate", f"{variant}")
 
@@ -333,7 +337,7 @@ class FmiCalls(RuleBasedStateMachine):
     @collected
     def enter_initialization(self, t0) -> None:
         ok = self.model.phase == INSTANTIATED and (self.fmu.version == 2 or finite_number(t0))
-        self.do(["enter", t0], self.error_unless(ok))
+        self.do(["enter", t0], self.error_unless(ok), what=f"t0 {t0}")
         if ok:
             self.model.phase = INITIALIZATION
             if self.fmu.version == 3:
@@ -377,7 +381,7 @@ class FmiCalls(RuleBasedStateMachine):
         else:
             type_ = "Float64" if self.fmu.version == 3 else "Real"
             vrs = [RESERVED_VR]
-        self.do(["get", type_, vrs], self.error_unless(self.live() and kind == "valid"))
+        self.do(["get", type_, vrs], self.error_unless(self.live() and kind == "valid"), what=kind)
 
     @rule(data=st.data(), kind=st.sampled_from(["input", "input", "parameter", "parameter",
                                                  "output", "mixed", "mixed", "unknown", "reserved",
@@ -407,7 +411,8 @@ class FmiCalls(RuleBasedStateMachine):
             if independent:
                 type_, vrs, values = independent[0].type, [independent[0].vr], [5.0]
         named = [v for v in self.fmu.variables if v.vr in vrs and v.type == type_]
-        self.do(["set", type_, vrs, values], self.set_expected(named, vrs, values))
+        what = kind if all(utf8(x) for x in values) else f"{kind}, not UTF-8"
+        self.do(["set", type_, vrs, values], self.set_expected(named, vrs, values), what=what)
 
     def set_expected(self, named: list, vrs: list, values: list) -> set:
         m = self.model
@@ -443,7 +448,7 @@ class FmiCalls(RuleBasedStateMachine):
             expected = {"discard"}
         else:
             expected = {"ok", "discard"}  # the plant's validity bound may refuse it
-        record = self.do(["step", t, h], expected)
+        record = self.do(["step", t, h], expected, what=f"t {when}, h {h}")
         if record["status"] == "ok":
             m.time = t + h
         elif when == "now" and valid_h and any(CLOCK_REFUSAL.search(x[1]) for x in record["messages"]):
@@ -550,7 +555,8 @@ class FmiCalls(RuleBasedStateMachine):
             return
         blob = self.model.blobs[name]
         ok = self.live() and isinstance(blob, Saved)
-        record = self.do(["deserialize", name, slot], self.error_unless(ok))
+        record = self.do(["deserialize", name, slot], self.error_unless(ok), what=str(blob)[:40]
+                         if not isinstance(blob, Saved) else "saved")
         if ok:
             self.model.slots[slot] = blob
         elif self.live() and record["out"] != {"kept": True}:
