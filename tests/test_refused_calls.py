@@ -304,3 +304,39 @@ def test_start_values_in_the_model_description_are_round_trip(fmus, fmus3, versi
         for name, start in starts.items():
             assert float(md[name].start) == start, (role, name, md[name].start, start)
     assert any(len(repr(s)) > 17 for s in (v.start for v in PLANT if v.type == "Real"))  # phi0
+
+
+@pytest.mark.parametrize("role", ["controller", "plant", "command"])
+def test_the_loaders_start_time_reference_is_no_string_integer_or_boolean(fmus3, role):
+    """0xFFFFFFF0 carries the FMI 3.0 start time from the loader as a Float64; as another
+    type it is no variable (this was Fatal for a String: "must be real number, not str")."""
+    f = Driven(fmus3[role], role, {}, initialize=False)
+    f.fmu.enterInitializationMode(startTime=0.0)
+    vr = (ctypes.c_uint32 * 1)(0xFFFFFFF0)
+    for name, values in (("fmi3SetString", (ctypes.c_char_p * 1)(b"x")),
+                         ("fmi3SetInt32", (ctypes.c_int32 * 1)(-7)),
+                         ("fmi3SetBoolean", (ctypes.c_bool * 1)(True))):
+        before = len(f.messages)
+        status = STATUS[f.fmu._functions[name](f.fmu.component, vr, 1, values, 1)]
+        assert status == "error", name
+        assert any("4294967280" in m[2] and "nothing was set" in m[2] for m in f.messages[before:])
+    f.fmu.exitInitializationMode()
+    assert f.try_step(0.0, H) == "ok"  # the clock was not moved
+    f.close()
+
+
+def test_a_value_of_the_wrong_type_is_refused_in_process_with_nothing_set():
+    """What the C interface cannot send (its values are typed) but a Python host of the slave
+    class could: a str for a Real, a float for an Integer; refused whole, never raised."""
+    from fmu_controller.controller_fmu import SDMRACController
+
+    c = SDMRACController(instance_name="c")
+    logged = []
+    c.log = lambda message, *args, **kwargs: logged.append(message)
+    vr = {v.name: i for i, v in enumerate(c.VARIABLES)}
+    assert c._set([vr["phi"], vr["p"]], [0.1, 0.2], "Real", "fmi2SetReal")
+    assert not c._set([vr["phi"], vr["p"]], [0.5, "x"], "Real", "fmi2SetReal")
+    assert "p = 'x' is not of type Real; nothing was set" in logged[-1]
+    assert not c._set([vr["seed"], vr["features"]], [1, 2.5], "Integer", "fmi2SetInteger")
+    assert not c._write("weights_file", 3, "setting weights_file")  # a path stays a String
+    assert (c.values["phi"], c.values["p"], c.values["seed"], c.values["weights_file"]) == (0.1, 0.2, 0, "")
