@@ -7,7 +7,8 @@ the loader of ``native/fmu_loader.c`` for the FMU's FMI version, puts it in
 the FMU under the binary's name (the model identifier), keeps pythonfmu's
 binary beside it as ``libpythonfmu-export.so``, and records the interpreter
 that builds the FMU in ``resources/python-interpreter.txt`` as the default
-Python for native hosts.  The loader's docstring says how it finds and
+Python for native hosts, and the FMU's GUID in ``resources/instantiation-token.txt``
+(the loader refuses another).  The loader's docstring says how it finds and
 starts Python.  Windows binaries are left as pythonfmu built them.
 
 It needs a C compiler (``$CC``, else ``cc``) and the FMI headers that fmpy
@@ -37,6 +38,8 @@ SOURCES = (SOURCE, SOURCE.with_name("fmi2_functions.c"), SOURCE.with_name("fmi3_
 WRAPPED_NAME = "libpythonfmu-export.so"
 #: The interpreter that built the FMU, one line, read by the loader.
 INTERPRETER_FILE = "python-interpreter.txt"
+#: The FMU's GUID (FMI 3.0: instantiationToken), one line: the loader refuses any other.
+TOKEN_FILE = "instantiation-token.txt"
 #: The environment variable that points a native host's FMU at a Python.
 PYTHON_VARIABLE = "SDMRAC_FMU_PYTHON"
 #: Binaries folder of the loader, by FMI major version.
@@ -145,7 +148,8 @@ def install_loader(fmu: Path, fmi_version: int, interpreter: str | None = None) 
             raise LoaderError(f"the loader does not forward {sorted(missing)} of {fmu.name}'s binary")
         replaced = {binary: loader.read_bytes(), folder + WRAPPED_NAME: original.read_bytes(),
                     f"resources/{INTERPRETER_FILE}":
-                        f"{interpreter or recorded_interpreter()}\n".encode()}
+                        f"{interpreter or recorded_interpreter()}\n".encode(),
+                    f"resources/{TOKEN_FILE}": f"{_token(entries)}\n".encode()}
         rewritten = Path(tmp) / fmu.name
         with zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as z:
             for info, data in entries:
@@ -157,3 +161,11 @@ def install_loader(fmu: Path, fmi_version: int, interpreter: str | None = None) 
                 info.compress_type = zipfile.ZIP_DEFLATED
                 z.writestr(info, data)
         os.replace(rewritten, fmu)
+
+
+def _token(entries) -> str:
+    """The GUID (FMI 2.0) or instantiationToken (FMI 3.0) of the FMU's modelDescription.xml."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(next(data for info, data in entries if info.filename == "modelDescription.xml"))
+    return root.get("guid") or root.get("instantiationToken") or ""
