@@ -29,7 +29,7 @@ import fmpy
 
 from fmu_common.errors import SdmracError
 from fmu_common.host_protocol import START_TIME_VR
-from fmu_controller.kernel_build import compiler  # the project's one choice of C compiler
+from fmu_controller.kernel_build import compiler, run_compiler  # the project's one C compiler
 
 SOURCE = Path(__file__).resolve().parent / "native" / "fmu_loader.c"
 #: Everything the loader is compiled from: fmu_loader.c includes the FMI version's functions.
@@ -96,24 +96,8 @@ def compile_loader(fmi_version: int, out: Path) -> Path:
         raise LoaderError(why)
     cmd = [compiler(), *_FLAGS, f"-DFMI_MAJOR={fmi_version}", f"-DSTART_TIME_VR={START_TIME_VR}u",
            f"-I{_HEADERS}", "-o", str(out), str(SOURCE), "-ldl", "-lpthread"]
-    try:
-        done = subprocess.run(cmd, capture_output=True, text=True)
-    except OSError as exc:
-        raise LoaderError(f"the C compiler {cmd[0]} cannot be run ({exc.strerror}); set CC to a "
-                          f"working C compiler") from None
-    if done.returncode != 0:
-        raise LoaderError(f"the C compiler {cmd[0]} failed on {SOURCE.name} (exit code "
-                          f"{done.returncode}): {_first_error(done.stderr + done.stdout)}; set CC to "
-                          f"a working C compiler")
+    run_compiler(cmd, LoaderError, f"failed on {SOURCE.name}", "set CC to a working C compiler")
     return out
-
-
-def _first_error(output: str) -> str:
-    """The line of a compiler's output that says what went wrong, or that it said nothing."""
-    lines = [line.strip() for line in output.splitlines() if line.strip()]
-    if not lines:
-        return "it printed nothing"
-    return next((line for line in lines if "error" in line.lower()), lines[-1])
 
 
 def exported_functions(library: Path) -> set[str]:

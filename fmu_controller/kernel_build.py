@@ -69,23 +69,30 @@ def compile_kernel(out: Path) -> Path:
         raise KernelError(why)
     sources = [str(p) for p in kernel_sources() if p.suffix == ".c"]
     cmd = [compiler(), *_FLAGS, "-o", str(out), *sources, "-lm"]
-    try:
-        done = subprocess.run(cmd, capture_output=True, text=True)
-    except OSError as exc:
-        raise KernelError(f"the C compiler {cmd[0]} cannot be run ({exc.strerror}); set CC to "
-                          f"a working C compiler") from None
-    if done.returncode != 0:
-        lines = [line.strip() for line in (done.stderr + done.stdout).splitlines() if line.strip()]
-        first = next((line for line in lines if "error" in line.lower()),
-                     lines[-1] if lines else "it printed nothing")
-        raise KernelError(f"the C compiler {cmd[0]} cannot build the controller's kernel (exit "
-                          f"code {done.returncode}): {first}; set CC to a C compiler with GCC's "
-                          f"target_clones (GCC 8 or later)")
+    run_compiler(cmd, KernelError, "cannot build the controller's kernel",
+                 "set CC to a C compiler with GCC's target_clones (GCC 8 or later)")
     try:
         ctypes.CDLL(str(out))
     except OSError as exc:
         raise KernelError(f"the controller's kernel was compiled but does not load: {exc}") from None
     return out
+
+
+def run_compiler(cmd: list[str], error: type[Exception], failed: str, advice: str) -> None:
+    """Run the C compiler command ``cmd``; on failure raise ``error`` in one line: that the
+    compiler ``failed`` (with its exit code and the line of its output that says why), then
+    ``advice``."""
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise error(f"the C compiler {cmd[0]} cannot be run ({exc.strerror}); set CC to a "
+                    f"working C compiler") from None
+    if done.returncode != 0:
+        lines = [line.strip() for line in (done.stderr + done.stdout).splitlines() if line.strip()]
+        first = next((line for line in lines if "error" in line.lower()),
+                     lines[-1] if lines else "it printed nothing")
+        raise error(f"the C compiler {cmd[0]} {failed} (exit code {done.returncode}): {first}; "
+                    f"{advice}")
 
 
 def cache_dir() -> Path:
