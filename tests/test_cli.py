@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from cosim.names import CHOICES
 from cosim.results import read_csv
 
 
@@ -90,7 +91,7 @@ def test_run_defaults_to_the_fmus_default_mode_and_prints_a_summary(fmus, tmp_pa
     from fmpy import read_model_description
 
     md = read_model_description(str(fmus["controller"]))
-    fmu_default = next(v.start for v in md.modelVariables if v.name == "mode")
+    fmu_default = CHOICES["mode"].name_of(int(next(v.start for v in md.modelVariables if v.name == "mode")))
     out = tmp_path / "run"
     proc = sdmrac("run", "--stop-time", "10", "--build-dir", str(fmus["plant"].parent), "--out", str(out))
     assert proc.returncode == 0, proc.stderr

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
+from cosim.names import CHOICES
 from cosim.native_loader import loader_unavailable
 from tests import native_hosts
 from tests.fmi_driver import Driven
@@ -94,10 +95,20 @@ def probe(tmp_path_factory):
     return native_hosts.compile_fmil_probe(tmp_path_factory.mktemp("probe"))
 
 
+def host_value(name: str, value):
+    """``value`` of ``name`` as a native host sets it: a choice by its Integer code."""
+    choice = CHOICES.get(name)
+    return choice.code_of(value) if choice is not None and isinstance(value, str) else value
+
+
+def host_sets(role: str) -> list[str]:
+    """The probe's commands that set :data:`SETUP` of ``role``."""
+    return [f"set {k} {host_value(k, v)}" for k, v in SETUP[role].items()]
+
+
 def probe_start(role: str, start: float = 0.0) -> list[str]:
     """Instantiate (logging off), set up and initialise ``role`` with :data:`SETUP`."""
-    return ["instantiate 0", f"setup {start!r}", *(f"set {k} {v}" for k, v in SETUP[role].items()),
-            f"enter {start!r}", "exit"]
+    return ["instantiate 0", f"setup {start!r}", *host_sets(role), f"enter {start!r}", "exit"]
 
 
 def read_run(path) -> np.ndarray:
@@ -206,7 +217,7 @@ def test_every_refusal_is_an_error_status_and_the_instance_carries_on_in_a_nativ
         files[name] = tmp_path / f"{name.replace(' ', '-')}.state"
         files[name].write_bytes(blob)
     refusals = [f"restore {f}" for name, f in files.items() if name != "good"]
-    refusals += [f"set {name} {value}" for name, value, _ in REFUSED_SETS]
+    refusals += [f"set {name} {host_value(name, value)}" for name, value, _ in REFUSED_SETS]
     script = (probe_start("controller") + refusals + [f"restore {files['good']}", "set Gamma 10.0",
               f"run 0 {H} {N_STEPS} {tmp_path / 'after.csv'}", "terminate", "free"]
               + probe_start("controller") + [f"run 0 {H} {N_STEPS} {tmp_path / 'clean.csv'}"])
@@ -298,11 +309,11 @@ def test_calls_out_of_order_are_errors_and_reset_starts_again_in_fmpy(fmus, fmus
 @pytest.mark.parametrize("role", ROLES)
 def test_the_hosts_clock_and_fmis_state_machine_in_a_native_host(probe, fmus, fmus3, version, role):
     script = (["instantiate 0", "step 0 0.01", f"setup {START!r}",
-               *(f"set {k} {v}" for k, v in SETUP[role].items()), f"enter {START!r}",
+               *host_sets(role), f"enter {START!r}",
                f"enter {START!r}", "setup 1.0", "exit", "exit", f"step 0 {H}", f"step {START!r} {H}",
                *(f"step {t!r} {H}" for t in OFF_CLOCK), f"step {START + H!r} {H}", "terminate",
                "terminate", f"step {START + 2 * H!r} {H}", "reset", "setup 0.0",
-               *(f"set {k} {v}" for k, v in SETUP[role].items()), "enter 0.0", "exit",
+               *host_sets(role), "enter 0.0", "exit",
                f"step 0.0 {H}", "terminate", "free"])
     done = native_hosts.run_probe(probe, built(fmus, fmus3, version)[role], script)
     expected = ["ok", "error", "ok", *(["ok"] * len(SETUP[role])), "ok", "error",
@@ -366,8 +377,8 @@ def test_the_shifted_paper_scenario_in_a_native_host(fmus, fmus3, version, tmp_p
     paper, b, stop = get_scenario("paper"), built(fmus, fmus3, version), 25.0
     done = native_hosts.subprocess.run(
         [str(loop), str(tmp_path / "shifted.csv"), f"{SHIFT!r}:{SHIFT + stop!r}", repr(H),
-         str(b["command"]), str(b["controller"]), str(b["plant"]), "command.scenario=paper",
-         f"command.scenario_start={SHIFT!r}", "controller.mode=sdmrac",
+         str(b["command"]), str(b["controller"]), str(b["plant"]), f"command.scenario={host_value('scenario', 'paper')}",
+         f"command.scenario_start={SHIFT!r}", f"controller.mode={host_value('mode', 'sdmrac')}",
          f"plant.phi0={paper.x0[0]!r}", f"plant.p0={paper.x0[1]!r}"],
         env=native_hosts.clean_env(), capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
