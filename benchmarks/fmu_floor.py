@@ -32,7 +32,8 @@ def null_recipe():
 
 def fmi_step_us(fmu: Path, parameters: Mapping[str, str] | None = None, steps: int = 3000) -> float:
     """Median time [us] of one controller step through FMI 2.0 (module docstring) of ``fmu``,
-    instantiated with the String/Real ``parameters`` given as text, over ``steps`` steps."""
+    instantiated with the String, Integer and Real ``parameters`` (an Integer choice as its
+    code), over ``steps`` steps."""
     import ctypes
 
     from fmpy import extract, read_model_description
@@ -44,10 +45,12 @@ def fmi_step_us(fmu: Path, parameters: Mapping[str, str] | None = None, steps: i
                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName="floor")
     slave.instantiate()
     slave.setupExperiment(startTime=0.0)
+    setters = {"String": (slave.setString, str), "Integer": (slave.setInteger, int),
+               "Real": (slave.setReal, float)}
     for name, value in (parameters or {}).items():
         var = variables[name]
-        (slave.setString if var.type == "String" else slave.setReal)(
-            [var.valueReference], [value if var.type == "String" else float(value)])
+        setter, convert = setters[var.type]
+        setter([var.valueReference], [convert(value)])
     slave.enterInitializationMode()
     slave.exitInitializationMode()
 

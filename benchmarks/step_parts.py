@@ -98,11 +98,14 @@ def fmi_parts() -> dict[str, float]:
     from benchmarks.fmu_floor import fmi_step_us, null_recipe
     from cosim.build import DEFAULT_BUILD_DIR, build_fmu
 
+    from cosim.names import CHOICES
+
     null = build_fmu(null_recipe(), ROOT / DEFAULT_BUILD_DIR)[0]
     controller = ROOT / DEFAULT_BUILD_DIR / "SDMRACController.fmu"
+    mode = CHOICES["mode"].code_of
     return {"do-nothing FMU": fmi_step_us(null),
-            "baseline": fmi_step_us(controller, {"mode": "baseline"}),
-            "sdmrac": fmi_step_us(controller, {"mode": "sdmrac", "train_interval": "1000"})}
+            "baseline": fmi_step_us(controller, {"mode": mode("baseline")}),
+            "sdmrac": fmi_step_us(controller, {"mode": mode("sdmrac"), "train_interval": 1000.0})}
 
 
 def main() -> None:

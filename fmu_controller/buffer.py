@@ -181,9 +181,7 @@ class KernelBuffer:
             n = float(self._n[j]) + 1.0
             self._n[j] = n
             xd = self._xd[j]
-            for i in range(xd.shape[0]):
-                old = float(xd[i])
-                xd[i] = old + (float(x[i]) - old) / n
+            xd[:] = [old + (new - old) / n for old, new in zip(xd.tolist(), x.tolist())]
             old = float(self._y[j])
             self._y[j] = old + (y - old) / n
 

@@ -198,8 +198,9 @@ class AdaptiveController:
         c = self.config
         W = self.W
         if self.basis is not None:
-            e, pb = ev.e, self._pb
-            s = float(e[0]) * pb[0] + float(e[1]) * pb[1]  # e^T P B
+            e0, e1 = ev.e.tolist()
+            pb = self._pb
+            s = e0 * pb[0] + e1 * pb[1]  # e^T P B
             d = None if self.learner is None else self.learner.gain_scale  # D (docstring)
             y = (c.Gamma * s) * (ev.phi_mean if d is None else d * ev.phi_mean)
             W = integrate_projected(W, y, h, c.W_max, c.proj_eps, self._leak(c.Gamma, s), d)

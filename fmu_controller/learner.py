@@ -362,7 +362,7 @@ class DeepLearner:
             x, target)
         if point is None:
             pass  # the measurement window is not full yet
-        elif math.isfinite(point[1]) and all(math.isfinite(v) for v in point[0].tolist()):
+        elif math.isfinite(point[1]) and all(map(math.isfinite, point[0].tolist())):
             self.buffer.offer(*point)
         elif not self._bad_data_reported:
             x, target = point
@@ -598,18 +598,18 @@ class DeepLearner:
         ``s sqrt(2) / T`` to it.
         """
         window = self._window
-        window.append((float(x[0]), float(x[1]), float(command), float(h)))
-        span = impulse = 0.0
-        for step in window[:-1]:
-            span += step[3]
+        x0, x1 = x.tolist()
+        window.append((x0, x1, float(command), float(h)))
+        span = impulse = phi = p = 0.0
+        for step_phi, step_p, step_u, step_h in window[:-1]:  # each sum in the window's order
+            span += step_h
+            impulse += step_u * step_h
+            phi += step_phi
+            p += step_p
         if span < self.config.target_window * (1.0 - _TIME_TOL):
             return None
-        for step in window[:-1]:
-            impulse += step[2] * step[3]
-        phi = p = 0.0
-        for step in window:
-            phi += step[0]
-            p += step[1]
+        phi += x0
+        p += x1
         n = len(window)
         y = (window[-1][1] - window[0][1] - impulse) / span
         del window[0]
