@@ -211,11 +211,12 @@ class AdaptiveController:
             return f"the controller's actuator model: {exc}"
         # |W| <= W_max after the projected law, so W @ W is finite exactly when W is.
         x0, x1 = x_m.tolist()
-        if not ((not W.size or math.isfinite(float(W @ W))) and math.isfinite(x0)
-                and math.isfinite(x1)):
+        w2 = float(W @ W) if W.size else 0.0
+        if not (math.isfinite(w2) and math.isfinite(x0) and math.isfinite(x1)):
             return (f"the step from t = {self.time:g} s would make the adaptive weights or the "
                     f"reference model non-finite (inputs phi = {phi!r}, p = {p!r}, r = {r!r})")
         self.W, self.ref.x_m, self.started = W, x_m, True
+        self._norm_of, self._norm = W, math.sqrt(w2)  # W_norm's, from the same product
         self.hedging.commit(hedging)
         self.time += h
         if self.learner is not None:
