@@ -198,8 +198,9 @@ class AdaptiveController:
         c = self.config
         W = self.W
         if self.basis is not None:
-            e, pb = ev.e, self._pb
-            s = float(e[0]) * pb[0] + float(e[1]) * pb[1]  # e^T P B
+            e0, e1 = ev.e.tolist()
+            pb = self._pb
+            s = e0 * pb[0] + e1 * pb[1]  # e^T P B
             d = None if self.learner is None else self.learner.gain_scale  # D (docstring)
             y = (c.Gamma * s) * (ev.phi_mean if d is None else d * ev.phi_mean)
             W = integrate_projected(W, y, h, c.W_max, c.proj_eps, self._leak(c.Gamma, s), d)
@@ -210,11 +211,12 @@ class AdaptiveController:
             return f"the controller's actuator model: {exc}"
         # |W| <= W_max after the projected law, so W @ W is finite exactly when W is.
         x0, x1 = x_m.tolist()
-        if not ((not W.size or math.isfinite(float(W @ W))) and math.isfinite(x0)
-                and math.isfinite(x1)):
+        w2 = float(W @ W) if W.size else 0.0
+        if not (math.isfinite(w2) and math.isfinite(x0) and math.isfinite(x1)):
             return (f"the step from t = {self.time:g} s would make the adaptive weights or the "
                     f"reference model non-finite (inputs phi = {phi!r}, p = {p!r}, r = {r!r})")
         self.W, self.ref.x_m, self.started = W, x_m, True
+        self._norm_of, self._norm = W, math.sqrt(w2)  # W_norm's, from the same product
         self.hedging.commit(hedging)
         self.time += h
         if self.learner is not None:
