@@ -20,7 +20,8 @@ Each failure is reported once per kind and function, shrunk to a minimal sequenc
 Settings (environment variables): ``SDMRAC_FUZZ_EXAMPLES`` (sequences per FMU and version),
 ``SDMRAC_FUZZ_STEPS`` (calls per sequence), ``SDMRAC_FUZZ_SEED``, ``SDMRAC_FUZZ_TIMEOUT``,
 ``SDMRAC_FUZZ_SKIP`` (rules left out, comma-separated: to look past a finding),
-``SDMRAC_FUZZ_SHRINK=0`` (report the sequences as found), ``SDMRAC_FUZZ_COLLECT=1`` (note
+``SDMRAC_FUZZ_IGNORE`` (kinds of findings not
+reported, comma-separated: to see what a finding would hide), ``SDMRAC_FUZZ_SHRINK=0`` (report the sequences as found), ``SDMRAC_FUZZ_COLLECT=1`` (note
 every finding and go on in a new driver process; the test fails at the end with a count of
 each kind: a survey of a build with many findings), and
 ``SDMRAC_FUZZ_BUILD``: a folder of built FMUs to test instead of this tree's (e.g. another
@@ -45,6 +46,7 @@ from hypothesis.stateful import (RuleBasedStateMachine, initialize, precondition
                                  run_state_machine_as_test)
 
 from cosim.native_loader import loader_unavailable
+from fmu_controller.config import HEDGING
 from tests.fmi_call_driver import Session
 
 pytestmark = pytest.mark.skipif(loader_unavailable() is not None, reason=str(loader_unavailable()))
@@ -55,6 +57,12 @@ NONE, INSTANTIATED, INITIALIZATION, SIMULATING, TERMINATED = (
 #: The largest step each FMU takes (docs/fmi-statuses.md), by model identifier prefix.
 STEP_LIMIT = {"ScenarioCommand": 1000.0}
 CLOCK_REFUSAL = re.compile(r"DoStep at t = .* refused: the FMU is at t = ")
+#: A few values per parameter or input that reach a path of their own: a sensor noise, an
+#: actuator delay, measured hedging, a blow-up (U_bump), outputs that depend on the value.
+INTERESTING = {"phi0": [0.5], "p0": [0.3], "W0": [50.0], "U_bump": [-50.0],
+               "sensor_noise_phi": [0.01], "sensor_noise_p": [0.05], "delta_a_delay": [0.05],
+               "scenario_start": [2.0], "hedging": ["measured"], "phi": [0.3], "p": [-0.2],
+               "r": [0.4], "delta_a": [0.1], "delta_a_applied": [0.05]}
 
 
 def setting(name: str, default: int) -> int:
@@ -121,6 +129,8 @@ class Saved:
     config_failed: bool
     bad_inputs: frozenset
     bad_parameters: frozenset
+    parameters: dict
+    applied_set: bool
     values: dict | None
 
 
@@ -131,6 +141,10 @@ class Model:
     config_failed: bool = False
     bad_inputs: frozenset = frozenset()
     bad_parameters: frozenset = frozenset()
+    #: the parameters set by an accepted call, by name
+    parameters: dict = field(default_factory=dict)
+    #: whether an accepted set gave the controller's delta_a_applied a value
+    applied_set: bool = False
     #: slot -> "null" | "stale" | Saved (a live state)
     slots: dict = field(default_factory=lambda: {"a": "null", "b": "null", "z": "null"})
     #: blob name -> Saved (bytes of a state of this FMU) or the kind of bad bytes
@@ -138,11 +152,16 @@ class Model:
 
     def saved(self, values) -> Saved:
         return Saved(self.phase, self.time, self.config_failed, self.bad_inputs,
-                     self.bad_parameters, values)
+                     self.bad_parameters, dict(self.parameters), self.applied_set, values)
 
     def restore(self, saved: Saved) -> None:
         self.phase, self.time, self.config_failed = saved.phase, saved.time, saved.config_failed
         self.bad_inputs, self.bad_parameters = saved.bad_inputs, saved.bad_parameters
+        self.parameters, self.applied_set = dict(saved.parameters), saved.applied_set
+
+    def measured_hedging(self) -> bool:
+        """docs/fmi-statuses.md: with ``hedging = measured`` a step needs ``delta_a_applied``."""
+        return self.parameters.get("hedging") in ("measured", HEDGING.index("measured"))
 
 
 # ---------------------------------------------------------------- findings
@@ -189,9 +208,12 @@ STRINGS = st.one_of(st.sampled_from(["mrac", "dmrac", "paper", "", "x" * 300, "n
                     st.sampled_from([{"hex": "ff"}, {"hex": "c3"}, {"hex": "eda080"}, {"hex": "61ff62"}]))
 VALUES = {"Real": FLOATS, "Float64": FLOATS, "Integer": INTEGERS, "Int32": INTEGERS,
           "Boolean": st.sampled_from([0, 1]), "String": STRINGS}
-TIMES = st.sampled_from([0.0, 1.5, -3.0, "nan", "inf"])
+TIMES = st.sampled_from([0.0, 1.5, -3.0, 1e6, "nan", "inf"])
 STEP_TIMES = st.sampled_from(["now", "now", "now", "ahead", "back", "nan", "inf"])
-STEP_SIZES = st.sampled_from([0.01, 0.01, 0.1, 1.0, 10.0, 0.0, -0.01, "nan", "inf", 1e9])
+#: 1e-12 moves no clock beyond t = 1e-4 (``t + h == t``): Discard, and the instance not stuck
+STEP_SIZES = st.sampled_from([0.01, 0.01, 0.1, 1.0, 10.0, 0.0, -0.01, "nan", "inf", 1e9, 1e-12])
+#: A value of each type for the loader's private value reference (FMI 3.0 has all four setters)
+RESERVED_VALUES = {"Real": 123.0, "Float64": 123.0, "Int32": -7, "Boolean": 1, "String": "x"}
 CORRUPT_FIELDS = [("time", "x"), ("start_time", [1]), ("initialized", "yes"), ("core", "garbage"),
                   ("values", "x"), ("phase", "flying"), ("model", "another"), ("config_error", 7)]
 SLOTS = st.sampled_from(["a", "b"])
@@ -232,6 +254,8 @@ class FmiCalls(RuleBasedStateMachine):
     def report(self, kind: str, function: str, text: str) -> None:
         """Fail with the finding; in collect mode (``SDMRAC_FUZZ_COLLECT=1``) note it and go on
         in a new driver process, from no instance (what follows a finding would only echo it)."""
+        if kind in os.environ.get("SDMRAC_FUZZ_IGNORE", "").split(","):
+            return
         if not setting("COLLECT", 0):
             raise finding(kind, function, text)
         key = f"{kind}: {function}"
@@ -279,14 +303,15 @@ class FmiCalls(RuleBasedStateMachine):
         return {"ok"} if condition else {"error"}
 
     # ------------------------------------------------------------ instances
-    @initialize(phase=st.sampled_from([INSTANTIATED, INITIALIZATION, SIMULATING, SIMULATING]))
+    @initialize(phase=st.sampled_from([INSTANTIATED, INITIALIZATION, INITIALIZATION, SIMULATING,
+                                       SIMULATING]), t0=st.sampled_from([0.0, 0.0, 1e6]))
     @collected
-    def start(self, phase: str) -> None:
-        """Most sequences start from a live instance in one of its modes."""
+    def start(self, phase: str, t0: float = 0.0) -> None:
+        """Most sequences start from a live instance in one of its modes (some at a large t)."""
         self.instantiate()
         if phase != INSTANTIATED:
-            self.setup_experiment(0.0)
-            self.enter_initialization(0.0)
+            self.setup_experiment(t0)
+            self.enter_initialization(t0)
         if phase == SIMULATING:
             self.exit_initialization()
 
@@ -320,7 +345,8 @@ class FmiCalls(RuleBasedStateMachine):
         self.do(["reset"], self.error_unless(self.live()), keeps_values=False)
         if self.live():
             self.model = replace(self.model, phase=INSTANTIATED, time=0.0, config_failed=False,
-                                 bad_inputs=frozenset(), bad_parameters=frozenset())
+                                 bad_inputs=frozenset(), bad_parameters=frozenset(),
+                                 parameters={}, applied_set=False)
 
     # ------------------------------------------------------------ the state machine
     @rule(t0=TIMES)
@@ -350,10 +376,18 @@ class FmiCalls(RuleBasedStateMachine):
             self.do(["exit"], {"error"})
             return
         # a parameter outside its range fails the initialization (other checks may too)
+        before = self.values
         record = self.do(["exit"], {"error"} if self.model.bad_parameters else {"ok", "error"},
                          keeps_values=False)
         self.model.phase = SIMULATING
         self.model.config_failed = record["status"] == "error"
+        if record["status"] == "ok" and before is not None and record["values"] is not None:
+            stale = {v.name: (before.get(f"{v.type}:{v.vr}"), record["values"].get(f"{v.type}:{v.vr}"))
+                     for v in self.fmu.of(causality=("output",))
+                     if before.get(f"{v.type}:{v.vr}") != record["values"].get(f"{v.type}:{v.vr}")}
+            if stale:  # docs/fmi-statuses.md: outputs follow inputs and parameters there
+                self.report("an output read in initialization mode is not its value at exit",
+                            "exit", f"(read, at exit): {stale}")
 
     @rule()
     @collected
@@ -384,12 +418,13 @@ class FmiCalls(RuleBasedStateMachine):
         self.do(["get", type_, vrs], self.error_unless(self.live() and kind == "valid"), what=kind)
 
     @rule(data=st.data(), kind=st.sampled_from(["input", "input", "parameter", "parameter",
-                                                 "output", "mixed", "mixed", "unknown", "reserved",
-                                                 "time"]))
+                                                 "output", "mixed", "mixed", "mixed input",
+                                                 "unknown", "reserved", "reserved", "time"]))
     @collected
     def set(self, data, kind: str) -> None:
         settable = self.fmu.of(causality=("input", "parameter"))
-        pool = {"input": self.fmu.of(causality=("input",)) or settable,
+        inputs = self.fmu.of(causality=("input",)) or settable
+        pool = {"input": inputs, "mixed input": inputs,
                 "parameter": self.fmu.of(causality=("parameter",)) or settable}.get(kind, settable)
         var = data.draw(st.sampled_from(pool))
         values = [data.draw(VALUES[var.type])]
@@ -398,14 +433,17 @@ class FmiCalls(RuleBasedStateMachine):
         if kind == "output":
             var = data.draw(st.sampled_from(self.fmu.of(causality=("output",))))
             type_, vrs, values = var.type, [var.vr], [data.draw(VALUES[var.type])]
-        elif kind == "mixed" and outputs:  # a valid value and a refused one in one call
+        elif kind.startswith("mixed") and outputs:  # a valid value and a refused one in one call
             vrs.append(data.draw(st.sampled_from(outputs)).vr)
             values.append(values[0])
         elif kind == "unknown":
             vrs.append(self.fmu.unknown_vr)
             values.append(values[0])
         elif kind == "reserved":
-            type_, vrs, values = ("Float64" if self.fmu.version == 3 else "Real"), [RESERVED_VR], [123.0]
+            type_ = data.draw(st.sampled_from(["Float64", "Int32", "Boolean", "String"])
+                              if self.fmu.version == 3 else st.just("Real"))
+            vrs, values = [RESERVED_VR], [RESERVED_VALUES[type_]]
+            kind = f"reserved {type_}"
         elif kind == "time":
             independent = [v for v in self.fmu.variables if v.causality == "independent"]
             if independent:
@@ -431,9 +469,24 @@ class FmiCalls(RuleBasedStateMachine):
             bad = not var.in_range(value) or (var.type in ("Real", "Float64") and not finite_number(value))
             if var.causality == "input":
                 m.bad_inputs = m.bad_inputs | {var.name} if bad else m.bad_inputs - {var.name}
+                m.applied_set = m.applied_set or var.name == "delta_a_applied"
             elif not initialized:
                 m.bad_parameters = m.bad_parameters | {var.name} if bad else m.bad_parameters - {var.name}
+                m.parameters[var.name] = value
         return {"ok"}
+
+    @precondition(lambda self: self.model.phase in (INSTANTIATED, INITIALIZATION))
+    @rule(data=st.data())
+    @collected
+    def set_interesting(self, data) -> None:
+        """A parameter or input set to a value that reaches a path of its own (INTERESTING)."""
+        var = data.draw(st.sampled_from([v for v in self.fmu.of(settable=True)
+                                         if v.name in INTERESTING]))
+        value = data.draw(st.sampled_from(INTERESTING[var.name]))
+        if var.name == "hedging" and var.type != "String":  # a choice's Integer code
+            value = HEDGING.index(value)
+        self.do(["set", var.type, [var.vr], [value]], self.set_expected([var], [var.vr], [value]),
+                what=f"{var.name} = {value}")
 
     # ------------------------------------------------------------ steps
     @rule(when=STEP_TIMES, h=STEP_SIZES)
@@ -444,11 +497,21 @@ class FmiCalls(RuleBasedStateMachine):
         valid_h = finite_number(h) and 0.0 < h <= self.fmu.step_limit
         if m.phase != SIMULATING:
             expected = {"error"}
-        elif when != "now" or not valid_h or m.config_failed or m.bad_inputs:
+        why = ""  # why the model expects a Discard where the step is otherwise valid
+        if m.phase == SIMULATING and when == "now" and valid_h and not m.config_failed \
+                and not m.bad_inputs:
+            why = ("h does not move the clock" if t + h == t else
+                   "measured hedging, delta_a_applied never set"
+                   if m.measured_hedging() and not m.applied_set else "")
+        if m.phase != SIMULATING:
+            expected = {"error"}
+        elif when != "now" or not valid_h or m.config_failed or m.bad_inputs or why:
             expected = {"discard"}
         else:
             expected = {"ok", "discard"}  # the plant's validity bound may refuse it
-        record = self.do(["step", t, h], expected, what=f"t {when}, h {h}")
+        what = ", ".join([f"t {when}, h {h}", *(f"{k} = {v}" for k, v in sorted(m.parameters.items())
+                                                  if v in INTERESTING.get(k, ())), *filter(None, [why])])
+        record = self.do(["step", t, h], expected, what=what)
         if record["status"] == "ok":
             m.time = t + h
         elif when == "now" and valid_h and any(CLOCK_REFUSAL.search(x[1]) for x in record["messages"]):
@@ -480,13 +543,21 @@ class FmiCalls(RuleBasedStateMachine):
     def set_state(self, slot: str) -> None:
         saved = self.model.slots[slot]
         ok = self.live() and isinstance(saved, Saved)
-        record = self.do(["set_state", slot], self.error_unless(ok), keeps_values=True)
+        record = self.do(["set_state", slot], self.error_unless(ok), keeps_values=True,
+                         what=f"saved {saved.phase}" if ok else "")
         if ok:
             self.model.restore(saved)
             if saved.values is not None and record["values"] != saved.values:
                 changed = {k: (saved.values.get(k), v) for k, v in record["values"].items()
                            if saved.values.get(k) != v}
                 self.report("a restored state reads other values", "set_state", f"{changed}")
+
+    @rule(slot=SLOTS)
+    @collected
+    def save_and_restore(self, slot: str) -> None:
+        """A state restored right after it was taken (in any mode: before initialisation too)."""
+        self.get_state(slot)
+        self.set_state(slot)
 
     @rule(slot=SLOTS)
     @collected
