@@ -247,6 +247,7 @@ class FmiCalls(RuleBasedStateMachine):
         self.model = Model()
         self.values: dict | None = None
         self.calls: list = []
+        self.restarting = False
 
     def teardown(self) -> None:
         self.session.close()
@@ -264,8 +265,12 @@ class FmiCalls(RuleBasedStateMachine):
         self.session.close()
         self.session = Session([self.fmu.path, self.foreign], timeout=self.timeout)
         self.model, self.values, self.calls = Model(), None, []
-        if not function.startswith("instantiate"):  # (else it would find the same again)
-            self.start(SIMULATING)
+        if not function.startswith("instantiate") and not self.restarting:  # (else it would
+            self.restarting = True  # find the same again, and again)
+            try:
+                self.start(SIMULATING)
+            finally:
+                self.restarting = False
         raise Restarted
 
     # ------------------------------------------------------------ running one call
