@@ -248,6 +248,7 @@ class FmiCalls(RuleBasedStateMachine):
         self.values: dict | None = None
         self.calls: list = []
         self.restarting = False
+        self.restarts = 0  # collect mode's restarts: a fixed sequence ends at one
 
     def teardown(self) -> None:
         self.session.close()
@@ -265,6 +266,7 @@ class FmiCalls(RuleBasedStateMachine):
         self.session.close()
         self.session = Session([self.fmu.path, self.foreign], timeout=self.timeout)
         self.model, self.values, self.calls = Model(), None, []
+        self.restarts += 1
         if not function.startswith("instantiate") and not self.restarting:  # (else it would
             self.restarting = True  # find the same again, and again)
             try:
@@ -493,6 +495,66 @@ class FmiCalls(RuleBasedStateMachine):
         self.do(["set", var.type, [var.vr], [value]], self.set_expected([var], [var.vr], [value]),
                 what=f"{var.name} = {value}")
 
+    # ------------------------------------------------------------ fixed sequences
+    @rule(data=st.data())
+    @collected
+    def known_case(self, data) -> None:
+        """A short fixed sequence, on a new instance, that reaches a refusal random sequences
+        rarely meet (KNOWN_CASES)."""
+        cases = [name for name, applies in KNOWN_CASES.items() if applies(self.fmu)]
+        if cases:
+            getattr(self, data.draw(st.sampled_from(cases)))()
+
+    def in_order(self, *calls) -> None:
+        """Make the calls (each a callable and its arguments) until one is a finding."""
+        restarts = self.restarts
+        for method, *arguments in calls:
+            method(*arguments)
+            if self.restarts != restarts:
+                return
+
+    def new_instance(self, t0: float, parameters: dict, *then) -> None:
+        """Free the instance, make one with ``parameters``, enter Initialization Mode at ``t0``."""
+        first = [(self.free,)] if self.live() else []
+        self.in_order(*first, (self.instantiate,),
+                      *((self.set_named, name, value) for name, value in parameters.items()),
+                      (self.setup_experiment, t0), (self.enter_initialization, t0), *then)
+
+    def set_named(self, name: str, value) -> None:
+        var = next(v for v in self.fmu.variables if v.name == name)
+        if name == "hedging" and var.type != "String":  # a choice's Integer code
+            value = HEDGING.index(value)
+        self.do(["set", var.type, [var.vr], [value]], self.set_expected([var], [var.vr], [value]),
+                what=f"{name} = {value}")
+
+    def case_reserved_string(self) -> None:
+        """FMI 3.0: the loader's private value reference set as a String in Initialization Mode."""
+        self.new_instance(0.0, {}, (functools.partial(
+            self.do, ["set", "String", [RESERVED_VR], ["x"]], {"error"},
+            what="reserved String in initialization"),))
+
+    def case_refused_applied(self) -> None:
+        """Measured hedging: a refused set of delta_a_applied (with an output) does not set it,
+        so the step is Discard."""
+        applied = next(v for v in self.fmu.variables if v.name == "delta_a_applied")
+        output = self.fmu.of(causality=("output",), type_=applied.type)[0]
+        self.new_instance(0.0, {"hedging": "measured"}, (self.exit_initialization,),
+                          (functools.partial(self.do, ["set", applied.type, [applied.vr, output.vr],
+                                             [9999.0, 9999.0]], {"error"},
+                                             what="delta_a_applied with an output"),),
+                          (self.step, "now", 0.01))
+
+    def case_delay_tiny_step(self) -> None:
+        """An actuator delay at t = 1e6: a step too small to move the clock is Discard, and the
+        instance is not stuck (the next step keeps the host's clock)."""
+        self.new_instance(1e6, {"delta_a_delay": 0.05}, (self.exit_initialization,),
+                          (self.step, "now", 1e-12), (self.step, "now", 0.01))
+
+    def case_blow_up(self) -> None:
+        """The plant's state blows up inside a long step (U_bump = -50): Discard, not Error."""
+        self.new_instance(0.0, {"U_bump": -50.0}, (self.exit_initialization,),
+                          (self.step, "now", 10.0))
+
     # ------------------------------------------------------------ steps
     @rule(when=STEP_TIMES, h=STEP_SIZES)
     @collected
@@ -643,6 +705,17 @@ class FmiCalls(RuleBasedStateMachine):
     @collected
     def collect_garbage(self) -> None:
         self.do(["gc"], {None})
+
+
+def _has(*names: str):
+    return lambda fmu: set(names) <= {v.name for v in fmu.variables}
+
+
+#: FmiCalls' fixed sequences (issue 28's items 3, 9, 11, 14), by method: the FMUs they apply to.
+KNOWN_CASES = {"case_reserved_string": lambda fmu: fmu.version == 3,
+               "case_refused_applied": _has("hedging", "delta_a_applied"),
+               "case_delay_tiny_step": _has("delta_a_delay"),
+               "case_blow_up": _has("U_bump")}
 
 
 # ---------------------------------------------------------------- running it
