@@ -505,20 +505,23 @@ class FmiCalls(RuleBasedStateMachine):
         if cases:
             getattr(self, data.draw(st.sampled_from(cases)))()
 
-    def in_order(self, *calls) -> None:
-        """Make the calls (each a callable and its arguments) until one is a finding."""
+    def in_order(self, *calls) -> bool:
+        """Make the calls (each a callable and its arguments) until one is a finding; whether
+        all were made."""
         restarts = self.restarts
         for method, *arguments in calls:
             method(*arguments)
             if self.restarts != restarts:
-                return
+                return False
+        return True
 
-    def new_instance(self, t0: float, parameters: dict, *then) -> None:
+    def new_instance(self, t0: float, parameters: dict, *then) -> bool:
         """Free the instance, make one with ``parameters``, enter Initialization Mode at ``t0``."""
         first = [(self.free,)] if self.live() else []
-        self.in_order(*first, (self.instantiate,),
-                      *((self.set_named, name, value) for name, value in parameters.items()),
-                      (self.setup_experiment, t0), (self.enter_initialization, t0), *then)
+        return self.in_order(
+            *first, (self.instantiate,),
+            *((self.set_named, name, value) for name, value in parameters.items()),
+            (self.setup_experiment, t0), (self.enter_initialization, t0), *then)
 
     def set_named(self, name: str, value) -> None:
         var = next(v for v in self.fmu.variables if v.name == name)
@@ -547,8 +550,11 @@ class FmiCalls(RuleBasedStateMachine):
     def case_delay_tiny_step(self) -> None:
         """An actuator delay at t = 1e6: a step too small to move the clock is Discard, and the
         instance is not stuck (the next step keeps the host's clock)."""
-        self.new_instance(1e6, {"delta_a_delay": 0.05}, (self.exit_initialization,),
-                          (self.step, "now", 1e-12), (self.step, "now", 0.01))
+        if self.new_instance(1e6, {"delta_a_delay": 0.05}, (self.exit_initialization,),
+                             (self.step, "now", 1e-12), (self.step, "now", 0.01)) \
+                and self.model.time == 1e6 and not self.model.config_failed:
+            self.report("a step too small left the instance stuck", "step",
+                        f"{self.calls[-2:]}: the next valid step was refused")
 
     def case_blow_up(self) -> None:
         """The plant's state blows up inside a long step (U_bump = -50): Discard, not Error."""
