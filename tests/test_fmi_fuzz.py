@@ -5,7 +5,8 @@ calls (``tests/fmi_call_driver.py``, one driver process per example, so a crash 
 finding, not a dead test run): every call of the co-simulation interface, in and out of order,
 with valid and invalid value references, values (NaN, +-inf, huge, out of range, bytes that are
 not UTF-8), step sizes and communication points, and FMU states (live, freed, stale, and bytes:
-serialized, truncated, garbage, corrupt but well formed, another FMU's).  The model knows the
+serialized, truncated, garbage, corrupt but well formed, another FMU's), and short fixed
+sequences (``KNOWN_CASES``) for the refusals random ones rarely reach.  The model knows the
 FMI state machine, the FMU's clock, which value references exist and what they are, the FMU
 states and blobs, and predicts the statuses the table allows.  After every call:
 
