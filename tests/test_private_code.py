@@ -219,24 +219,30 @@ def test_builds_of_other_sources_run_their_own_code_side_by_side(fmus, fmus3, ot
     assert run_loops(tmp_path, loops, first=[str(tree)], imports=imports)["loops"] == alone
 
 
-OLD = "17c4634"
+#: Earlier revisions whose builds share the global package names: 47cdbf7 (the one the
+#: issue names) and 17c4634 (the last one).
+OLD = ("47cdbf7", "17c4634")
 
 
-@pytest.fixture(scope="module")
-def old_fmus(tmp_path_factory) -> dict[int, dict[str, Path]]:
-    """The FMUs of 17c4634 (the last build with shared package names), built by its own build."""
-    if subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{OLD}^{{commit}}"]).returncode:
-        pytest.skip(f"commit {OLD} is not in this clone")
-    tree = tmp_path_factory.mktemp("old-tree")
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", OLD], capture_output=True, check=True)
+@pytest.fixture(scope="module", params=OLD)
+def old_fmus(request, tmp_path_factory) -> dict[int, dict[str, Path]]:
+    """The FMUs of an earlier revision, built by its own build."""
+    revision = request.param
+    if subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{revision}^{{commit}}"]).returncode:
+        pytest.skip(f"commit {revision} is not in this clone")
+    tree = tmp_path_factory.mktemp(f"old-tree-{revision}")
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", revision], capture_output=True,
+                             check=True)
     subprocess.run(["tar", "-x", "-C", str(tree)], input=archive.stdout, check=True)
-    return build_in(tree, tmp_path_factory.mktemp("old-fmus"))
+    return build_in(tree, tmp_path_factory.mktemp(f"old-fmus-{revision}"))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("version", [2, 3])
-def test_fmus_of_17c4634_and_ours_each_run_their_own_code(fmus, fmus3, old_fmus, tmp_path, version):
-    """17c4634 occupies the global names when loaded first, and finds them free when ours was."""
+def test_fmus_of_an_earlier_revision_and_ours_each_run_their_own_code(fmus, fmus3, old_fmus,
+                                                                      tmp_path, version):
+    """The earlier build occupies the global names when loaded first, and finds them free when
+    ours was."""
     ours = {2: fmus, 3: fmus3}
     loops = [{"controller": old_fmus[version]["controller"], "plant": old_fmus[version]["plant"]},
              {"controller": ours[2]["controller"], "plant": ours[2]["plant"]},
