@@ -93,9 +93,14 @@ class KernelBuffer:
         self._kinv = np.zeros((p_max + 1, p_max + 1))
         self._diff = np.zeros((p_max + 1, dim))  # work arrays of the kernel vector
         self._kx_work = np.zeros(p_max + 1)
-        # the kernel vector in C (kernel.RbfRow; the numpy lines of _kx are its reference)
-        self._rbf = (kernel.RbfRow(self._x, self._kx_work, self._inv_2w2)
-                     if dim == 2 and kernel.available() else None)
+        # the kernel vector and the merge into the nearest point in C (kernel.RbfRow and
+        # kernel.NearestMerge; the numpy lines of _kx and offer are their reference)
+        self._rbf = self._merge_nearest = None
+        if dim == 2 and kernel.available():
+            self._rbf = kernel.RbfRow(self._x, self._kx_work, self._inv_2w2)
+            self._merge_nearest = kernel.NearestMerge(
+                self._x, self._xd, self._y, self._n, self._kx_work, self._inv_2w2, self._diag,
+                self.eps_tol, merge == "mean")
 
     # ------------------------------------------------------------------ views
     @property
@@ -148,11 +153,18 @@ class KernelBuffer:
             self._kinv[0, 0] = 1.0 / self._diag
             self.size = 1
             return True
-        kx = self._kx(x)
-        nearest = int(kx.argmax())
-        if self._diag - float(kx[nearest]) ** 2 / self._diag <= self.eps_tol:
-            self._merge(nearest, x, y)  # already explained by its nearest neighbour alone
-            return False
+        if self._merge_nearest is not None:
+            x0, x1 = x.tolist()
+            if self._merge_nearest(m, x0, x1, y) >= 0:
+                return False  # already explained by its nearest neighbour alone: merged
+            kx = self._kx_work[:m]
+        else:
+            kx = self._kx(x)
+            nearest = int(kx.argmax())
+            k = float(kx[nearest])
+            if self._diag - k * k / self._diag <= self.eps_tol:
+                self._merge(nearest, x, y)  # already explained by its nearest neighbour alone
+                return False
         a = self.kinv @ kx
         g = self._diag - float(kx @ a)
         if g <= self.eps_tol:

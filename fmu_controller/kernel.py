@@ -15,7 +15,8 @@ numpy's random numbers, drawn in the same order, so a seed fixes a run on either
 
 :class:`FeatureKernel` evaluates the ``N`` feature draws of a control step and the law's
 adaptive element (``native/features.c``), :class:`NoiseStep` makes the next step's noise,
-:class:`RbfRow` the kernel vector of the buffer's independence test (``native/buffer.c``).
+:class:`RbfRow` the kernel vector of the buffer's independence test and :class:`NearestMerge` the
+buffer's common case, a sample folded into its nearest point (``native/buffer.c``).
 """
 from __future__ import annotations
 
@@ -234,3 +235,34 @@ class RbfRow:
 
     def __call__(self, m: int, x0: float, x1: float) -> None:
         self._call(self._points, m, x0, x1, self._neg, self._out)
+
+
+class NearestMerge:
+    """``sdmrac_buffer_merge_nearest`` bound to a buffer's arrays (float64, kept for the run):
+    the stored points ``(rows, 2)``, the data points ``(rows, 2)``, the targets and the merge
+    counts ``(rows,)``, and the kernel row.  :meth:`__call__` folds the sample ``(x, y)`` into
+    the nearest of the first ``m`` points if that point alone explains it, and returns its
+    index, else ``-1`` with the kernel row written (:meth:`fmu_controller.buffer.KernelBuffer.offer`,
+    its reference)."""
+
+    def __init__(self, points: np.ndarray, data_x: np.ndarray, targets: np.ndarray,
+                 counts: np.ndarray, out: np.ndarray, inv_2w2: float, diag: float,
+                 eps_tol: float, merge_mean: bool) -> None:
+        arrays = (points, data_x, targets, counts, out)
+        if (any(a.dtype != np.float64 or not a.flags.c_contiguous for a in arrays)
+                or points.shape != data_x.shape or points.ndim != 2 or points.shape[1] != 2
+                or not targets.shape == counts.shape == out.shape == (points.shape[0],)):
+            raise ValueError("the buffer kernel needs C-contiguous float64 points and data (n, 2) "
+                             "and rows (n,)")
+        self._call = function("sdmrac_buffer_merge_nearest", ctypes.c_int, ctypes.c_void_p,
+                              ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double,
+                              ctypes.c_double, ctypes.c_double, ctypes.c_int, ctypes.c_double,
+                              ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
+        self._head = (points.ctypes.data,)
+        self._constants = (-inv_2w2, diag, eps_tol, int(merge_mean))
+        self._tail = (data_x.ctypes.data, targets.ctypes.data, counts.ctypes.data,
+                      out.ctypes.data)
+        self._keep = arrays
+
+    def __call__(self, m: int, x0: float, x1: float, y: float) -> int:
+        return self._call(*self._head, m, x0, x1, *self._constants, y, *self._tail)

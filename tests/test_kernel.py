@@ -169,8 +169,9 @@ def test_the_law_in_the_kernel_matches_numpy(mode, draws):
 
 
 def test_the_buffer_kernel_vector_equals_numpy(monkeypatch):
-    """The RBF row of the independence test in C and in numpy: the same numbers (bit for bit on
-    machines whose numpy exp is libm's), so the buffer admits and merges the same points."""
+    """The RBF row of the independence test in C and in numpy: the same numbers to rounding
+    (bit for bit on machines whose numpy exp is libm's; numpy's AVX-512 exp differs in the last
+    bit), so the buffer admits and merges the same points."""
     from fmu_controller.buffer import KernelBuffer
 
     rng = np.random.default_rng(2)
@@ -188,4 +189,41 @@ def test_the_buffer_kernel_vector_equals_numpy(monkeypatch):
             np.testing.assert_allclose(rows[0], rows[1], rtol=1e-15, atol=0)
         assert [b.offer(x, float(x[0])) for b in buffers].count(True) in (0, 2)
     np.testing.assert_array_equal(buffers[0].x, buffers[1].x)
-    np.testing.assert_array_equal(buffers[0].kinv, buffers[1].kinv)
+    np.testing.assert_allclose(buffers[0].kinv, buffers[1].kinv, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("merge", ["mean", "none"])
+def test_the_buffer_merge_in_c_equals_numpy(monkeypatch, merge):
+    """Samples folded into their nearest point by the C kernel and by the numpy lines of
+    ``offer``: the same points, data, targets, counts and ``K^-1`` after 2000 samples, most of
+    them merged; a merged point's data is the mean of its samples (closed form)."""
+    from fmu_controller.buffer import KernelBuffer
+
+    buffers = []
+    for reference in (False, True):
+        if reference:
+            monkeypatch.setenv(kernel.ENVIRONMENT, "numpy")
+        buffer = KernelBuffer(20, 0.05, 0.3, merge=merge)
+        assert (buffer._merge_nearest is None) == reference
+        buffers.append(buffer)
+    rng = np.random.default_rng(7)
+    for x in rng.uniform(-0.15, 0.15, (2000, 2)):
+        assert len({b.offer(x, float(np.sin(3 * x[0]) + x[1])) for b in buffers}) == 1
+    c, ref = buffers
+    assert ref.size > 3 and (ref.merged.sum() > 1000) == (merge == "mean")
+    for name in ("x", "y", "data_x", "merged"):
+        np.testing.assert_array_equal(getattr(c, name), getattr(ref, name), err_msg=name)
+    np.testing.assert_allclose(c.kinv, ref.kinv, rtol=1e-12, atol=1e-12)  # numpy's exp (above)
+
+    lone = KernelBuffer(5, 0.05, 0.3, merge=merge)
+    samples = np.array([0.1, -0.2]) + rng.uniform(-0.01, 0.01, (50, 2))
+    targets = rng.uniform(-1.0, 1.0, 50)
+    for x, y in zip(samples, targets):
+        lone.offer(x, float(y))
+    assert lone.size == 1
+    if merge == "mean":
+        np.testing.assert_allclose(lone.data_x[0], samples.mean(axis=0), rtol=0, atol=1e-15)
+        assert lone.y[0] == pytest.approx(targets.mean(), abs=1e-14) and lone.merged[0] == 50
+    else:
+        np.testing.assert_array_equal(lone.data_x[0], samples[0])
+        assert lone.y[0] == targets[0]
