@@ -237,6 +237,16 @@ class RbfRow:
         self._call(self._points, m, x0, x1, self._neg, self._out)
 
 
+class _BufferArrays(ctypes.Structure):
+    """``BufferArrays`` of ``native/buffer.c``."""
+
+    _fields_ = [("points", ctypes.c_void_p), ("data_x", ctypes.c_void_p),
+                ("targets", ctypes.c_void_p), ("counts", ctypes.c_void_p),
+                ("out", ctypes.c_void_p), ("neg_inv_2w2", ctypes.c_double),
+                ("diag", ctypes.c_double), ("eps_tol", ctypes.c_double),
+                ("merge_mean", ctypes.c_int)]
+
+
 class NearestMerge:
     """``sdmrac_buffer_merge_nearest`` bound to a buffer's arrays (float64, kept for the run):
     the stored points ``(rows, 2)``, the data points ``(rows, 2)``, the targets and the merge
@@ -255,14 +265,11 @@ class NearestMerge:
             raise ValueError("the buffer kernel needs C-contiguous float64 points and data (n, 2) "
                              "and rows (n,)")
         self._call = function("sdmrac_buffer_merge_nearest", ctypes.c_int, ctypes.c_void_p,
-                              ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double,
-                              ctypes.c_double, ctypes.c_double, ctypes.c_int, ctypes.c_double,
-                              ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
-        self._head = (points.ctypes.data,)
-        self._constants = (-inv_2w2, diag, eps_tol, int(merge_mean))
-        self._tail = (data_x.ctypes.data, targets.ctypes.data, counts.ctypes.data,
-                      out.ctypes.data)
+                              ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double)
+        self._arrays = _BufferArrays(*(a.ctypes.data for a in arrays), -inv_2w2, diag, eps_tol,
+                                     int(merge_mean))
+        self._ptr = ctypes.addressof(self._arrays)
         self._keep = arrays
 
     def __call__(self, m: int, x0: float, x1: float, y: float) -> int:
-        return self._call(*self._head, m, x0, x1, *self._constants, y, *self._tail)
+        return self._call(self._ptr, m, x0, x1, y)

@@ -20,6 +20,15 @@ sdmrac_rbf_row(const double *points, int m, double x0, double x1, double neg_inv
     }
 }
 
+/* A buffer's arrays and constants for sdmrac_buffer_merge_nearest (one pointer per call:
+ * ctypes converts every argument at every call). */
+typedef struct {
+    const double *points;                     /* stored points (rows, 2) */
+    double *data_x, *targets, *counts, *out;  /* data points (rows, 2), targets, counts, row */
+    double neg_inv_2w2, diag, eps_tol;
+    int merge_mean;
+} BufferArrays;
+
 /* The common case of KernelBuffer.offer (fmu_controller/buffer.py, its reference): the sample
  * (x, y) is explained by its nearest stored point alone,
  *
@@ -30,24 +39,23 @@ sdmrac_rbf_row(const double *points, int m, double x0, double x1, double neg_inv
  * explained by one point (out holds the kernel row k_i, i < m, for the full test).  The same
  * float64 operations as the reference, no fused multiply-add. */
 KERNEL_API __attribute__((optimize("fp-contract=off"))) int
-sdmrac_buffer_merge_nearest(const double *points, int m, double x0, double x1,
-                            double neg_inv_2w2, double diag, double eps_tol, int merge_mean,
-                            double y, double *data_x, double *targets, double *counts,
-                            double *out) {
-    sdmrac_rbf_row(points, m, x0, x1, neg_inv_2w2, out);
+sdmrac_buffer_merge_nearest(const BufferArrays *b, int m, double x0, double x1, double y) {
+    double *out = b->out;
+    sdmrac_rbf_row(b->points, m, x0, x1, b->neg_inv_2w2, out);
     int j = 0;
     for (int i = 1; i < m; i++)
         if (out[i] > out[j])
             j = i;
-    const double k = out[j];
-    if (!(diag - k * k / diag <= eps_tol))
+    const double k = out[j], diag = b->diag;
+    if (!(diag - k * k / diag <= b->eps_tol))
         return -1;
-    if (merge_mean) {
-        const double n = counts[j] + 1.0;
-        counts[j] = n;
-        data_x[2 * j] = data_x[2 * j] + (x0 - data_x[2 * j]) / n;
-        data_x[2 * j + 1] = data_x[2 * j + 1] + (x1 - data_x[2 * j + 1]) / n;
-        targets[j] = targets[j] + (y - targets[j]) / n;
+    if (b->merge_mean) {
+        double *xd = b->data_x + 2 * j;
+        const double n = b->counts[j] + 1.0;
+        b->counts[j] = n;
+        xd[0] = xd[0] + (x0 - xd[0]) / n;
+        xd[1] = xd[1] + (x1 - xd[1]) / n;
+        b->targets[j] = b->targets[j] + (y - b->targets[j]) / n;
     }
     return j;
 }

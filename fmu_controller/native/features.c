@@ -8,9 +8,9 @@
  *
  * per deterministic layer h' = act(h W + b), in float32, and writes [h_{L+1}, 1] as float64,
  * (N, k + 1) row-major.  The first layer has one input row, x, broadcast against the N noise
- * rows; the later layers multiply N rows, four draws at a time against 16 outputs, so the
- * 8 vector accumulators of a block stay in registers and every loaded weight is used four
- * times.  Weights
+ * rows; the later layers multiply N rows, five (or four) draws at a time against 16
+ * outputs, so the 10 (8) vector accumulators of a block stay in registers and every loaded
+ * weight is used five (four) times.  Weights
  * are stored (in, pad) with the outputs padded to a multiple of 16 by zeros.
  *
  * sdmrac_noise_step makes the next step's noise from fresh standard normals in the same
@@ -109,6 +109,29 @@ products4(const float *restrict w, int n_in, int pad, const float *restrict x, i
     STORE(acc + 3 * BLOCK, a3), STORE(acc + 3 * BLOCK + 8, b3);
 }
 
+/* products4 for five rows: 10 accumulators, which keeps both FMA units busy through their
+ * latency, and ten draws are two such blocks (4 + 4 + 2 left a 2-row block at half rate). */
+static inline __attribute__((always_inline)) void
+products5(const float *restrict w, int n_in, int pad, const float *restrict x, int stride,
+          float *restrict acc) {
+    v8u a0 = {0}, b0 = {0}, a1 = {0}, b1 = {0}, a2 = {0}, b2 = {0}, a3 = {0}, b3 = {0};
+    v8u a4 = {0}, b4 = {0};
+    const float *x0 = x, *x1 = x + stride, *x2 = x + 2 * stride, *x3 = x + 3 * stride;
+    const float *x4 = x + 4 * stride;
+    for (int i = 0; i < n_in; i++) {
+        const v8u w0 = LOAD(w + (long)i * pad), w1 = LOAD(w + (long)i * pad + 8);
+        a0 += x0[i] * w0, b0 += x0[i] * w1;
+        a1 += x1[i] * w0, b1 += x1[i] * w1;
+        a2 += x2[i] * w0, b2 += x2[i] * w1;
+        a3 += x3[i] * w0, b3 += x3[i] * w1;
+        a4 += x4[i] * w0, b4 += x4[i] * w1;
+    }
+    STORE(acc, a0), STORE(acc + 8, b0), STORE(acc + BLOCK, a1), STORE(acc + BLOCK + 8, b1);
+    STORE(acc + 2 * BLOCK, a2), STORE(acc + 2 * BLOCK + 8, b2);
+    STORE(acc + 3 * BLOCK, a3), STORE(acc + 3 * BLOCK + 8, b3);
+    STORE(acc + 4 * BLOCK, a4), STORE(acc + 4 * BLOCK + 8, b4);
+}
+
 /* products4 for two rows. */
 static inline __attribute__((always_inline)) void
 products2(const float *restrict w, int n_in, int pad, const float *restrict x, int stride,
@@ -142,12 +165,15 @@ hidden_layer(const FeatureNet *net, int l, int rows, const float *restrict h_in,
              const float *const *noise, const long *noise_stride) {
     const int n_in = net->n_in[l], n_out = net->n_out[l], pad = net->pad[l];
     const int bayes = net->bayesian;
-    float mean[4 * BLOCK], var[4 * BLOCK];
-    for (int r0 = 0; r0 < rows; r0 += 4) {
-        const int block_rows = rows - r0 < 4 ? rows - r0 : 4;
+    float mean[5 * BLOCK], var[5 * BLOCK];
+    for (int r0 = 0; r0 < rows;) {
+        const int left = rows - r0, block_rows = left >= 5 ? 5 : (left < 4 ? left : 4);
         for (int jb = 0; jb < pad; jb += BLOCK) {
             const float *x = h_in + (long)r0 * stride, *x2 = sq + (long)r0 * stride;
-            if (block_rows == 4) {
+            if (block_rows == 5) {
+                products5(net->mu[l] + jb, n_in, pad, x, stride, mean);
+                if (bayes) products5(net->var[l] + jb, n_in, pad, x2, stride, var);
+            } else if (block_rows == 4) {
                 products4(net->mu[l] + jb, n_in, pad, x, stride, mean);
                 if (bayes) products4(net->var[l] + jb, n_in, pad, x2, stride, var);
             } else {
@@ -175,6 +201,7 @@ hidden_layer(const FeatureNet *net, int l, int rows, const float *restrict h_in,
                                n > 0 ? n : 0, net->activation);
             }
         }
+        r0 += block_rows;
     }
 }
 
