@@ -64,6 +64,7 @@ import numpy as np
 
 from fmu_common.state_schema import Schema, boolean, finite, like, none, record
 
+from . import kernel
 from .basis import RBFBasis, WingRockBasis
 from .config import PARAMETERS, ConfigError, ControllerConfig
 from .hedging import Hedging
@@ -135,6 +136,10 @@ class AdaptiveController:
         self.basis = learner.features if learner is not None else make_basis(config)
         self._fused_law = learner.features.features_and_law if learner is not None else None
         self.W = np.zeros(self.basis.size) if self.basis is not None else np.zeros(0)
+        # The law's step inside the projection's inner ball in C (kernel.LawStep; the numpy
+        # lines of advance and integrate_projected are its reference).
+        self._law_step = (kernel.LawStep(self.basis.size)
+                          if self.basis is not None and kernel.available() else None)
         if learner is not None:
             self.W = learner.initial_weights(self.W)
         self.start_time = self.time = float(start_time)
@@ -193,17 +198,29 @@ class AdaptiveController:
 
         Returns ``None``, or a message if the step would make ``W`` or ``x_m``
         non-finite; the state is then left exactly as it was.
+
+        Without a robust modification, a step whose ends both lie in the projection's inner
+        ball is the straight line ``W + h y``: the C kernel computes it, with ``|W|^2`` and the
+        MRGeN target, in one call (:class:`fmu_controller.kernel.LawStep`); the numpy lines
+        below are its reference, and compute every other step.
         """
         ev = self.evaluate(phi, p, r, applied)
         c = self.config
         W = self.W
+        w2 = target = None  # |W|^2 and the MRGeN target, if the kernel computed them
         if self.basis is not None:
             e0, e1 = ev.e.tolist()
             pb = self._pb
             s = e0 * pb[0] + e1 * pb[1]  # e^T P B
             d = None if self.learner is None else self.learner.gain_scale  # D (docstring)
-            y = (c.Gamma * s) * (ev.phi_mean if d is None else d * ev.phi_mean)
-            W = integrate_projected(W, y, h, c.W_max, c.proj_eps, self._leak(c.Gamma, s), d)
+            leak = self._leak(c.Gamma, s)
+            inside = None if leak or self._law_step is None else self._law_step(
+                W, ev.phi_mean, d, c.Gamma * s, h, c.W_max ** 2 / (1.0 + c.proj_eps))
+            if inside is not None:  # the kernel: the unprojected step inside the inner ball
+                W, w2, target = inside
+            else:
+                y = (c.Gamma * s) * (ev.phi_mean if d is None else d * ev.phi_mean)
+                W = integrate_projected(W, y, h, c.W_max, c.proj_eps, leak, d)
         try:
             x_m, applied_mean, hedging = self.hedging.step(
                 self.ref, ev.x_m, r, ev.delta_a_cmd, ev.delta_a, self.time, h, applied)
@@ -211,7 +228,8 @@ class AdaptiveController:
             return f"the controller's actuator model: {exc}"
         # |W| <= W_max after the projected law, so W @ W is finite exactly when W is.
         x0, x1 = x_m.tolist()
-        w2 = float(W @ W) if W.size else 0.0
+        if w2 is None:
+            w2 = float(W @ W) if W.size else 0.0
         if not (math.isfinite(w2) and math.isfinite(x0) and math.isfinite(x1)):
             return (f"the step from t = {self.time:g} s would make the adaptive weights or the "
                     f"reference model non-finite (inputs phi = {phi!r}, p = {p!r}, r = {r!r})")
@@ -220,7 +238,8 @@ class AdaptiveController:
         self.hedging.commit(hedging)
         self.time += h
         if self.learner is not None:
-            target = float(ev.phi_mean @ self.W)
+            if target is None:
+                target = float(ev.phi_mean @ self.W)
             new_w = self.learner.observe(self.time, ev.x, target, self.W, applied_mean, h,
                                          ev.applied_before,
                                          math.hypot(float(ev.e[0]), float(ev.e[1])))

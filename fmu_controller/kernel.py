@@ -273,3 +273,44 @@ class NearestMerge:
 
     def __call__(self, m: int, x0: float, x1: float, y: float) -> int:
         return self._call(self._ptr, m, x0, x1, y)
+
+
+class _LawArrays(ctypes.Structure):
+    """``LawArrays`` of ``native/law.c``."""
+
+    _fields_ = [("W", ctypes.c_void_p), ("phi_mean", ctypes.c_void_p), ("d", ctypes.c_void_p),
+                ("W_new", ctypes.c_void_p), ("out", ctypes.c_void_p), ("m", ctypes.c_int)]
+
+
+class LawStep:
+    """``sdmrac_law_step`` for ``m`` weights, on arrays of its own (the caller's are copied in:
+    a copy costs less than a pointer taken through ctypes): :meth:`__call__` is the law's step
+    ``W' = W + h (Gamma s) (d o phi_mean)`` inside the projection's inner ball
+    (:meth:`fmu_controller.controller.AdaptiveController.advance` and
+    :func:`fmu_controller.projection.integrate_projected`, its reference)."""
+
+    def __init__(self, m: int) -> None:
+        self._call = function("sdmrac_law_step", ctypes.c_int, ctypes.c_void_p, ctypes.c_double,
+                              ctypes.c_double, ctypes.c_double)
+        self._W, self._phi_mean, self._d, self._W_new = (np.empty(m) for _ in range(4))
+        self._out = np.empty(2)
+        self._d[...] = 1.0
+        self._d_of: np.ndarray | None = None  # the gain scale copied into _d (None: D = I)
+        self._arrays = _LawArrays(*(a.ctypes.data for a in (self._W, self._phi_mean, self._d,
+                                                            self._W_new, self._out)), m)
+        self._ptr = ctypes.addressof(self._arrays)
+
+    def __call__(self, W: np.ndarray, phi_mean: np.ndarray, d: np.ndarray | None,
+                 gamma_s: float, h: float, inner: float) -> tuple[np.ndarray, float, float] | None:
+        """``(W', |W'|^2, phi_mean^T W')`` if both ends are in the ball ``|W|^2 <= inner`` (or
+        ``W'`` is not finite), else ``None`` (the projection is needed); ``d = None`` is
+        ``D = I``."""
+        if d is not self._d_of:  # the gain scale changes at swaps only
+            self._d[...] = 1.0 if d is None else d
+            self._d_of = d
+        self._W[...] = W
+        self._phi_mean[...] = phi_mean
+        if not self._call(self._ptr, gamma_s, h, inner):
+            return None
+        w2, target = self._out.tolist()
+        return self._W_new.copy(), w2, target

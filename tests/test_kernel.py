@@ -227,3 +227,36 @@ def test_the_buffer_merge_in_c_equals_numpy(monkeypatch, merge):
     else:
         np.testing.assert_array_equal(lone.data_x[0], samples[0])
         assert lone.y[0] == targets[0]
+
+
+def test_the_law_step_in_c_equals_the_projected_law_inside_the_ball():
+    """``W' = W + h Gamma s (d o phi_mean)`` in C, against the numpy law
+    (:func:`integrate_projected`) and the closed form: bit for bit inside the inner ball,
+    ``None`` (projected by numpy) once either end leaves it, a non-finite ``W'`` passed on."""
+    from fmu_controller.projection import integrate_projected
+
+    rng = np.random.default_rng(11)
+    w_max, eps, h = 5.0, 0.1, 0.01
+    inner = w_max ** 2 / (1.0 + eps)
+    step = kernel.LawStep(11)
+    inside = outside = 0
+    for _ in range(400):
+        W = rng.uniform(-1.0, 1.0, 11) * rng.uniform(0.0, 4.0)
+        phi_mean, gamma_s = rng.uniform(-1.0, 1.0, 11), rng.uniform(-200.0, 200.0)
+        d = None if rng.random() < 0.3 else rng.uniform(0.1, 2.0, 11)
+        y = gamma_s * (phi_mean if d is None else d * phi_mean)
+        got = step(W, phi_mean, d, gamma_s, h, inner)
+        end = W + h * y
+        if W @ W <= inner and end @ end <= inner:
+            inside += 1
+            W_new, w2, target = got
+            np.testing.assert_array_equal(W_new, end)
+            np.testing.assert_array_equal(W_new, integrate_projected(W, y, h, w_max, eps, 0.0, d))
+            assert w2 == pytest.approx(end @ end, rel=1e-14)
+            assert target == pytest.approx(phi_mean @ end, rel=1e-12, abs=1e-14)
+        else:
+            outside += 1
+            assert got is None
+    assert inside > 100 and outside > 100
+    W_new, w2, _ = step(np.zeros(11), np.full(11, np.nan), None, 1.0, h, inner)
+    assert np.isnan(W_new).all() and np.isnan(w2)
