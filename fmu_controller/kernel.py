@@ -11,10 +11,13 @@ Every ``*.c`` of ``native/`` is compiled into one shared library, :data:`LIBRARY
 The numpy code the kernels replace stays the reference implementation: the environment
 variable :data:`ENVIRONMENT` set to ``numpy`` selects it (checked when a network is frozen
 for the control step), and so does a machine without the library.  The kernels take
-numpy's random numbers, drawn in the same order, so a seed fixes a run on either path.
+numpy's random numbers, drawn in the same order, so a seed fixes a run on either path: the
+standard normals are made from the raw words of numpy's generator, in C
+(``native/normals.c``) or by their numpy reference (:mod:`fmu_controller.normals`), which
+agree to a few double ulp (in float32 but for a rare last bit).
 
 :class:`FeatureKernel` evaluates the ``N`` feature draws of a control step and the law's
-adaptive element (``native/features.c``), :class:`NoiseStep` makes the next step's noise,
+adaptive element (``native/features.c``), :class:`NoiseStep` draws and makes the next step's noise,
 :class:`RbfRow` the kernel vector of the buffer's independence test (``native/buffer.c``).
 """
 from __future__ import annotations
@@ -194,26 +197,30 @@ class FeatureKernel:
 
 
 class NoiseStep:
-    """``sdmrac_noise_step`` bound to the noise ``(N, width)`` and the fresh normals
-    (``N // 2`` rows, one more for an odd ``N``), both float32 arrays kept for the run:
-    :meth:`__call__` makes the next step's noise in place, antithetic pairs, then with
-    ``correlated`` ``c new + rho old`` in float32
+    """``sdmrac_noise_step`` bound to the standard normals ``normals`` (their generator), the
+    noise ``(N, width)`` and the rows of fresh normals (``N // 2``, one more for an odd ``N``),
+    both float32 arrays kept for the run: :meth:`__call__` draws the fresh normals
+    (:mod:`fmu_controller.normals`) and makes the next step's noise in place, antithetic
+    pairs, then with ``correlated`` ``c new + rho old`` in float32, in one call
     (:meth:`fmu_controller.learner.DeepFeatures.resample`, its reference)."""
 
-    def __init__(self, noise: np.ndarray, fresh: np.ndarray) -> None:
+    def __init__(self, normals: Any, noise: np.ndarray, fresh: np.ndarray) -> None:
         if (noise.dtype != np.float32 or fresh.dtype != np.float32 or not noise.flags.c_contiguous
                 or not fresh.flags.c_contiguous or fresh.shape != (noise.shape[0] // 2
                                                                    + noise.shape[0] % 2,
                                                                    noise.shape[1])):
             raise ValueError("the noise kernel needs C-contiguous float32 noise and fresh rows")
         self._call = function("sdmrac_noise_step", None, ctypes.c_void_p, ctypes.c_void_p,
-                              ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_float,
-                              ctypes.c_float)
-        self._args = (noise.ctypes.data, fresh.ctypes.data, noise.shape[0], noise.shape[1])
-        self._keep = (noise, fresh)
+                              ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_int,
+                              ctypes.c_float, ctypes.c_float)
+        self._args = (normals.bitgen, noise.ctypes.data, fresh.ctypes.data, noise.shape[0],
+                      noise.shape[1])
+        self._lock = normals.lock
+        self._keep = (normals, noise, fresh)
 
     def __call__(self, correlated: bool, c: float, rho: float) -> None:
-        self._call(*self._args, correlated, c, rho)
+        with self._lock:
+            self._call(*self._args, correlated, c, rho)
 
 
 class RbfRow:

@@ -3,7 +3,8 @@
 Every ``*.c`` of ``native/`` goes into :data:`LIBRARY_NAME`, compiled with
 the system's C compiler (``$CC``, else ``cc``) for baseline x86-64: the hot functions carry
 run-time variants for x86-64-v3 (AVX2, FMA; ``native/kernel.h``), so a built library runs on
-any x86-64 machine.  ``sdmrac build`` ships it in the controller FMU
+any x86-64 machine with glibc 2.22 or later (the library links glibc's vector math,
+libmvec).  ``sdmrac build`` ships it in the controller FMU
 (:mod:`cosim.kernel_build`); the source tree compiles it on first use into a cache keyed by
 :func:`kernel_digest` (:func:`cached_kernel`, used by :mod:`fmu_controller.kernel`).
 """
@@ -27,6 +28,8 @@ LIBRARY_NAME = "libsdmrac_kernel.so"
 SOURCE_DIR = Path(__file__).resolve().parent / "native"
 _FLAGS = ("-std=gnu11", "-O3", "-fno-math-errno", "-Wall", "-Wextra", "-shared", "-fPIC",
           "-fvisibility=hidden", "-Wl,-z,defs")
+#: glibc's vector math (libmvec, glibc >= 2.22: native/normals.c) and its math library.
+_LIBS = ("-lmvec", "-lm")
 
 
 class KernelError(SdmracError, RuntimeError):
@@ -45,7 +48,7 @@ def kernel_sources() -> list[Path]:
 
 def kernel_digest() -> str:
     """What a build of the library depends on: its sources, the compiler and the flags."""
-    h = hashlib.sha256(f"{compiler()}\n{_FLAGS}\n".encode())
+    h = hashlib.sha256(f"{compiler()}\n{_FLAGS}\n{_LIBS}\n".encode())
     for source in kernel_sources():
         h.update(source.name.encode())
         h.update(source.read_bytes())
@@ -68,7 +71,7 @@ def compile_kernel(out: Path) -> Path:
     if why:
         raise KernelError(why)
     sources = [str(p) for p in kernel_sources() if p.suffix == ".c"]
-    cmd = [compiler(), *_FLAGS, "-o", str(out), *sources, "-lm"]
+    cmd = [compiler(), *_FLAGS, "-o", str(out), *sources, *_LIBS]
     run_compiler(cmd, KernelError, "cannot build the controller's kernel",
                  "set CC to a C compiler with GCC's target_clones (GCC 8 or later)")
     try:

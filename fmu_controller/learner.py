@@ -131,8 +131,11 @@ time (measured: docs/design.md, "Asynchronous training").
 Randomness comes only from ``config.seed``: the numpy ``Generator`` of
 :func:`~fmu_controller.training_round.training_rng` ``(seed, 0)`` initialises the
 network, round ``n`` uses ``(seed, n)``, and one seeded from
-``(seed, NOISE_STREAM)`` draws the per-step feature noise.  Nothing touches
-the global RNGs.
+``(seed, NOISE_STREAM)`` draws the per-step feature noise.  The normals of the
+feature and training noise are made from the raw words of these generators by
+Box-Muller (:mod:`fmu_controller.normals`), in the order of the calls, so the
+generators' states (saved with the learner's state) fix what follows.  Nothing
+touches the global RNGs.
 """
 from __future__ import annotations
 
@@ -152,6 +155,7 @@ from .buffer import KernelBuffer
 from .config import ControllerConfig
 from .head_refit import gain_ratio, refit_head
 from .network import Architecture, FeatureNetwork, NumpyFeatures
+from .normals import StandardNormals
 from .training_schedule import RoundResult, Trainer
 from .training_round import Adam, training_rng
 from .weights_file import WeightsFileError, load_network, require_torch, save_network
@@ -195,12 +199,14 @@ class DeepFeatures:
             self.noises.append(self._noise[:, offset:offset + width])
             offset += width
         self._x = np.empty((1, 2))
-        # The compiled noise transform (kernel.NoiseStep) takes the fresh normals here; the
-        # numpy code of resample and _fresh is its reference.
-        self._fresh_rows = self._noise_step = None
-        if self.noises and net.dtype == np.float32 and kernel.available():
-            self._fresh_rows = np.empty((draws // 2 + draws % 2, self._noise.shape[1]), net.dtype)
-            self._noise_step = kernel.NoiseStep(self._noise, self._fresh_rows)
+        # The fresh normals of a step: the first half of the draws, and the last of an odd N.
+        self._fresh_rows = np.empty((draws // 2 + draws % 2, self._noise.shape[1]), net.dtype)
+        self._normals = StandardNormals(rng)
+        # The compiled step (kernel.NoiseStep: the normals and their transform in one call);
+        # the numpy code of resample and _fresh is its reference.
+        self._noise_step = None
+        if self.noises and net.dtype == np.float32 and self._normals.compiled:
+            self._noise_step = kernel.NoiseStep(self._normals, self._noise, self._fresh_rows)
         self.resample()
 
     @property
@@ -239,9 +245,8 @@ class DeepFeatures:
         each step's draw is still a standard normal (a posterior draw), but it moves by
         ``sqrt(2 (1 - rho))`` of its spread per step instead of ``sqrt(2)``."""
         correlated = bool(self.tau and h)
-        if self._noise_step is not None:  # the same normals, one call, then the kernel
+        if self._noise_step is not None:  # the normals and the transform in one call
             rho = math.exp(-h / self.tau) if correlated else 0.0
-            self._rng.standard_normal(out=self._fresh_rows, dtype=np.float32)
             self._noise_step(correlated, math.sqrt(1.0 - rho * rho), rho)
             return
         if not correlated:
@@ -257,7 +262,8 @@ class DeepFeatures:
         """Draw the noise of the next step: ``eps ~ N(0, I)`` in antithetic pairs.
 
         Draw ``N/2 + i`` uses ``-eps`` of draw ``i`` (an odd ``N`` keeps its last draw
-        independent), so only ``ceil(N/2)`` rows are drawn.  Every draw is still a draw of
+        independent), so only ``ceil(N/2)`` rows are drawn, in one call of
+        :class:`~fmu_controller.normals.StandardNormals` (row after row).  Every draw is still a draw of
         the posterior (``-eps`` has the distribution of ``eps``), so ``u_ad`` (draw 1) and
         the mean are unchanged in expectation, but the odd part of the features' response to
         the noise cancels in the mean, which roughly halves the largest step change of
@@ -265,11 +271,12 @@ class DeepFeatures:
         """
         if not self.noises:
             return
-        half, noise = self.draws // 2, self._noise
-        self._rng.standard_normal(out=noise[:half], dtype=noise.dtype)
-        np.negative(noise[:half], out=noise[half:2 * half])
+        half, noise, fresh = self.draws // 2, self._noise, self._fresh_rows
+        self._normals.fill(fresh)
+        noise[:half] = fresh[:half]
+        np.negative(fresh[:half], out=noise[half:2 * half])
         if self.draws % 2:
-            self._rng.standard_normal(out=noise[-1], dtype=noise.dtype)
+            noise[-1] = fresh[-1]
 
     def get_state(self) -> dict[str, Any]:
         return {"rng": copy.deepcopy(self._rng.bit_generator.state), "noise": self._noise.copy()}

@@ -3,7 +3,7 @@
 :class:`TrainingKernel` computes what
 :meth:`fmu_controller.network.FeatureNetwork.loss_and_gradient` and
 :meth:`fmu_controller.training_round.Adam.step` compute, for the same flat
-parameter vector ``theta``, the same noise (drawn by numpy, passed in) and the
+parameter vector ``theta``, the same noise (passed in: :mod:`fmu_controller.normals` draws it) and the
 same loss weights: Bayes by Backprop with the local reparameterisation and the
 closed-form KL term for ``sdmrac``, mean squared error plus L2 for ``dmrac``,
 ``tanh`` or ``relu``, float32 or float64.  The numpy code stays the reference

@@ -30,12 +30,16 @@ docs/design.md, "Training", whole buffer or drawn minibatches).
 The randomness of round ``n`` (minibatches and the noise of the local
 reparameterisation) comes from a numpy ``Generator`` seeded from
 ``(seed, n)`` (:func:`training_rng`), so a round's result depends only on its
-inputs, whichever thread or process runs it and whenever.  Scheduling the
+inputs, whichever thread or process runs it and whenever.  Each step draws its
+minibatch indices (``Generator.integers``), then its noise, standard normals made
+from the generator's raw words (:class:`~fmu_controller.normals.StandardNormals`,
+in C where the kernel is available, else by its numpy reference).  Scheduling the
 rounds (synchronous, or in the background) is :mod:`fmu_controller.training_schedule`'s job.
 
 Each step's loss, gradient and Adam update run in C
 (:class:`~fmu_controller.training_kernel.TrainingKernel`) where the kernel is
-available, on the same minibatches and noise; the numpy code
+available, on the same minibatches and noise (the normals of the two paths agree
+to a few double ulp, :mod:`fmu_controller.normals`); the numpy code
 (:meth:`FeatureNetwork.loss_and_gradient`, :meth:`Adam.step`) is the
 reference implementation, selected by ``SDMRAC_KERNEL=numpy``.
 """
@@ -49,6 +53,7 @@ import numpy as np
 
 from .config import ControllerConfig
 from .network import FeatureNetwork, Objective
+from .normals import StandardNormals
 from .training_kernel import TrainingKernel
 
 #: Key of the training streams of :func:`training_rng` (other streams use other keys).
@@ -170,6 +175,7 @@ def train_round(net: FeatureNetwork, optimizer: Adam, x: np.ndarray, y: np.ndarr
     xb, yb = (x, y) if whole else (np.empty((batch, x.shape[1]), net.dtype),
                                    np.empty(batch, net.dtype))
     compute = TrainingKernel.create(net) or _ReferenceStep(net)
+    normals = StandardNormals(rng)
     total = 0.0
     steps = 0
     for _ in range(config.train_steps):
@@ -178,7 +184,7 @@ def train_round(net: FeatureNetwork, optimizer: Adam, x: np.ndarray, y: np.ndarr
         if not whole:
             idx = rng.integers(m, size=batch)
         if widths:
-            rng.standard_normal(out=noise, dtype=net.dtype)
+            normals.fill(noise)
         if not whole:
             np.take(x, idx, axis=0, out=xb)
             np.take(y, idx, out=yb)

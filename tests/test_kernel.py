@@ -1,6 +1,7 @@
 """The compiled kernels against their numpy reference, their build and where an FMU finds them."""
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import zipfile
@@ -65,19 +66,58 @@ def test_non_finite_states_give_non_finite_features_as_in_numpy(activation):
 
 
 @pytest.mark.parametrize("draws, tau", [(10, 0.0), (10, 0.05), (7, 0.05), (1, 0.05)])
-def test_noise_step_equals_numpy_bit_for_bit(monkeypatch, draws, tau):
-    """The same seed gives the same noise on both paths, step after step."""
+def test_noise_step_matches_the_numpy_reference(monkeypatch, draws, tau):
+    """The same seed gives the same noise on both paths, step after step, to the float32
+    spacing of the normals (fmu_controller/normals.py: C and numpy agree but for a rare last
+    bit) carried through the Ornstein-Uhlenbeck steps."""
     series = []
     for reference in (False, True):
         f = _controller(monkeypatch, reference, mode="sdmrac", mc_samples=draws,
                         draw_correlation_time=tau).learner.features
-        assert (f._fresh_rows is None) == reference
+        assert (f._noise_step is None) == reference
         steps = [f._noise.copy()]
-        for _ in range(4):
+        for _ in range(20):
             f.resample(0.01)
             steps.append(f._noise.copy())
         series.append(np.array(steps))
-    np.testing.assert_array_equal(series[0], series[1])
+    assert np.all(np.abs(series[0] - series[1]) <= 4 * np.spacing(np.abs(series[1])))
+    assert np.mean(series[0] == series[1]) >= 0.999
+
+
+@pytest.mark.parametrize("draws, tau", [(10, 0.0), (10, 0.05), (7, 0.05), (1, 0.05)])
+def test_noise_transform_equals_numpy_bit_for_bit(monkeypatch, draws, tau):
+    """From the same normals (the fresh rows the kernel drew) the kernel's antithetic and
+    Ornstein-Uhlenbeck transform is numpy's, bit for bit."""
+    f = _controller(monkeypatch, False, mode="sdmrac", mc_samples=draws,
+                    draw_correlation_time=tau).learner.features
+    half = draws // 2
+    for _ in range(5):
+        old = f._noise.copy()
+        f.resample(0.01)
+        fresh = f._fresh_rows
+        new = np.concatenate([fresh[:half], -fresh[:half], fresh[half:]])  # + the odd one
+        if tau:
+            rho = math.exp(-0.01 / tau)
+            new = new * np.float32(math.sqrt(1.0 - rho * rho)) + np.float32(rho) * old
+        np.testing.assert_array_equal(f._noise, new)
+
+
+@pytest.mark.parametrize("reference", [False, True])
+def test_noise_state_restores_the_same_future(monkeypatch, reference):
+    """get_state, five steps, set_state, five steps: the same noise, on either path."""
+    f = _controller(monkeypatch, reference, mode="sdmrac", mc_samples=7,
+                    draw_correlation_time=0.05).learner.features
+    f.resample(0.01)
+    state = f.get_state()
+    runs = []
+    for _ in range(2):
+        f.set_state(state)
+        steps = []
+        for _ in range(5):
+            f.resample(0.01)
+            steps.append(f._noise.copy())
+        runs.append(np.array(steps))
+    np.testing.assert_array_equal(runs[0], runs[1])
 
 
 def test_control_steps_match_the_reference(monkeypatch):

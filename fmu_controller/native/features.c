@@ -13,9 +13,9 @@
  * times.  Weights
  * are stored (in, pad) with the outputs padded to a multiple of 16 by zeros.
  *
- * sdmrac_noise_step makes the next step's noise from fresh standard normals in the same
- * float32 operations as fmu_controller/learner.py (DeepFeatures.resample), so it equals the
- * numpy code bit for bit.
+ * sdmrac_noise_step draws the next step's standard normals (normals.c) and makes the step's
+ * noise from them in the same float32 operations as fmu_controller/learner.py
+ * (DeepFeatures.resample): from the same normals it equals the numpy code bit for bit.
  */
 #include <math.h>
 #include <string.h>
@@ -266,15 +266,17 @@ sdmrac_feature_draws(const FeatureNet *net, double phi, double p, int draws,
     return 0;
 }
 
-/* The next step's noise (draws, width) in place, from `fresh` standard normals: rows
- * 0 .. draws/2 - 1 of fresh and, for an odd number of draws, one more row (the last draw's).
- * Draw draws/2 + i is the negation of draw i (antithetic pairs).  With correlated != 0 the
+/* The next step's noise (draws, width) in place: first the fresh standard normals from
+ * numpy's bit generator rng (normals.c) into `fresh`, (draws/2 + draws % 2) rows, then
+ * draw i < draws/2 from row i of fresh, draw draws/2 + i its negation (antithetic pairs) and,
+ * for an odd number of draws, the last draw from the last row.  With correlated != 0 the
  * result is c * new + rho * old (Ornstein-Uhlenbeck step, c = sqrt(1 - rho^2)), each product
  * rounded to float32 before the sum, as numpy computes it: no fused multiply-add. */
 KERNEL_API __attribute__((optimize("fp-contract=off"))) void
-sdmrac_noise_step(float *noise, const float *fresh, int draws, int width, int correlated,
-                  float c, float rho) {
+sdmrac_noise_step(const bitgen_t *rng, float *noise, float *fresh, int draws, int width,
+                  int correlated, float c, float rho) {
     const int half = draws / 2;
+    sdmrac_normals_f32(rng, fresh, (long)(half + draws % 2) * width);
     for (int r = 0; r < draws; r++) {
         const int from = r < half ? r : (r < 2 * half ? r - half : half);
         const float sign = (r >= half && r < 2 * half) ? -1.0f : 1.0f;
