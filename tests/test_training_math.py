@@ -8,6 +8,7 @@ import torch
 from fmu_controller.config import ControllerConfig
 from fmu_controller.modes import DEEP_MODES
 from fmu_controller.network import Architecture, FeatureNetwork, Objective
+from fmu_controller.normals import StandardNormals
 from fmu_controller.training_round import Adam, objective, train_round
 from tests import torch_reference
 
@@ -112,7 +113,7 @@ def test_a_whole_float64_round_equals_torch_training_with_the_same_draws(monkeyp
                                                                           points, path):
     """train_round's minibatches and noise come from the round's rng in a fixed order (the
     whole buffer while it has at most batch_size = 16 points, else 16 indices drawn with
-    replacement, then the noise); replaying them through the torch reference and
+    replacement, then the noise, fmu_controller.normals); replaying them through the torch reference and
     torch.optim.Adam gives the same network, on the C kernel's path and on the numpy
     reference's (SDMRAC_KERNEL=numpy)."""
     if path == "numpy":
@@ -133,7 +134,9 @@ def test_a_whole_float64_round_equals_torch_training_with_the_same_draws(monkeyp
     rows = min(points, 16)
     for _ in range(30):
         idx = np.arange(points) if points <= 16 else rng.integers(len(y), size=16)
-        flat = rng.standard_normal(rows * sum(widths)) if widths else np.empty(0)
+        flat = np.empty(rows * sum(widths))
+        if widths:  # the normals' numpy reference (the kernel's agree to a few ulp)
+            StandardNormals(rng).reference(flat)
         noises = np.split(flat, np.cumsum([rows * w for w in widths])[:-1]) if widths else []
         noises = [e.reshape(rows, w) for e, w in zip(noises, widths)]
         opt.zero_grad()
