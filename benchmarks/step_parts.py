@@ -8,8 +8,9 @@ training round: ``train_interval = 1000`` s, so the figures are the steps betwee
 
 * ``step``: ``evaluate`` + ``advance`` of the controller core;
 * ``features and law``: the ``N`` feature draws and ``u_ad``, its mean and spread;
-* ``noise``: the next step's draws (numpy's normals, then the antithetic and
-  Ornstein-Uhlenbeck transform), the step's time less that of a step without it;
+* ``noise``: the next step's draws (the normals from the generator's words,
+  :mod:`fmu_controller.normals`, then the antithetic and Ornstein-Uhlenbeck transform), the
+  step's time less that of a step without it;
 * ``observe``: the learner's bookkeeping (buffer, measured-target window), likewise;
 * ``rest``: ``step`` minus the three (the law's update of ``W``, the reference model, checks).
 

@@ -15,7 +15,8 @@ odd count takes ``z0`` of one more word.  The tail is truncated at ``|z| <= sqrt
 
 Why not ``Generator.standard_normal``: numpy's ziggurat costs about 10 ns a normal, a fifth of a
 control step and a third of a training round; the compiled Box-Muller (``native/normals.c``,
-glibc's vector ``log``/``sin``/``cos``) costs about 1.5 ns (measured: benchmarks/normals.py).
+glibc's vector ``log`` and ``sincos``) costs about 4 ns, half of it the generator's words
+(measured: benchmarks/normals.py).
 The words still come from numpy's generator in the order of the calls, so a seed fixes a run
 and the generator's state (``bit_generator.state``) saves and restores it exactly.
 

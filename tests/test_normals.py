@@ -156,3 +156,22 @@ def test_bad_generators_and_arrays_are_refused():
                 np.empty(3, np.float16)):
         with pytest.raises(ValueError, match="C-contiguous float32 or float64"):
             normals.fill(bad)
+
+
+@needs_kernel
+def test_the_baseline_code_gives_the_same_normals(monkeypatch):
+    """The SSE2 code (the one a CPU without x86-64-v3 runs) against the numpy reference, as
+    the code this CPU runs: within 1e-14, and it advances the generator alike."""
+    normals = _compiled(monkeypatch, 13)
+    baseline = kernel.function("sdmrac_normals_baseline_f64", None, ctypes.c_void_p,
+                               ctypes.c_void_p, ctypes.c_long)
+    bit_generator = normals.rng.bit_generator
+    start = bit_generator.state
+    got = np.empty(100_001)
+    baseline(normals.bitgen, got.ctypes.data, got.size)
+    after = bit_generator.state
+    bit_generator.state = start
+    want = np.empty(got.size)
+    normals.reference(want)
+    assert bit_generator.state == after
+    assert np.abs(got - want).max() <= 1e-14

@@ -12,8 +12,9 @@
  * r_max the radius takes coarse steps (u1 = 2^-32, 2^-31, ... give r = 6.66, 6.56, ...).  The
  * angle's resolution is 2 pi 2^-32 = 1.5e-9 rad.
  *
- * log, sin and cos are glibc's vector functions (libmvec, glibc >= 2.22, a few double ulp):
+ * log and sincos are glibc's vector functions (libmvec, glibc >= 2.22, a few double ulp):
  * four lanes (AVX2) where the CPU has x86-64-v3, two (SSE2) otherwise, chosen at run time.
+ * sincos, one call for both, costs half of sin and cos called apart.
  * numpy's float64 log/sin/cos of the same arguments (the reference) agree to a few ulp, so
  * the float32 results are the same but for the rare ones within that distance of a rounding
  * boundary (tests/test_normals.py).
@@ -27,19 +28,19 @@
 /* Words per pass: their pairs are computed into a buffer of doubles, then written out. */
 #define CHUNK 128
 
+/* glibc's vector functions (libmvec): log, and sincos, whose pointer arguments hold one
+ * address per lane, where that lane's sine and cosine go. */
 typedef uint64_t v2u64 __attribute__((vector_size(16)));
 typedef double v2d __attribute__((vector_size(16)));
 v2d _ZGVbN2v_log(v2d);
-v2d _ZGVbN2v_sin(v2d);
-v2d _ZGVbN2v_cos(v2d);
+void _ZGVbN2vvv_sincos(v2d, v2u64, v2u64);
 
 #pragma GCC push_options
-#pragma GCC target("arch=x86-64-v3")
+#pragma GCC target("arch=x86-64-v3")  /* the 256-bit arguments need AVX */
 typedef uint64_t v4u64 __attribute__((vector_size(32)));
 typedef double v4d __attribute__((vector_size(32)));
 v4d _ZGVdN4v_log(v4d);
-v4d _ZGVdN4v_sin(v4d);
-v4d _ZGVdN4v_cos(v4d);
+void _ZGVdN4vvv_sincos(v4d, v4u64, v4u64);
 #pragma GCC pop_options
 
 /* 2^52 as a double and its bits: (2^52 bits | x) read as a double is 2^52 + x for x < 2^32. */
@@ -47,24 +48,29 @@ v4d _ZGVdN4v_cos(v4d);
 #define TWO52 4503599627370496.0
 #define TWO_PI 6.283185307179586  /* 2 * np.pi */
 
-/* The pairs of `words` words (a multiple of the lane count) into z[2 i], z[2 i + 1]. */
-#define PAIRS(name, vu, vd, lanes, vlog, vsin, vcos, vsqrt, attr)                              \
+/* The pairs of `words` words (a multiple of the lane count) into z[2 i], z[2 i + 1], in the
+ * double operations of fmu_controller/normals.py (box_muller): no fused multiply-add. */
+#define PAIRS(name, vu, vd, lanes, vlog, vsincos, vsqrt, attr)                                \
     static attr __attribute__((optimize("fp-contract=off"))) void                              \
     name(const uint64_t *restrict w, int words, double *restrict z) {                         \
+        double sin_a[lanes], cos_a[lanes];                                                     \
+        vu to_sin, to_cos;                                                                     \
+        for (int k = 0; k < lanes; k++)                                                        \
+            to_sin[k] = (uintptr_t)(sin_a + k), to_cos[k] = (uintptr_t)(cos_a + k);            \
         for (int i = 0; i < words; i += lanes) {                                               \
             vu x;                                                                              \
             __builtin_memcpy(&x, w + i, sizeof x);                                             \
             const vd hi = (vd)((x >> 32) | EXP52) - TWO52;                                     \
             const vd lo = (vd)((x & 0xFFFFFFFFULL) | EXP52) - TWO52;                           \
             const vd r = vsqrt(-2.0 * vlog((hi + 1.0) * 0x1p-32));                             \
-            const vd a = (lo * 0x1p-32) * TWO_PI;                                              \
-            const vd c = r * vcos(a), s = r * vsin(a);                                         \
-            for (int k = 0; k < lanes; k++) z[2 * (i + k)] = c[k], z[2 * (i + k) + 1] = s[k]; \
+            vsincos((lo * 0x1p-32) * TWO_PI, to_sin, to_cos);                                  \
+            for (int k = 0; k < lanes; k++)                                                    \
+                z[2 * (i + k)] = r[k] * cos_a[k], z[2 * (i + k) + 1] = r[k] * sin_a[k];        \
         }                                                                                      \
     }
 
-PAIRS(pairs_sse2, v2u64, v2d, 2, _ZGVbN2v_log, _ZGVbN2v_sin, _ZGVbN2v_cos, _mm_sqrt_pd, )
-PAIRS(pairs_avx2, v4u64, v4d, 4, _ZGVdN4v_log, _ZGVdN4v_sin, _ZGVdN4v_cos, _mm256_sqrt_pd,
+PAIRS(pairs_sse2, v2u64, v2d, 2, _ZGVbN2v_log, _ZGVbN2vvv_sincos, _mm_sqrt_pd, )
+PAIRS(pairs_avx2, v4u64, v4d, 4, _ZGVdN4v_log, _ZGVdN4vvv_sincos, _mm256_sqrt_pd,
       __attribute__((target("arch=x86-64-v3"))))
 
 /* Whether this CPU runs the x86-64-v3 code (checked once). */
@@ -77,11 +83,11 @@ static int use_avx2(void) {
     return answer;
 }
 
-/* n normals from g into out (float32 if f32, else float64), CHUNK words at a time. */
-static void normals(const bitgen_t *g, void *out, long n, int f32) {
+/* n normals from g into out (float32 if f32, else float64), CHUNK words at a time, by the
+ * x86-64-v3 code if avx2, else by the baseline code. */
+static void normals(const bitgen_t *g, void *out, long n, int f32, int avx2) {
     uint64_t w[CHUNK];
     double z[2 * CHUNK];
-    const int avx2 = use_avx2();
     for (long done = 0; done < n;) {
         const long left = n - done;
         const int words = left >= 2 * CHUNK ? CHUNK : (int)((left + 1) / 2);
@@ -106,12 +112,17 @@ static void normals(const bitgen_t *g, void *out, long n, int f32) {
 
 /* n float32 standard normals from numpy's bit generator g (see the top of this file). */
 KERNEL_API void sdmrac_normals_f32(const bitgen_t *g, float *out, long n) {
-    normals(g, out, n, 1);
+    normals(g, out, n, 1, use_avx2());
 }
 
 /* n float64 standard normals from numpy's bit generator g (see the top of this file). */
 KERNEL_API void sdmrac_normals_f64(const bitgen_t *g, double *out, long n) {
-    normals(g, out, n, 0);
+    normals(g, out, n, 0, use_avx2());
+}
+
+/* sdmrac_normals_f64 by the baseline (SSE2) code whatever the CPU, for the tests. */
+KERNEL_API void sdmrac_normals_baseline_f64(const bitgen_t *g, double *out, long n) {
+    normals(g, out, n, 0, 0);
 }
 
 /* The raw words of g (next_uint64), for the tests: numpy's random_raw gives the same. */
