@@ -40,7 +40,7 @@ at ``a = 0`` (neutral).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 #: Switch instants this close to a communication point, relative to the step, are taken to be at it.
@@ -70,6 +70,11 @@ class Actuator:
     limit: float = 0.0
     rate: float = 0.0
     delay: float = 0.0
+    #: No delay and no rate limit: the output over a step is the saturated command, held.
+    held: bool = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "held", not (self.delay or self.rate))
 
     def saturate(self, u: float) -> float:
         """``clip(u, -limit, limit)``, or ``u`` without a limit."""
@@ -87,7 +92,7 @@ class Actuator:
         the delay line knows (a master going back in time without restoring
         the FMU state).
         """
-        if not (self.delay or self.rate):  # the common case, kept short: one held value
+        if self.held:  # the common case, kept short: one held value
             target = self.saturate(command)
             return [(h, target, 0.0)], ActuatorState(target)
         if not self.delay:
@@ -96,21 +101,23 @@ class Actuator:
             pieces, history = self._delayed(state.history, t, h, command)
         segments: list[Segment] = []
         a = state.position
+        limit, rate = self.limit, self.rate
         for duration, target in pieces:
-            target = self.saturate(target)
-            if not self.rate:
+            if limit:  # saturate(), inline
+                target = min(max(target, -limit), limit)
+            if not rate:
                 segments.append((duration, target, 0.0))
                 a = target
                 continue
             gap = target - a
-            if abs(gap) > self.rate * duration:  # ramps over the whole piece
-                slope = math.copysign(self.rate, gap)
+            if abs(gap) > rate * duration:  # ramps over the whole piece
+                slope = math.copysign(rate, gap)
                 segments.append((duration, a, slope))
-                a = a + math.copysign(self.rate * duration, gap)
+                a = a + math.copysign(rate * duration, gap)
             else:  # reaches the target inside the piece, then holds it
-                ramp = min(abs(gap) / self.rate, duration)  # min: rounding of the quotient
+                ramp = min(abs(gap) / rate, duration)  # min: rounding of the quotient
                 if ramp > 0.0:
-                    segments.append((ramp, a, math.copysign(self.rate, gap)))
+                    segments.append((ramp, a, math.copysign(rate, gap)))
                 if duration - ramp > 0.0:
                     segments.append((duration - ramp, target, 0.0))
                 a = target
@@ -123,13 +130,14 @@ class Actuator:
             raise ValueError(f"communication point t = {t!r} s is not after the last one, "
                              f"{history[-1][0]!r} s, that the delay line holds")
         history = (*history, (t, command))
-        tol = SWITCH_TOLERANCE * h + 16.0 * math.ulp(abs(t) + h + self.delay)
+        delay = self.delay
+        tol = SWITCH_TOLERANCE * h + 16.0 * math.ulp(abs(t) + h + delay)
         start, end = t + tol, t + h - tol
         current = 0.0  # the command before the first one given
         switches: list[tuple[float, float]] = []
         keep = 0  # index of the entry in effect at t + h
         for j, (t_j, u_j) in enumerate(history):
-            switch = t_j + self.delay
+            switch = t_j + delay
             if switch <= start:
                 current = u_j
             elif switch < end:

@@ -42,6 +42,7 @@ MAX_COMMUNICATION_STEP = 10.0
 #: (a master tells a diverging closed loop from other refusals by them).
 BOUND = f"|phi| <= {wing_rock.PHI_LIMIT:g} rad, |p| <= {wing_rock.P_LIMIT:g} rad/s"
 LEAVES_BOUND = "leaves the model's validity bound"
+_PHI_LIMIT, _P_LIMIT = wing_rock.PHI_LIMIT, wing_rock.P_LIMIT
 
 _W_DESCRIPTIONS = (
     "bias", "roll-angle coefficient", "roll-rate coefficient",
@@ -219,7 +220,11 @@ class WingRockPlantBehaviour(SlaveCore):
             self._start_from(self.values)
         phi, p = self.state
         values = self.values
-        values["phi"], values["p"] = self.noise.measure(phi, p)
+        noise = self.noise
+        if noise.enabled:
+            values["phi"], values["p"] = noise.measure(phi, p)
+        else:
+            values["phi"], values["p"] = phi, p
         values["phi_true"], values["p_true"] = phi, p
         values["Delta"] = wing_rock.uncertainty(self.W, phi, p)
         values["delta_a_applied"] = self.actuator_state.position
@@ -227,27 +232,38 @@ class WingRockPlantBehaviour(SlaveCore):
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.config_error:
             return self.refuse_step(f"not initialized: {self.config_error}")
-        problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP) or self.input_problem()
-        if problem:
+        # The per-step path: one comparison for the step size (NaN fails it as well), the
+        # cached input check; the messages come from the checks themselves.
+        if not 0.0 < step_size <= MAX_COMMUNICATION_STEP or self.input_problem() is not None:
+            problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP) or self.input_problem()
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
-        try:
-            segments, actuator_state = self.actuator.step(self.actuator_state, current_time, step_size,
-                                                          self.values["delta_a"])
-        except ValueError as exc:
-            return self.refuse_step(f"step at t = {current_time:g} s refused: {exc}")
+        values = self.values
+        actuator = self.actuator
         phi, p = self.state
         try:
-            for duration, u, slope in segments:
-                phi, p = wing_rock.integrate(self.W, phi, p, u, duration, self.values["max_step"], slope)
+            if actuator.held:  # no delay, no rate limit: one held value over the step
+                target = actuator.saturate(values["delta_a"])
+                phi, p = wing_rock.integrate(self.W, phi, p, target, step_size, values["max_step"])
+                actuator_state = ActuatorState(target)
+            else:
+                try:
+                    segments, actuator_state = actuator.step(self.actuator_state, current_time,
+                                                             step_size, values["delta_a"])
+                except ValueError as exc:
+                    return self.refuse_step(f"step at t = {current_time:g} s refused: {exc}")
+                max_step = values["max_step"]
+                for duration, u, slope in segments:
+                    phi, p = wing_rock.integrate(self.W, phi, p, u, duration, max_step, slope)
         except (ValueError, OverflowError, ZeroDivisionError) as exc:  # the state blew up in the step
             return self.refuse_step(
                 f"step at t = {current_time:g} s refused: the state {LEAVES_BOUND} {BOUND} within "
-                f"the step ({type(exc).__name__}: {exc}; delta_a = {self.values['delta_a']:.6g})")
-        if not (abs(phi) <= wing_rock.PHI_LIMIT and abs(p) <= wing_rock.P_LIMIT):
+                f"the step ({type(exc).__name__}: {exc}; delta_a = {values['delta_a']:.6g})")
+        if not (abs(phi) <= _PHI_LIMIT and abs(p) <= _P_LIMIT):
             return self.refuse_step(
                 f"step at t = {current_time:g} s refused: state phi = {phi:.6g} rad, p = {p:.6g} rad/s "
-                f"{LEAVES_BOUND} {BOUND} (delta_a = {self.values['delta_a']:.6g})")
+                f"{LEAVES_BOUND} {BOUND} (delta_a = {values['delta_a']:.6g})")
         self.state, self.actuator_state = (phi, p), actuator_state
-        self.noise.advance()
-        self.mark_outputs_stale()
+        if self.noise.enabled:
+            self.noise.advance()
+        self._outputs_stale = True  # mark_outputs_stale(), inline: the per-step path
         return True

@@ -154,10 +154,41 @@ def integrate(W: tuple[float, ...], phi: float, p: float, delta_a: float,
     of ``Delta`` (see the module docstring), so the accuracy depends on
     ``max_step`` only, not on the communication step ``h``.
     Returns the state ``(phi, p)`` at ``t + h``.
+
+    With the paper's six weights the substeps are :func:`_rk4` and :func:`uncertainty`
+    written out inline (the plant's inner loop: calls and tuples cost more than the
+    arithmetic), with the same operations in the same order, so the same bits; a substep
+    that crosses a kink is redone by :func:`_step_with_kinks`, which splits it.
     """
     n = max(1, math.ceil(h / max_step - 1e-9))
     dt = h / n
+    if len(W) != 6:  # the extra terms: the general substep
+        for j in range(n):
+            u = delta_a + slope * (j * dt) if slope else delta_a
+            phi, p = _step_with_kinks(W, phi, p, u, slope, dt)
+        return phi, p
+    w0, w1, w2, w3, w4, w5 = W
+    half, sixth = 0.5 * dt, dt / 6.0
+    u = u_mid = u_end = delta_a
+    if slope:
+        rise_mid, rise_end = slope * half, slope * dt
     for j in range(n):
-        u = delta_a + slope * (j * dt) if slope else delta_a
-        phi, p = _step_with_kinks(W, phi, p, u, slope, dt)
+        if slope:
+            u = delta_a + slope * (j * dt)
+            u_mid, u_end = u + rise_mid, u + rise_end
+        # Stage k_i = (phi_dot, p_dot) = (q_i, a_i), as _rk4 computes it from derivative().
+        a1 = u + (w0 + w1 * phi + w2 * p + w3 * abs(phi) * p + w4 * abs(p) * p + w5 * phi * phi * phi)
+        x, q2 = phi + half * p, p + half * a1
+        a2 = u_mid + (w0 + w1 * x + w2 * q2 + w3 * abs(x) * q2 + w4 * abs(q2) * q2 + w5 * x * x * x)
+        x, q3 = phi + half * q2, p + half * a2
+        a3 = u_mid + (w0 + w1 * x + w2 * q3 + w3 * abs(x) * q3 + w4 * abs(q3) * q3 + w5 * x * x * x)
+        x, q4 = phi + dt * q3, p + dt * a3
+        a4 = u_end + (w0 + w1 * x + w2 * q4 + w3 * abs(x) * q4 + w4 * abs(q4) * q4 + w5 * x * x * x)
+        phi1 = phi + sixth * (p + 2.0 * q2 + 2.0 * q3 + q4)
+        p1 = p + sixth * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        if (((phi > 0.0) != (phi1 > 0.0) and phi != 0.0 and phi1 != 0.0)
+                or ((p > 0.0) != (p1 > 0.0) and p != 0.0 and p1 != 0.0)):
+            phi, p = _step_with_kinks(W, phi, p, u, slope, dt)  # the kink test of its first call
+        else:
+            phi, p = phi1, p1
     return phi, p
