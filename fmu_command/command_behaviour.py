@@ -63,6 +63,12 @@ class ScenarioCommandBehaviour(SlaveCore):
     VARIABLES = VARIABLES
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.01)
 
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        #: ``(type, code, scenario)`` of the last ``scenario`` value looked up (``None``: a bad
+        #: code): the code is checked once, not at every output refresh.
+        self._scenario_of: tuple = (None, None, None)
+
     def exit_initialization_mode(self) -> None:
         self.config_error = self.check_parameters()
         if self.config_error:
@@ -71,16 +77,22 @@ class ScenarioCommandBehaviour(SlaveCore):
         self.mark_outputs_stale()
 
     def compute_outputs(self) -> None:
-        code = self.values["scenario"]
-        if SCENARIO.check(code) is None:  # a bad code is reported at initialization; r holds
-            scenario = SCENARIOS[SCENARIO.name_of(code)]
-            self.values["r"] = scenario.command(self.time - self.values["scenario_start"])
+        values = self.values
+        code = values["scenario"]
+        kind, known, scenario = self._scenario_of
+        if type(code) is not kind or code != known:
+            # A bad code is reported at initialization; r holds.
+            scenario = SCENARIOS[SCENARIO.name_of(code)] if SCENARIO.check(code) is None else None
+            self._scenario_of = (type(code), code, scenario)
+        if scenario is not None:
+            values["r"] = scenario.command(self.time - values["scenario_start"])
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.config_error:
             return self.refuse_step(f"not initialized: {self.config_error}")
-        problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP)
-        if problem:
+        if not 0.0 < step_size <= MAX_COMMUNICATION_STEP:  # NaN fails it as well
+            problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP)
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
-        self.mark_outputs_stale()  # the clock moves to current_time + step_size
+        # The clock moves to current_time + step_size: mark_outputs_stale(), inline (per step).
+        self._outputs_stale = True
         return True

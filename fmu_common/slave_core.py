@@ -50,6 +50,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from operator import itemgetter
 from enum import IntEnum
 from typing import Any, Callable, ClassVar
 
@@ -87,6 +88,14 @@ def _checked_value(value: Any, type_: str) -> Any:
     if type_ == "Boolean":
         return bool(value) if isinstance(value, numbers.Integral) else _REFUSED
     return value if isinstance(value, str) else _REFUSED
+
+
+def _reader(names: list[str]) -> Callable[[dict[str, Any]], list[Any]]:
+    """``values -> [values[n] for n in names]``, as one C call (the per-step read)."""
+    if len(names) > 1:
+        many = itemgetter(*names)
+        return lambda values: list(many(values))
+    return lambda values: [values[n] for n in names]
 
 
 Getter = Callable[[], Any]
@@ -158,6 +167,8 @@ class SlaveCore:
         self._type_of = [v.type for v in self.VARIABLES]
         self._inputs = [v for v in self.VARIABLES if v.causality == "input"]
         self._names_for: dict[tuple, list[str]] = {}
+        #: ``values -> [values of the names]`` of the value-reference lists read before.
+        self._readers: dict[tuple, Callable[[dict[str, Any]], list[Any]]] = {}
         #: ``(names, whether all are Real inputs)`` of the value-reference lists set before.
         self._set_plans: dict[tuple, tuple[list[str], bool]] = {}
         self._input_check: str | None | object = _UNCHECKED  # cached input_problem()
@@ -194,20 +205,24 @@ class SlaveCore:
     # call instead of one getter per variable (pythonfmu's generic loop dominates a step otherwise).
     # ``function`` (e.g. "fmi2GetReal") is only used in a refusal's message.
     def _get(self, vrs: list[int], type_: str, function: str) -> list[Any]:
-        names = self._names_for.get((type_, *vrs))  # a master asks for the same references
-        if names is None:
+        key = (type_, *vrs)
+        read = self._readers.get(key)  # a master asks for the same references
+        if read is None:
             if len(vrs) == 1 and vrs[0] & _U32 == START_TIME_VR and type_ in ("Real", "Float64"):
                 return [self.time]  # the loader's question (a host's is refused by the loader)
             names = self._checked_names(vrs, type_, function)
             if names is None:
                 return [_PLACEHOLDER[type_]] * len(vrs)
-        try:
-            self._refresh_outputs()
-        except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
-            self.log_error(f"{function} failed: {type(exc).__name__}: {exc}")
-            return [_PLACEHOLDER[type_]] * len(vrs)
-        values = self.values
-        return [values[n] for n in names]
+            if len(self._readers) >= _CHECKED_LISTS:
+                self._readers.clear()
+            read = self._readers[key] = _reader(names)
+        if self._outputs_stale:
+            try:
+                self._refresh_outputs()
+            except Exception as exc:  # noqa: BLE001 (an exception would be Fatal and crash the host)
+                self.log_error(f"{function} failed: {type(exc).__name__}: {exc}")
+                return [_PLACEHOLDER[type_]] * len(vrs)
+        return read(self.values)
 
     def _set(self, vrs: list[int], values: list[Any], type_: str, function: str) -> bool:
         """Set ``vrs`` to ``values`` as ``function`` does, all or nothing: the whole call is
