@@ -12,18 +12,22 @@ calls), so its state crosses ``phi = 0`` and ``p = 0`` as in a real run.  Cases:
 * ``command``: the paper's scenario;
 * ``null plant`` / ``null command``: do-nothing FMUs with the same variables and the
   project's adapter (:mod:`benchmarks.null_plant_fmu`, :mod:`benchmarks.null_command_fmu`),
-  built from this tree: the floor that pythonfmu, ctypes and the adapter set.
+  built from this tree: the floor that pythonfmu, ctypes and the adapter set (timed beside
+  the case's FMUs).
 
-Each case of each FMU folder runs in a process of its own, the folders alternating
-``--rounds`` times; every figure is the median over the rounds of the median over
-``--steps`` steps [us].
+Each case runs in a process of its own, ``--rounds`` times: the FMUs of every folder and
+the do-nothing one instantiated side by side and stepped in turn (so that a change in the
+machine's speed affects them alike); every figure is the median over the rounds of the
+median over ``--steps`` steps [us].
 
     python benchmarks/fmu_calls.py [--rounds 5] [--steps 3000] [--fmus DIR ...]
 """
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
+import math
 import statistics
 import subprocess
 import sys
@@ -56,68 +60,80 @@ def null_fmu(case: str) -> Path:
     return build_fmu(recipe, ROOT / DEFAULT_BUILD_DIR)[0]
 
 
-def call_us(fmu: Path, parameters: dict, steps: int) -> dict[str, float]:
-    """Median time [us] of each call of one step (module docstring) of ``fmu`` with the Real
-    and Integer ``parameters``, over ``steps`` steps (the first tenth left out)."""
-    import ctypes
+class _Stepper:
+    """One instance of ``fmu`` with the Real and Integer ``parameters``, stepped call by call."""
 
-    import numpy as np
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave, fmi2Integer, fmi2Real, fmi2ValueReference
+    def __init__(self, fmu: Path, parameters: dict, steps: int, name: str) -> None:
+        import numpy as np
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
 
-    md = read_model_description(str(fmu))
-    variables = {v.name: v for v in md.modelVariables}
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="calls")
-    slave.instantiate()
-    slave.setupExperiment(startTime=0.0)
-    for name, value in parameters.items():
-        var = variables[name]
-        if var.type == "Integer":
-            slave.setInteger([var.valueReference], [int(value)])
-        else:
-            slave.setReal([var.valueReference], [float(value)])
-    slave.enterInitializationMode()
-    slave.exitInitializationMode()
-    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
-    reals = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
-    f, c = slave._functions, slave.component
-    set_real, get_real, do_step = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
-    in_vr = (fmi2ValueReference * len(inputs))(*(variables[n].valueReference for n in inputs))
-    out_vr = (fmi2ValueReference * len(reals))(*(variables[n].valueReference for n in reals))
-    in_buf, out_buf = (fmi2Real * max(1, len(inputs)))(), (fmi2Real * len(reals))()
-    at = {n: i for i, n in enumerate(reals)}
-    closed_loop = inputs == ["delta_a"]
-    times = np.empty((steps, 4))
-    clock = time.perf_counter
-    t = 0.0
-    try:
-        for k in range(steps):
-            if closed_loop:  # from the last outputs read (0 before the first read)
-                in_buf[0] = (-out_buf[at["Delta"]] - 4.0 * out_buf[at["phi"]] - 4.0 * out_buf[at["p"]]
-                             + 0.5 * np.sin(0.7 * t))
-            t0 = clock()
-            if inputs:
-                set_real(c, in_vr, len(inputs), in_buf)
-            t1 = clock()
-            get_real(c, out_vr, len(reals), out_buf)
-            t2 = clock()
-            status = do_step(c, ctypes.c_double(t), ctypes.c_double(H), 1)
-            t3 = clock()
-            times[k] = (t1 - t0, t2 - t1, t3 - t2, t3 - t0)
-            if status > 1:
-                raise RuntimeError(f"{fmu.name}: fmi2DoStep failed at t = {t:g} s")
-            t += H
-    finally:
-        slave.terminate()
-        slave.freeInstance()
-    medians = np.median(times[steps // 10:], axis=0) * 1e6
-    return dict(zip(CALLS, map(float, medians)))
+        md = read_model_description(str(fmu))
+        variables = {v.name: v for v in md.modelVariables}
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        slave.instantiate()
+        slave.setupExperiment(startTime=0.0)
+        for key, value in parameters.items():
+            var = variables[key]
+            if var.type == "Integer":
+                slave.setInteger([var.valueReference], [int(value)])
+            else:
+                slave.setReal([var.valueReference], [float(value)])
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        self.slave, self.fmu = slave, fmu
+        self.inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+        reals = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+        f, self.c = slave._functions, slave.component
+        self.set_real, self.get_real, self.do_step = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
+        self.in_vr = (fmi2ValueReference * len(self.inputs))(*(variables[n].valueReference
+                                                                for n in self.inputs))
+        self.out_vr = (fmi2ValueReference * len(reals))(*(variables[n].valueReference for n in reals))
+        self.in_buf, self.out_buf = (fmi2Real * max(1, len(self.inputs)))(), (fmi2Real * len(reals))()
+        self.n_in, self.n_out = len(self.inputs), len(reals)
+        self.at = {n: i for i, n in enumerate(reals)}
+        self.closed_loop = self.inputs == ["delta_a"]
+        self.times = np.empty((steps, 4))
+
+    def step(self, k: int, t: float) -> None:
+        out, c = self.out_buf, self.c
+        if self.closed_loop:  # from the last outputs read (0 before the first read)
+            at = self.at
+            self.in_buf[0] = (-out[at["Delta"]] - 4.0 * out[at["phi"]] - 4.0 * out[at["p"]]
+                              + 0.5 * math.sin(0.7 * t))
+        clock = time.perf_counter
+        t0 = clock()
+        if self.n_in:
+            self.set_real(c, self.in_vr, self.n_in, self.in_buf)
+        t1 = clock()
+        self.get_real(c, self.out_vr, self.n_out, out)
+        t2 = clock()
+        status = self.do_step(c, ctypes.c_double(t), ctypes.c_double(H), 1)
+        t3 = clock()
+        self.times[k] = (t1 - t0, t2 - t1, t3 - t2, t3 - t0)
+        if status > 1:
+            raise RuntimeError(f"{self.fmu.name}: fmi2DoStep failed at t = {t:g} s")
+
+    def medians(self) -> dict[str, float]:
+        import numpy as np
+
+        self.slave.terminate()
+        self.slave.freeInstance()
+        steps = len(self.times)
+        return dict(zip(CALLS, map(float, np.median(self.times[steps // 10:], axis=0) * 1e6)))
 
 
-def _one(case: str, fmu: str, steps: int) -> dict[str, float]:
-    parameters = CASES[case][1] if case in CASES else {}
-    return call_us(Path(fmu), parameters, steps)
+def call_us(fmus: list[Path], parameters: dict, steps: int) -> list[dict[str, float]]:
+    """Median time [us] of each call of one step (module docstring) of each of ``fmus``, with
+    the Real and Integer ``parameters``, over ``steps`` steps (the first tenth left out); the
+    FMUs are instantiated in this process and stepped in turn, so that a change in the
+    machine's speed affects them alike."""
+    steppers = [_Stepper(fmu, parameters, steps, f"calls{i}") for i, fmu in enumerate(fmus)]
+    for k in range(steps):
+        for stepper in steppers:
+            stepper.step(k, k * H)
+    return [stepper.medians() for stepper in steppers]
 
 
 def main() -> None:
@@ -125,28 +141,32 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--fmus", nargs="+", default=[str(ROOT / "build" / "fmus")],
-                        help="folders of built FMUs, timed alternately (default build/fmus)")
-    parser.add_argument("--one", nargs=2, metavar=("CASE", "FMU"), help=argparse.SUPPRESS)
+                        help="folders of built FMUs, timed in turn (default build/fmus)")
+    parser.add_argument("--one", nargs="+", metavar="CASE FMU", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(_one(*args.one, args.steps)))
+        case, *fmus = args.one
+        print(json.dumps(call_us([Path(f) for f in fmus], CASES.get(case, ({}, {}))[1], args.steps)))
         return
-    runs: list[tuple[str, str]] = [(case, str(Path(d) / CASES[case][0])) for case in CASES
-                                   for d in args.fmus]
-    runs += [(case, str(null_fmu(case))) for case in NULL_SCRIPTS]
-    results: dict[tuple[str, str], list[dict[str, float]]] = {}
+    nulls = {"plant": str(null_fmu("null plant")), "command": str(null_fmu("null command"))}
+    groups = {case: [str(Path(d) / fmu) for d in args.fmus] + [nulls[case.split("+")[0]]]
+              for case, (fmu, _) in CASES.items()}
+    results: dict[tuple[str, int], list[dict[str, float]]] = {}
     for _ in range(args.rounds):
-        for case, fmu in runs:
-            done = subprocess.run([sys.executable, __file__, "--one", case, fmu, "--steps",
+        for case, fmus in groups.items():
+            done = subprocess.run([sys.executable, __file__, "--one", case, *fmus, "--steps",
                                    str(args.steps)], check=True, capture_output=True, text=True)
-            results.setdefault((case, fmu), []).append(json.loads(done.stdout.splitlines()[-1]))
-    print(f"medians over {args.rounds} rounds of the median over {args.steps} steps [us]")
-    print("| case | FMU folder | " + " | ".join(CALLS) + " |")
+            for i, r in enumerate(json.loads(done.stdout.splitlines()[-1])):
+                results.setdefault((case, i), []).append(r)
+    print(f"medians over {args.rounds} rounds of the median over {args.steps} steps [us]; the "
+          f"FMUs of a case stepped in turn in one process")
+    print("| case | FMU | " + " | ".join(CALLS) + " |")
     print("|---|---|" + "---|" * len(CALLS))
-    for case, fmu in runs:
-        m = [statistics.median(r[call] for r in results[(case, fmu)]) for call in CALLS]
-        folder = str(Path(fmu).parent) if case in CASES else "(this tree)"
-        print(f"| {case} | {folder} | " + " | ".join(f"{v:.2f}" for v in m) + " |")
+    for case, fmus in groups.items():
+        for i, fmu in enumerate(fmus):
+            m = [statistics.median(r[call] for r in results[(case, i)]) for call in CALLS]
+            label = "do-nothing (this tree)" if i == len(fmus) - 1 else str(Path(fmu).parent)
+            print(f"| {case} | {label} | " + " | ".join(f"{v:.2f}" for v in m) + " |")
 
 
 if __name__ == "__main__":
