@@ -118,8 +118,13 @@ def compile_fmil_host(source: Path, out_dir: Path) -> Path:
 
 
 def clean_env(**variables: str) -> dict[str, str]:
-    """An environment with nothing from this process: no PATH, PYTHONHOME, LD_PRELOAD, ..."""
-    return dict(variables)
+    """An environment with nothing from this process (no PATH, PYTHONHOME, LD_PRELOAD, ...) but
+    its OpenBLAS settings: ``OPENBLAS_CORETYPE`` picks the BLAS kernels, and kernels for
+    another CPU type (AVX-512 against AVX2, say) round the refit's least squares at a swap-in
+    differently in the last bits, so the host's run would differ from this process's by
+    1e-7 after the first round for a reason that is not the host's."""
+    blas = {k: v for k, v in os.environ.items() if k.startswith("OPENBLAS_")}
+    return {**blas, **variables}
 
 
 def read_csv(path: Path) -> np.ndarray:
