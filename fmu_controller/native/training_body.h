@@ -114,65 +114,96 @@ static inline __attribute__((always_inline)) VEC NAME(tanh_v)(VEC a)
 
 /* ---------------------------------------------------------------- matrix products */
 
-/* Rows i .. i + RB of C = A B + bias (bias may be NULL): C is M x N, B is K x N (row-major,
- * contiguous), A[i][k] = A[i * ar + k * ac] (so A or its transpose).  Register tiles of RB rows
- * and two vectors of columns. */
-static inline __attribute__((always_inline)) void NAME(mm_rows)(
-    const int RB, int i, int K, int N, const R *A, long ar, long ac, const R *B,
-    const R *bias, R *C)
+/* A block of C = A B + bias: RB rows by CV vectors of columns, C[r][c] = C[r * ldc + c],
+ * B[k][c] = B[k * ldb + c], A[r][k] = A[r * ar + k * ac], bias NULL or CV vectors.  The
+ * RB * CV accumulators stay in registers over all of K (RB * CV <= 12, AVX's 16 registers
+ * hold them, CV vectors of B and one broadcast of A). */
+static inline __attribute__((always_inline)) void NAME(mm_block)(
+    const int RB, const int CV, int K, const R *A, long ar, long ac, const R *B, long ldb,
+    const R *bias, R *C, long ldc)
 {
-    int j = 0;
-    for (; j + 2 * VL <= N; j += 2 * VL) {
-        VEC acc[6][2];
-        VEC b0 = bias ? NAME(load)(bias + j) : NAME(splat)(0);
-        VEC b1 = bias ? NAME(load)(bias + j + VL) : NAME(splat)(0);
+    VEC acc[6][4];
+    #pragma GCC unroll 16
+    for (int c = 0; c < CV; c++) {
+        VEC b0 = bias ? NAME(load)(bias + c * VL) : NAME(splat)(0);
         #pragma GCC unroll 16
-        for (int r = 0; r < RB; r++) { acc[r][0] = b0; acc[r][1] = b1; }
-        for (int k = 0; k < K; k++) {
-            VEC v0 = NAME(load)(B + (long)k * N + j), v1 = NAME(load)(B + (long)k * N + j + VL);
-            #pragma GCC unroll 16
-            for (int r = 0; r < RB; r++) {
-                R a = A[(long)(i + r) * ar + (long)k * ac];
-                acc[r][0] += a * v0;
-                acc[r][1] += a * v1;
-            }
-        }
+        for (int r = 0; r < RB; r++) acc[r][c] = b0;
+    }
+    for (int k = 0; k < K; k++) {
+        VEC v[4];
+        #pragma GCC unroll 16
+        for (int c = 0; c < CV; c++) v[c] = NAME(load)(B + (long)k * ldb + c * VL);
         #pragma GCC unroll 16
         for (int r = 0; r < RB; r++) {
-            NAME(store)(C + (long)(i + r) * N + j, acc[r][0]);
-            NAME(store)(C + (long)(i + r) * N + j + VL, acc[r][1]);
-        }
-    }
-    for (; j + VL <= N; j += VL) {
-        VEC acc[6];
-        VEC b0 = bias ? NAME(load)(bias + j) : NAME(splat)(0);
-        #pragma GCC unroll 16
-        for (int r = 0; r < RB; r++) acc[r] = b0;
-        for (int k = 0; k < K; k++) {
-            VEC v0 = NAME(load)(B + (long)k * N + j);
+            R a = A[(long)r * ar + (long)k * ac];
             #pragma GCC unroll 16
-            for (int r = 0; r < RB; r++) acc[r] += A[(long)(i + r) * ar + (long)k * ac] * v0;
+            for (int c = 0; c < CV; c++) acc[r][c] += a * v[c];
         }
-        #pragma GCC unroll 16
-        for (int r = 0; r < RB; r++) NAME(store)(C + (long)(i + r) * N + j, acc[r]);
     }
-    for (; j < N; j++) {
+    #pragma GCC unroll 16
+    for (int r = 0; r < RB; r++) {
         #pragma GCC unroll 16
-        for (int r = 0; r < RB; r++) {
-            R s = bias ? bias[j] : 0;
-            for (int k = 0; k < K; k++) s += A[(long)(i + r) * ar + (long)k * ac] * B[(long)k * N + j];
-            C[(long)(i + r) * N + j] = s;
-        }
+        for (int c = 0; c < CV; c++) NAME(store)(C + (long)r * ldc + c * VL, acc[r][c]);
     }
 }
 
-static inline __attribute__((always_inline)) void NAME(mm)(int M, int K, int N, const R *A, long ar, long ac, const R *B,
-                     const R *bias, R *C)
+/* Rows i .. i + RB of C = A B + bias (C is M x N, B is K x N): blocks of CV vectors of
+ * columns; the last, narrower one from a copy of B's last columns padded with zeros to CV
+ * vectors (pad, K x CV VL) into a block on the stack. */
+static inline __attribute__((always_inline)) void NAME(mm_strip)(
+    const int RB, const int CV, int i, int K, int N, const R *A, long ar, long ac, const R *B,
+    const R *bias, R *C, R *pad, int *padded_cv)
 {
+    const int W = CV * VL;
+    const R *a = A + (long)i * ar;
+    int j = 0;
+    for (; j + W <= N; j += W)
+        NAME(mm_block)(RB, CV, K, a, ar, ac, B + j, N, bias ? bias + j : NULL,
+                       C + (long)i * N + j, N);
+    if (j == N) return;
+    const int rest = N - j;
+    if (rest % VL == 0) {  /* whole vectors: a narrower block in place */
+        const R *bj = bias ? bias + j : NULL;
+        R *cj = C + (long)i * N + j;
+        switch (rest / VL) {
+        case 1: NAME(mm_block)(RB, 1, K, a, ar, ac, B + j, N, bj, cj, N); break;
+        case 2: NAME(mm_block)(RB, 2 < CV ? 2 : 1, K, a, ar, ac, B + j, N, bj, cj, N); break;
+        default: NAME(mm_block)(RB, 3 < CV ? 3 : 1, K, a, ar, ac, B + j, N, bj, cj, N); break;
+        }
+        return;
+    }
+    if (*padded_cv != CV) {  /* one copy per block width, not per strip */
+        for (int k = 0; k < K; k++) {
+            for (int c = 0; c < rest; c++) pad[(long)k * W + c] = B[(long)k * N + j + c];
+            for (int c = rest; c < W; c++) pad[(long)k * W + c] = 0;
+        }
+        *padded_cv = CV;
+    }
+    R pb[4 * VL], out[6 * 4 * VL];
+    for (int c = 0; c < W; c++) pb[c] = bias && c < rest ? bias[j + c] : 0;
+    NAME(mm_block)(RB, CV, K, a, ar, ac, pad, W, pb, out, W);
+    for (int r = 0; r < RB; r++)
+        for (int c = 0; c < rest; c++) C[(long)(i + r) * N + j + c] = out[r * W + c];
+}
+
+/* C = A B + bias: C is M x N, B is K x N (row-major, contiguous), A[i][k] = A[i * ar + k * ac]
+ * (so A or its transpose), bias NULL or N.  Strips of 6 rows by 2 vectors; the remaining
+ * 1 to 5 rows as one strip of wider blocks (5 x 2, 4 x 3, 3 x 4, 2 x 4, 1 x 4 vectors), so
+ * that a few rows (a small batch) still keep 8 to 12 accumulators busy.  pad: K x 4 VL. */
+static KERNEL_CLONES void NAME(mm)(int M, int K, int N, const R *A, long ar, long ac, const R *B,
+                     const R *bias, R *C, R *pad)
+{
+    int padded_cv = 0;
     int i = 0;
-    for (; i + 6 <= M; i += 6) NAME(mm_rows)(6, i, K, N, A, ar, ac, B, bias, C);
-    for (; i + 4 <= M; i += 4) NAME(mm_rows)(4, i, K, N, A, ar, ac, B, bias, C);
-    for (; i < M; i++) NAME(mm_rows)(1, i, K, N, A, ar, ac, B, bias, C);
+    for (; i + 6 <= M; i += 6) NAME(mm_strip)(6, 2, i, K, N, A, ar, ac, B, bias, C, pad, &padded_cv);
+    switch (M - i) {
+    case 5: NAME(mm_strip)(5, 2, i, K, N, A, ar, ac, B, bias, C, pad, &padded_cv); break;
+    case 4: NAME(mm_strip)(4, 3, i, K, N, A, ar, ac, B, bias, C, pad, &padded_cv); break;
+    case 3: NAME(mm_strip)(3, 4, i, K, N, A, ar, ac, B, bias, C, pad, &padded_cv); break;
+    case 2: NAME(mm_strip)(2, 4, i, K, N, A, ar, ac, B, bias, C, pad, &padded_cv); break;
+    case 1: NAME(mm_strip)(1, 4, i, K, N, A, ar, ac, B, bias, C, pad, &padded_cv); break;
+    default: break;
+    }
 }
 
 static inline __attribute__((always_inline)) R NAME(hsum)(VEC v)
@@ -201,45 +232,51 @@ static inline __attribute__((always_inline)) VEC NAME(sum4)(VEC v0, VEC v1, VEC 
 }
 
 /* C = A B^T: C is M x N, A is M x K and B is N x K (row-major, contiguous), so every entry is
- * a dot product of two contiguous rows; register tiles of 2 rows of A and 4 of B.  For short
- * rows (K < 4 VL) B is transposed into bt (K x N) and C = A bt by mm instead. */
-static inline __attribute__((always_inline)) void NAME(mm_nt)(int M, int K, int N, const R *A,
-                                                               const R *B, R *bt, R *C)
+ * a dot product of two contiguous rows; register tiles of 3 rows of A and 4 of B (12
+ * accumulators; the last tile of a short edge repeats a row and drops its results).  For short
+ * rows (K < 4 VL) B is transposed into bt (K x N) and C = A bt by mm instead (pad as mm's). */
+static KERNEL_CLONES void NAME(mm_nt)(int M, int K, int N, const R *A, const R *B, R *bt, R *C, R *pad)
 {
     if (K < 4 * VL) {
         for (int j = 0; j < N; j++)
             for (int k = 0; k < K; k++) bt[(long)k * N + j] = B[(long)j * K + k];
-        NAME(mm)(M, K, N, A, K, 1, bt, NULL, C);
+        NAME(mm)(M, K, N, A, K, 1, bt, NULL, C, pad);
         return;
     }
     int kv = K - K % VL;
-    for (int i = 0; i < M; i += 2) {
-        int rows = M - i < 2 ? 1 : 2;
-        const R *a0 = A + (long)i * K, *a1 = A + (long)(i + rows - 1) * K;
+    for (int i = 0; i < M; i += 3) {
+        int rows = M - i < 3 ? M - i : 3;
+        const R *a[3];
+        #pragma GCC unroll 16
+        for (int r = 0; r < 3; r++) a[r] = A + (long)(i + (r < rows ? r : rows - 1)) * K;
         for (int j = 0; j < N; j += 4) {
             int cols = N - j < 4 ? N - j : 4;
             const R *b[4];
             #pragma GCC unroll 16
             for (int c = 0; c < 4; c++) b[c] = B + (long)(j + (c < cols ? c : cols - 1)) * K;
-            VEC acc0[4], acc1[4];
+            VEC acc[3][4];
             #pragma GCC unroll 16
-            for (int c = 0; c < 4; c++) acc0[c] = acc1[c] = NAME(splat)(0);
+            for (int r = 0; r < 3; r++)
+                #pragma GCC unroll 16
+                for (int c = 0; c < 4; c++) acc[r][c] = NAME(splat)(0);
             for (int k = 0; k < kv; k += VL) {
-                VEC x0 = NAME(load)(a0 + k), x1 = NAME(load)(a1 + k);
+                VEC x[3];
+                #pragma GCC unroll 16
+                for (int r = 0; r < 3; r++) x[r] = NAME(load)(a[r] + k);
                 #pragma GCC unroll 16
                 for (int c = 0; c < 4; c++) {
                     VEC y = NAME(load)(b[c] + k);
-                    acc0[c] += x0 * y;
-                    acc1[c] += x1 * y;
+                    #pragma GCC unroll 16
+                    for (int r = 0; r < 3; r++) acc[r][c] += x[r] * y;
                 }
             }
-            VEC s0 = NAME(sum4)(acc0[0], acc0[1], acc0[2], acc0[3]);
-            VEC s1 = NAME(sum4)(acc1[0], acc1[1], acc1[2], acc1[3]);
-            for (int c = 0; c < cols; c++) {
-                R t0 = s0[c], t1 = s1[c];
-                for (int k = kv; k < K; k++) { t0 += a0[k] * b[c][k]; t1 += a1[k] * b[c][k]; }
-                C[(long)i * N + j + c] = t0;
-                if (rows == 2) C[(long)(i + 1) * N + j + c] = t1;
+            for (int r = 0; r < rows; r++) {
+                VEC sums = NAME(sum4)(acc[r][0], acc[r][1], acc[r][2], acc[r][3]);
+                for (int c = 0; c < cols; c++) {
+                    R t = sums[c];
+                    for (int k = kv; k < K; k++) t += a[r][k] * b[c][k];
+                    C[(long)(i + r) * N + j + c] = t;
+                }
             }
         }
     }
@@ -258,7 +295,7 @@ static inline __attribute__((always_inline)) void NAME(column_sums)(int rows, in
 struct NAME(layer_work) { R *sq, *sd, *h, *ga, *gv, *t1, *bt; };
 struct NAME(work) {
     struct NAME(layer_work) layer[TRAIN_MAX_LAYERS];
-    R *sigma, *slope, *var, *residual;
+    R *var, *chain_p, *chain_q, *residual, *pad;
 };
 
 static inline __attribute__((always_inline)) long NAME(carve)(const int *widths, int n_layers, int bayesian, int batch, R *base,
@@ -282,90 +319,129 @@ static inline __attribute__((always_inline)) long NAME(carve)(const int *widths,
         }
     }
     if (bayesian) {
-        TAKE(w->sigma, n_means);
-        TAKE(w->slope, n_means);
         TAKE(w->var, n_means);
+        TAKE(w->chain_p, n_means);
+        TAKE(w->chain_q, n_means);
     }
     TAKE(w->residual, batch);
+    long longest = batch;  /* the K of the products: a layer's width or the batch */
+    for (int l = 0; l <= n_layers; l++) if (widths[l] > longest) longest = widths[l];
+    TAKE(w->pad, longest * 32);  /* 4 VL elements a row in either precision (the count is shared) */
 #undef TAKE
     return used;
 }
 
-/* sigma = softplus(rho) = max(rho, 0) + log1p(e), e = exp(-|rho|) in (0, 1], with
- * log1p(e) = 2 atanh(s) = 2 (s + s^3/3 + s^5/5 + ...), s = e / (2 + e) <= 1/3 (LOG1P_TERMS
- * terms); slope = sigmoid(rho) = (rho >= 0 ? 1 : e) / (1 + e) (both quotients from the one
- * reciprocal of (1 + e)(2 + e)); var = sigma^2.  Returns the lanes with rho below RHO_MIN or
- * not a number. */
-static inline __attribute__((always_inline)) IVEC NAME(softplus_block)(
-    const R *rho, R *sigma, R *slope, R *var)
+/* One pass over rho and the means: sigma = softplus(rho) = max(rho, 0) + log1p(e),
+ * e = exp(-|rho|) in (0, 1], with log1p(e) = 2 atanh(s) = 2 (s + s^3/3 + s^5/5 + ...),
+ * s = e / (2 + e) <= 1/3 (LOG1P_TERMS terms), and slope = dsigma/drho = sigmoid(rho) =
+ * (rho >= 0 ? 1 : e) / (1 + e).  Stores var = sigma^2 (the forward pass's) and the two
+ * coefficients of the chain from dL/dvar to dL/drho with the KL term's gradient,
+ *   dL/drho = (dL/dvar 2 sigma + c sigma - ks / sigma) slope = dL/dvar p + q,
+ *   p = 2 sigma slope,  q = (c sigma - ks / sigma) slope,
+ * (c = kl_scale / prior_sigma^2, ks = kl_scale); sums sigma^2 and mu^2 (in R over blocks of
+ * 32 vectors, in double across blocks) and log sigma (sum of the exponents plus the logarithms
+ * of products of 8 mantissas, each below 256).  Returns 1 if some rho is below RHO_MIN or not
+ * a number (the sums and arrays are then not to be used). */
+struct NAME(kl_sums) { double var, mu2, log_sigma; };
+
+/* (sum of the lanes of exps) ln 2 */
+static inline __attribute__((always_inline)) double NAME(exponent_sum)(IVEC exps)
 {
-    VEC x = NAME(load)(rho);
+    RI e = 0;
+    #pragma GCC unroll 16
+    for (int k = 0; k < VL; k++) e += exps[k];
+    return (double)e * 0.6931471805599453;
+}
+
+static inline __attribute__((always_inline)) VEC NAME(softplus_chain)(
+    VEC x, R c, R ks, VEC *var, VEC *p, VEC *q, IVEC *outside)
+{
     IVEC sign_bit = (IVEC)NAME(splat)(-1) ^ (IVEC)NAME(splat)(1);  /* bits of -1 and 1 */
     IVEC negative = x < (R)0;
     VEC e = NAME(exp_v)((VEC)((IVEC)x | sign_bit));
-    VEC e1 = e + (R)1, e2 = e + (R)2;
-    VEC r = (R)1 / (e1 * e2);
-    VEC s = e * e1 * r;
+    VEC e1 = e + (R)1;
+    VEC s = e / (e + (R)2);
     VEC s2 = s * s;
-    VEC p = NAME(splat)((R)1 / (R)(2 * LOG1P_TERMS - 1));
+    VEC poly = NAME(splat)((R)1 / (R)(2 * LOG1P_TERMS - 1));
     #pragma GCC unroll 16
-    for (int k = LOG1P_TERMS - 2; k >= 0; k--) p = p * s2 + (R)1 / (R)(2 * k + 1);
+    for (int k = LOG1P_TERMS - 2; k >= 0; k--) poly = poly * s2 + (R)1 / (R)(2 * k + 1);
     VEC zero = NAME(splat)(0);
-    VEC sg = NAME(blend)(negative, zero, x) + (R)2 * s * p;
-    NAME(store)(sigma, sg);
-    NAME(store)(var, sg * sg);
-    NAME(store)(slope, NAME(blend)(negative, e, NAME(splat)(1)) * e2 * r);
-    return ~(x >= (R)RHO_MIN);
+    VEC sg = NAME(blend)(negative, zero, x) + (R)2 * s * poly;
+    VEC top = NAME(blend)(negative, e, NAME(splat)(1));     /* slope = top / e1 */
+    VEC inv = (R)1 / (e1 * sg);                             /* 1 / (e1 sigma) */
+    VEC slope = top * sg * inv;
+    *var = sg * sg;
+    *p = (R)2 * sg * slope;
+    *q = c * sg * slope - ks * (top * inv);
+    *outside |= ~(x >= (R)RHO_MIN);
+    return sg;
 }
 
-/* softplus_block over n elements; returns 1 if some rho is below RHO_MIN or not a number. */
-static inline __attribute__((always_inline)) int NAME(softplus_all)(long n, const R *rho, R *sigma,
-                                                                     R *slope, R *var)
-{
-    IVEC outside = (IVEC){0};
-    long i = 0;
-    for (; i + VL <= n; i += VL) outside |= NAME(softplus_block)(rho + i, sigma + i, slope + i, var + i);
-    if (i < n) {
-        R r[VL], s[VL], d[VL], v[VL];
-        #pragma GCC unroll 16
-        for (int k = 0; k < VL; k++) r[k] = i + k < n ? rho[i + k] : 0;
-        outside |= NAME(softplus_block)(r, s, d, v);
-        for (int k = 0; i + k < n; k++) { sigma[i + k] = s[k]; slope[i + k] = d[k]; var[i + k] = v[k]; }
-    }
-    RI any = 0;
-    #pragma GCC unroll 16
-    for (int k = 0; k < VL; k++) any |= outside[k];
-    return any != 0;
-}
-
-/* sum log(p[i]) over n positive normal numbers: with p = 2^e m, m in [1, 2), the sum of the
- * exponents plus the logarithms of products of 8 mantissas (below 256, rounded 8 times). */
-static inline __attribute__((always_inline)) double NAME(sum_log)(long n, const R *p)
+static inline __attribute__((always_inline)) int NAME(softplus_kl)(
+    long n, const R *rho, const R *mu, R c, R ks, R *var, R *p, R *q, struct NAME(kl_sums) *sums)
 {
     const RI mant_mask = ((RI)1 << MANT) - 1;
     const IVEC one = (IVEC){0} + ((RI)EXP_BIAS << MANT);
-    double s = 0;
+    IVEC outside = (IVEC){0};
+    double sum_var = 0, sum_mu2 = 0, sum_log = 0;
+    VEC logs = NAME(splat)(0);
+    IVEC exps = (IVEC){0};
+    int groups = 0;
     long i = 0;
     while (i + VL <= n) {
-        VEC logs = NAME(splat)(0);
-        IVEC exps = (IVEC){0};
-        for (int b = 0; b < 64 && i + VL <= n; b++) {
+        VEC acc_var = NAME(splat)(0), acc_mu2 = NAME(splat)(0);
+        for (int b = 0; b < 4 && i + VL <= n; b++) {       /* 4 groups of 8 vectors */
             VEC prod = NAME(splat)(1);
             for (int m = 0; m < 8 && i + VL <= n; m++, i += VL) {
-                IVEC bits = (IVEC)NAME(load)(p + i);
+                VEC v, pv, qv;
+                VEC sg = NAME(softplus_chain)(NAME(load)(rho + i), c, ks, &v, &pv, &qv, &outside);
+                NAME(store)(var + i, v);
+                NAME(store)(p + i, pv);
+                NAME(store)(q + i, qv);
+                VEC mv = NAME(load)(mu + i);
+                acc_var += v;
+                acc_mu2 += mv * mv;
+                IVEC bits = (IVEC)sg;
                 exps += (bits >> MANT) - EXP_BIAS;
                 prod *= (VEC)((bits & mant_mask) | one);
             }
             logs += NAME(log_v)(prod);
+            if (++groups == 64) {
+                sum_log += NAME(hsum)(logs) + NAME(exponent_sum)(exps);
+                logs = NAME(splat)(0);
+                exps = (IVEC){0};
+                groups = 0;
+            }
         }
-        s += NAME(hsum)(logs);
-        RI e = 0;
-        #pragma GCC unroll 16
-        for (int k = 0; k < VL; k++) e += exps[k];
-        s += (double)e * 0.6931471805599453;
+        sum_var += NAME(hsum)(acc_var);
+        sum_mu2 += NAME(hsum)(acc_mu2);
     }
-    for (; i < n; i++) s += log(p[i]);
-    return s;
+    sum_log += NAME(hsum)(logs) + NAME(exponent_sum)(exps);
+    if (i < n) {  /* the tail through a padded vector */
+        R r[VL], v[VL], pv[VL], qv[VL], sg[VL];
+        #pragma GCC unroll 16
+        for (int k = 0; k < VL; k++) r[k] = i + k < n ? rho[i + k] : 0;
+        VEC vv, pp, qq;
+        NAME(store)(sg, NAME(softplus_chain)(NAME(load)(r), c, ks, &vv, &pp, &qq, &outside));
+        NAME(store)(v, vv);
+        NAME(store)(pv, pp);
+        NAME(store)(qv, qq);
+        for (int k = 0; i + k < n; k++) {
+            var[i + k] = v[k];
+            p[i + k] = pv[k];
+            q[i + k] = qv[k];
+            sum_var += v[k];
+            sum_mu2 += (double)mu[i + k] * mu[i + k];
+            sum_log += log(sg[k]);
+        }
+    }
+    sums->var = sum_var;
+    sums->mu2 = sum_mu2;
+    sums->log_sigma = sum_log;
+    RI any = 0;
+    #pragma GCC unroll 16
+    for (int k = 0; k < VL; k++) any |= outside[k];
+    return any != 0;
 }
 
 /* sum a[i] b[i]: in R over blocks of 32 vectors, in double across blocks */
@@ -404,8 +480,15 @@ KERNEL_API KERNEL_CLONES int NAME(sdmrac_train_gradient)(const int *widths, int 
     const R *means = theta, *rho = theta + n_means, *head = theta + size - k - 1;
     R *g_means = grad, *g_rho = grad + n_means, *g_head = grad + size - k - 1;
 
+    /* KL term: n (log ps - 1/2) - sum log sigma + (sum sigma^2 + sum mu^2) / (2 ps^2) */
+    double kl = 0;
     if (bayesian) {
-        if (NAME(softplus_all)(n_means, rho, w.sigma, w.slope, w.var)) return 1;
+        const R c = (R)(kl_scale / (prior_sigma * prior_sigma)), ks = (R)kl_scale;
+        struct NAME(kl_sums) sums;
+        if (NAME(softplus_kl)(n_means, rho, means, c, ks, w.var, w.chain_p, w.chain_q, &sums))
+            return 1;
+        kl = n_means * (log(prior_sigma) - 0.5) - sums.log_sigma
+             + (sums.var + sums.mu2) * (0.5 / (prior_sigma * prior_sigma));
     }
 
     /* forward */
@@ -416,11 +499,11 @@ KERNEL_API KERNEL_CLONES int NAME(sdmrac_train_gradient)(const int *widths, int 
         const int in = widths[l], out = widths[l + 1];
         struct NAME(layer_work) *lw = &w.layer[l];
         const R *mu_w = means + offset, *mu_b = mu_w + (long)in * out;
-        NAME(mm)(batch, in, out, h, in, 1, mu_w, mu_b, lw->h);        /* the mean */
+        NAME(mm)(batch, in, out, h, in, 1, mu_w, mu_b, lw->h, w.pad);        /* the mean */
         if (bayesian) {
             const R *var_w = w.var + offset, *var_b = var_w + (long)in * out;
             for (long i = 0; i < (long)batch * in; i++) lw->sq[i] = h[i] * h[i];
-            NAME(mm)(batch, in, out, lw->sq, in, 1, var_w, var_b, lw->sd);
+            NAME(mm)(batch, in, out, lw->sq, in, 1, var_w, var_b, lw->sd, w.pad);
             for (long i = 0; i < (long)batch * out; i++) {
                 lw->sd[i] = SQRT(lw->sd[i]);
                 lw->h[i] += lw->sd[i] * eps[i];
@@ -467,38 +550,32 @@ KERNEL_API KERNEL_CLONES int NAME(sdmrac_train_gradient)(const int *widths, int 
             lw->ga[i] *= relu ? (R)(hv > 0) : (R)1 - hv * hv;
         }
         R *gw = g_means + offset, *gb = gw + (long)in * out;
-        NAME(mm)(in, batch, out, xin, 1, in, lw->ga, NULL, gw);     /* x^T g_a */
+        NAME(mm)(in, batch, out, xin, 1, in, lw->ga, NULL, gw, w.pad);     /* x^T g_a */
         NAME(column_sums)(batch, out, lw->ga, gb);
         if (bayesian) {
             const R *eps_l = noise;
             for (int j = 0; j < l; j++) eps_l += (long)batch * widths[j + 1];
             for (long i = 0; i < n; i++) lw->gv[i] = (R)0.5 * (lw->ga[i] * eps_l[i] / lw->sd[i]);
             R *gvw = g_rho + offset, *gvb = gvw + (long)in * out;  /* dL/dsigma^2 for now */
-            NAME(mm)(in, batch, out, lw->sq, 1, in, lw->gv, NULL, gvw);
+            NAME(mm)(in, batch, out, lw->sq, 1, in, lw->gv, NULL, gvw, w.pad);
             NAME(column_sums)(batch, out, lw->gv, gvb);
         }
         if (l > 0) {
             R *gx = w.layer[l - 1].ga;
-            NAME(mm_nt)(batch, out, in, lw->ga, means + offset, lw->bt, gx);   /* g_a mu^T */
+            NAME(mm_nt)(batch, out, in, lw->ga, means + offset, lw->bt, gx, w.pad);   /* g_a mu^T */
             if (bayesian) {
-                NAME(mm_nt)(batch, out, in, lw->gv, w.var + offset, lw->bt, lw->t1);
+                NAME(mm_nt)(batch, out, in, lw->gv, w.var + offset, lw->bt, lw->t1, w.pad);
                 for (long i = 0; i < (long)batch * in; i++) gx[i] += (R)2 * xin[i] * lw->t1[i];
             }
         }
     }
 
     if (bayesian) {
-        /* KL term: n (log ps - 1/2) - sum log sigma + (sum sigma^2 + sum mu^2) / (2 ps^2) */
-        double sum_var = NAME(dot)(n_means, w.sigma, w.sigma);  /* sum sigma^2 */
-        double sum_mu2 = NAME(dot)(n_means, means, means);
-        double kl = n_means * (log(prior_sigma) - 0.5) - NAME(sum_log)(n_means, w.sigma)
-                    + (sum_var + sum_mu2) * (0.5 / (prior_sigma * prior_sigma));
         value += kl_scale * kl;
-        const R c = (R)(kl_scale / (prior_sigma * prior_sigma)), ks = (R)kl_scale;
+        const R c = (R)(kl_scale / (prior_sigma * prior_sigma));
         for (long i = 0; i < n_means; i++) {
-            R s = w.sigma[i];
             g_means[i] += c * means[i];
-            g_rho[i] = (g_rho[i] * s * (R)2 + c * s - ks / s) * w.slope[i];
+            g_rho[i] = g_rho[i] * w.chain_p[i] + w.chain_q[i];
         }
     }
     if (l2_weight != 0) {
