@@ -592,16 +592,17 @@ KERNEL_API KERNEL_CLONES void NAME(sdmrac_adam_step)(long n, R *theta, const R *
 {
     const double b1 = 0.9, b2 = 0.999;
     const R c1 = (R)(1.0 - b1), c2 = (R)(1.0 - b2), rb1 = (R)b1, rb2 = (R)b2;
-    const R root = (R)sqrt(1.0 - pow(b2, (double)t));
-    const R step = (R)(lr / (1.0 - pow(b1, (double)t)));
-    const R eps = (R)1e-8;
+    /* step m / (sqrt(v) / root + eps) = (step root) m / (sqrt(v) + eps root): one division */
+    const double root = sqrt(1.0 - pow(b2, (double)t));
+    const R step_root = (R)(lr / (1.0 - pow(b1, (double)t)) * root);
+    const R eps_root = (R)(1e-8 * root);
     for (long i = 0; i < n; i++) {
         R g = grad[i];
         R mi = m[i] * rb1 + g * c1;
         R vi = v[i] * rb2 + (g * g) * c2;
         m[i] = mi;
         v[i] = vi;
-        theta[i] -= mi / (SQRT(vi) / root + eps) * step;
+        theta[i] -= step_root * mi / (SQRT(vi) + eps_root);
     }
 }
 
