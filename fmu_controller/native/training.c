@@ -22,9 +22,12 @@
  *       sdmrac_train_work_size(widths, n_layers, bayesian, batch) elements of R.  Returns 0,
  *       1 if some rho is below the range of this kernel (exp(rho) not a normal number) or
  *       not a number: the caller then computes the step with the reference implementation,
- *       2 for more than TRAIN_MAX_LAYERS layers.  Matrix products in register tiles of 6 rows
- *       by two vectors of outputs; dL/dx = g_a mu^T + 2 x (g_v (sigma^2)^T) as dot products of
- *       rows, so no weight matrix is transposed.
+ *       2 for more than TRAIN_MAX_LAYERS layers.  Matrix products in register blocks of 6 rows
+ *       by two vectors of outputs (a remainder of 1 to 5 rows, a small batch, in wider blocks;
+ *       a last partial vector of columns from a zero-padded copy); dL/dx = g_a mu^T +
+ *       2 x (g_v (sigma^2)^T) as dot products of rows in tiles of 3 x 4, so no wide weight
+ *       matrix is transposed.  The elementwise work on the parameters is one pass over rho
+ *       (sigma, sigma^2, the KL sums and the chain dL/dvar -> dL/drho) and one at the end.
  *   void sdmrac_adam_step_*(n, theta, grad, exp_avg, exp_avg_sq, t, learning_rate)
  */
 #include <math.h>
