@@ -8,7 +8,7 @@ same loss weights: Bayes by Backprop with the local reparameterisation and the
 closed-form KL term for ``sdmrac``, mean squared error plus L2 for ``dmrac``,
 ``tanh`` or ``relu``, float32 or float64.  The numpy code stays the reference
 implementation; the tests compare the two (losses and gradients within about
-1e-7 relative in float32, 1e-15 in float64).
+1e-6 relative in float32, 1e-13 in float64).
 
 The kernel takes over a round where :func:`fmu_controller.kernel.available`
 (the library is there and ``SDMRAC_KERNEL=numpy`` is not set); a step whose
@@ -44,6 +44,22 @@ def _functions(suffix: str) -> tuple[Any, Any, Any]:
     return gradient, adam, work_size
 
 
+class _Addresses:
+    """The data address of each array passed again and again (``.ctypes.data`` costs about
+    1 us, ten of them a step); an array is kept while it is known, so its ``id`` is not reused."""
+
+    def __init__(self) -> None:
+        self._of: dict[int, tuple[np.ndarray, int]] = {}
+
+    def __call__(self, a: np.ndarray) -> int:
+        known = self._of.get(id(a))
+        if known is not None and known[0] is a:
+            return known[1]
+        address = a.ctypes.data
+        self._of[id(a)] = (a, address)
+        return address
+
+
 class TrainingKernel:
     """Loss, gradient and Adam step of one network in C (module docstring).
 
@@ -62,6 +78,7 @@ class TrainingKernel:
         self._loss = ctypes.c_double()
         self._work = np.empty(0, net.dtype)
         self._batch = -1
+        self._at = _Addresses()  # a round passes the same arrays at every step
 
     @classmethod
     def create(cls, net: FeatureNetwork) -> "TrainingKernel | None":
@@ -83,10 +100,10 @@ class TrainingKernel:
             self._work, self._batch = np.empty(size, net.dtype), batch
         w = self._weights
         w[0], w[1], w[2] = objective.nll_scale, objective.kl_scale, objective.l2_weight
-        status = self._gradient(self._widths.ctypes.data, self._layers, self._bayesian,
-                                self._relu, net.theta.ctypes.data, net.grad.ctypes.data, batch,
-                                x.ctypes.data, y.ctypes.data, noise.ctypes.data, w.ctypes.data,
-                                self._work.ctypes.data, ctypes.byref(self._loss))
+        at = self._at
+        status = self._gradient(at(self._widths), self._layers, self._bayesian, self._relu,
+                                at(net.theta), at(net.grad), batch, at(x), at(y), at(noise),
+                                at(w), at(self._work), ctypes.byref(self._loss))
         if status == 1:  # parameters outside the kernel's range: the reference decides
             return net.loss_and_gradient(x, y, noises, objective)
         if status:
@@ -101,6 +118,6 @@ class TrainingKernel:
             raise ValueError(f"the optimizer has {optimizer.exp_avg.size} {optimizer.exp_avg.dtype}"
                              f" moments, the network {net.size} {net.dtype} parameters")
         optimizer.step_count += 1
-        self._adam(net.size, net.theta.ctypes.data, net.grad.ctypes.data,
-                   optimizer.exp_avg.ctypes.data, optimizer.exp_avg_sq.ctypes.data,
-                   optimizer.step_count, optimizer.learning_rate)
+        at = self._at
+        self._adam(net.size, at(net.theta), at(net.grad), at(optimizer.exp_avg),
+                   at(optimizer.exp_avg_sq), optimizer.step_count, optimizer.learning_rate)
