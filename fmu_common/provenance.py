@@ -40,10 +40,16 @@ def private_name(build_digest: str) -> str:
     return PRIVATE_PREFIX + build_digest[:12]
 
 
+#: The files whose contents make a package's behaviour: its Python and its C kernels' sources.
+SOURCE_SUFFIXES = (".py", ".c", ".h")
+
+
 def package_digest(directory: Path) -> str:
-    """SHA-256 over the relative paths and contents of a package's ``.py`` files."""
+    """SHA-256 over the relative paths and contents of a package's source files
+    (:data:`SOURCE_SUFFIXES`: a change to the controller's C kernel changes results too)."""
     h = hashlib.sha256()
-    for f in sorted(p for p in Path(directory).rglob("*.py") if "__pycache__" not in p.parts):
+    for f in sorted(p for p in Path(directory).rglob("*") if p.suffix in SOURCE_SUFFIXES
+                    and p.is_file() and "__pycache__" not in p.parts):
         h.update(f.relative_to(directory).as_posix().encode())
         h.update(f.read_bytes())
     return h.hexdigest()

@@ -28,6 +28,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import os
+import sys
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -53,24 +54,51 @@ def reference_requested() -> bool:
 
 def library_path() -> Path | None:
     """Where the library is: beside the FMU's binary when this package is bundled in an FMU,
-    else the source tree's build cache (compiled on demand); ``None`` if there is none."""
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        if parent.name == "resources":  # bundled: <fmu>/resources/.../fmu_controller/kernel.py
-            found = [parent.parent / "binaries" / folder / LIBRARY_NAME
-                     for folder in PLATFORM_FOLDERS]
-            return next((path for path in found if path.is_file()), None)
-    try:  # the source tree: compiled on demand
+    else the source tree's build cache (compiled on demand); ``None`` if there is none.
+
+    A bundled package looks in every extraction of its FMU that still exists: the folder it
+    was imported from, and the folders :func:`fmu_common.provenance.attach` adds to the
+    package's ``__path__`` at each instantiation.  A host that runs one co-simulation after
+    another in a process (``sdmrac compare``'s workers) deletes the first extraction while
+    the package stays imported from it."""
+    package = sys.modules.get(__package__ or "")
+    folders = [Path(__file__).resolve().parent,
+               *(Path(p) for p in getattr(package, "__path__", ()))]
+    bundled = False
+    for folder in folders:
+        for parent in folder.parents:
+            if parent.name == "resources":  # <fmu>/resources/.../fmu_controller
+                bundled = True
+                for platform_folder in PLATFORM_FOLDERS:
+                    path = parent.parent / "binaries" / platform_folder / LIBRARY_NAME
+                    if path.is_file():
+                        return path
+                break
+    if bundled:
+        return None
+    return _source_tree_library()
+
+
+@functools.lru_cache(maxsize=1)
+def _source_tree_library() -> Path | None:
+    try:  # the source tree: compiled on demand, once per process
         return cached_kernel()
     except KernelError:
         return None
 
 
-@functools.lru_cache(maxsize=1)
+_loaded: list[ctypes.CDLL] = []  # the library once loaded (its mapping outlives its file)
+
+
 def library() -> ctypes.CDLL | None:
-    """The loaded library, or ``None`` where it is missing."""
-    path = library_path()
-    return None if path is None else ctypes.CDLL(str(path))
+    """The loaded library, or ``None`` where it is missing (looked for again at the next call:
+    a later instantiation may bring an extraction that has it)."""
+    if not _loaded:
+        path = library_path()
+        if path is None:
+            return None
+        _loaded.append(ctypes.CDLL(str(path)))
+    return _loaded[0]
 
 
 def function(name: str, restype: Any, *argtypes: Any) -> Any:

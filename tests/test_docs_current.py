@@ -40,3 +40,26 @@ def test_committed_outputs_are_those_of_the_current_sources(folder):
         assert match["digest"] == sources_digest(), (
             f"docs/{folder}/{name} was written by the FMUs of sources {match['digest']}, the "
             f"sources are now {sources_digest()}: regenerate it with `{command} --out docs/{folder}`")
+
+
+def test_the_digest_covers_the_c_kernels_sources(tmp_path):
+    """A change to a kernel's ``.c`` or ``.h`` changes results, so it changes the digest that
+    committed results record; compiled caches do not."""
+    from fmu_common.provenance import package_digest
+
+    (tmp_path / "native").mkdir()
+    (tmp_path / "core.py").write_text("x = 1\n")
+    (tmp_path / "native" / "kernel.c").write_text("int f(void) { return 1; }\n")
+    (tmp_path / "native" / "kernel.h").write_text("int f(void);\n")
+    before = package_digest(tmp_path)
+    (tmp_path / "__pycache__").mkdir()
+    (tmp_path / "__pycache__" / "core.cpython-311.pyc").write_bytes(b"\0")
+    (tmp_path / "native" / "libkernel.so").write_bytes(b"\0")
+    assert package_digest(tmp_path) == before
+    for name in ("native/kernel.c", "native/kernel.h", "core.py"):
+        path = tmp_path / name
+        text = path.read_text()
+        path.write_text(text + "/* changed */\n" if name.endswith((".c", ".h")) else text + "y = 2\n")
+        assert package_digest(tmp_path) != before, name
+        path.write_text(text)
+        assert package_digest(tmp_path) == before

@@ -300,3 +300,36 @@ def test_the_law_step_in_c_equals_the_projected_law_inside_the_ball():
     assert inside > 100 and outside > 100
     W_new, w2, _ = step(np.zeros(11), np.full(11, np.nan), None, 1.0, h, inner)
     assert np.isnan(W_new).all() and np.isnan(w2)
+
+
+_RUNS_IN_ONE_PROCESS = """
+import sys, json
+from pathlib import Path
+import numpy as np
+from cosim.system import closed_loop
+from fmu_common.scenarios import get_scenario
+fmus = {k: Path(v) for k, v in json.loads(sys.argv[1]).items()}
+for mode in sys.argv[2:]:  # each run extracts the FMUs anew and deletes them after it
+    data = closed_loop(fmus, get_scenario("paper"), {"mode": mode}).run(8.0, 0.01).data
+print(json.dumps([float(v) for v in data["controller.u_ad"]]))
+"""
+
+
+def test_a_process_running_one_cosimulation_after_another_keeps_the_kernel(fmus):
+    """The FMU's package stays imported from the first extraction, which the master deletes
+    after that run; a later S-DMRAC run in the same process (as in ``sdmrac compare``'s
+    workers) still finds the kernel beside its own extraction, so it gives exactly the run of
+    a fresh process (the numpy reference would differ in the last bits, and be slower)."""
+    import json
+
+    paths = json.dumps({role: str(path) for role, path in fmus.items()})
+
+    def u_ad(*modes):
+        done = subprocess.run([sys.executable, "-c", _RUNS_IN_ONE_PROCESS, paths, *modes],
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        return np.array(json.loads(done.stdout.splitlines()[-1]))
+
+    alone = u_ad("sdmrac")
+    assert np.count_nonzero(alone) > 700  # a run with its round at 5 s
+    np.testing.assert_array_equal(u_ad("baseline", "sdmrac"), alone)

@@ -13,21 +13,6 @@
 #define KERNEL_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
 #else
 #define KERNEL_CLONES
-/* numpy's bit generator interface (numpy/random/bitgen.h): Generator.bit_generator.ctypes.
- * bit_generator points at one. */
-#include <stdint.h>
-typedef struct {
-    void *state;
-    uint64_t (*next_uint64)(void *);
-    uint32_t (*next_uint32)(void *);
-    double (*next_double)(void *);
-    uint64_t (*next_raw)(void *);
-} bitgen_t;
-
-/* n standard normals from g by Box-Muller (normals.c). */
-void sdmrac_normals_f32(const bitgen_t *g, float *out, long n);
-void sdmrac_normals_f64(const bitgen_t *g, double *out, long n);
-
 #endif
 
 /* Eight float32 lanes (one AVX register; two SSE registers in the baseline clone). */
