@@ -94,18 +94,23 @@ def test_c_float64_normals_are_the_reference_to_a_few_ulp(monkeypatch, n):
     assert np.abs(got - want).max() <= 1e-14
 
 
-@pytest.mark.parametrize("path", ["compiled", "reference"])
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_the_normals_are_standard_normal(monkeypatch, path, dtype):
-    """10^6 normals of a fixed seed: mean and variance within 5 standard errors of 0 and 1, the
-    Kolmogorov-Smirnov test against scipy's normal does not reject (p > 0.01), the pairs of
-    a word are uncorrelated, and the tails beyond 3 and 4 sigma have the normal's mass."""
+def _select(monkeypatch, path: str) -> None:
+    """The compiled normals (skipped without the library) or the numpy reference."""
     if path == "compiled" and kernel.library() is None:
         pytest.skip("no C kernel on this machine")
     if path == "reference":
         monkeypatch.setenv(kernel.ENVIRONMENT, "numpy")
     else:
         monkeypatch.delenv(kernel.ENVIRONMENT, raising=False)
+
+
+@pytest.mark.parametrize("path", ["compiled", "reference"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_normals_are_standard_normal(monkeypatch, path, dtype):
+    """10^6 normals of a fixed seed: mean and variance within 5 standard errors of 0 and 1, the
+    Kolmogorov-Smirnov test against scipy's normal does not reject (p > 0.01), the pairs of
+    a word are uncorrelated, and the tails beyond 3 and 4 sigma have the normal's mass."""
+    _select(monkeypatch, path)
     normals = StandardNormals(np.random.default_rng(2024))
     assert normals.compiled == (path == "compiled")
     n = 1_000_000
@@ -125,12 +130,7 @@ def test_the_normals_are_standard_normal(monkeypatch, path, dtype):
 def test_a_seed_and_a_saved_state_fix_the_numbers(monkeypatch, path):
     """The same seed gives the same numbers; saving the generator's state, drawing, restoring
     and drawing again gives the same numbers again, also across odd counts."""
-    if path == "compiled" and kernel.library() is None:
-        pytest.skip("no C kernel on this machine")
-    if path == "reference":
-        monkeypatch.setenv(kernel.ENVIRONMENT, "numpy")
-    else:
-        monkeypatch.delenv(kernel.ENVIRONMENT, raising=False)
+    _select(monkeypatch, path)
 
     def draw(normals, counts):
         out = []
