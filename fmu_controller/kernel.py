@@ -88,16 +88,26 @@ def _source_tree_library() -> Path | None:
 
 
 _loaded: list[ctypes.CDLL] = []  # the library once loaded (its mapping outlives its file)
+#: Why the library found last could not be loaded (``None``: it could, or none was found).
+load_error: str | None = None
 
 
 def library() -> ctypes.CDLL | None:
-    """The loaded library, or ``None`` where it is missing (looked for again at the next call:
-    a later instantiation may bring an extraction that has it)."""
+    """The loaded library, or ``None`` where it is missing or cannot be loaded on this machine
+    (an FMU copied to a system without glibc's libmvec, say: the numpy reference runs, and
+    :data:`load_error` says why).  A missing library is looked for again at the next call: a
+    later instantiation may bring an extraction that has it."""
+    global load_error
     if not _loaded:
         path = library_path()
         if path is None:
             return None
-        _loaded.append(ctypes.CDLL(str(path)))
+        try:
+            _loaded.append(ctypes.CDLL(str(path)))
+        except OSError as exc:
+            load_error = f"{path}: {exc}"
+            return None
+        load_error = None
     return _loaded[0]
 
 

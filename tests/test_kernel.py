@@ -333,3 +333,22 @@ def test_a_process_running_one_cosimulation_after_another_keeps_the_kernel(fmus)
     alone = u_ad("sdmrac")
     assert np.count_nonzero(alone) > 700  # a run with its round at 5 s
     np.testing.assert_array_equal(u_ad("baseline", "sdmrac"), alone)
+
+
+def test_a_library_that_does_not_load_leaves_the_numpy_reference(monkeypatch, tmp_path):
+    """A kernel that this machine cannot load (here: not a shared library at all) is not an
+    error at instantiation: the controller runs the numpy reference, and the reason is kept."""
+    broken = tmp_path / kernel.LIBRARY_NAME
+    broken.write_bytes(b"not an ELF file")
+    monkeypatch.setattr(kernel, "_loaded", [])
+    monkeypatch.setattr(kernel, "library_path", lambda: broken)
+    assert kernel.library() is None and not kernel.available()
+    assert str(broken) in kernel.load_error
+    core = build_controller(ControllerConfig(mode="sdmrac"))
+    assert core._law_step is None and core.learner.features.uses_blas
+    monkeypatch.setenv(kernel.ENVIRONMENT, "numpy")
+    reference = build_controller(ControllerConfig(mode="sdmrac"))
+    for k in range(20):  # the same run as the requested reference, step by step
+        x = (0.1 * np.sin(0.3 * k), 0.05 * np.cos(0.2 * k), 0.2)
+        assert core.evaluate(*x).delta_a == reference.evaluate(*x).delta_a
+        assert core.advance(*x, 0.01) is None and reference.advance(*x, 0.01) is None
