@@ -228,13 +228,17 @@ class AdaptiveController:
             return f"the controller's actuator model: {exc}"
         # |W| <= W_max after the projected law, so W @ W is finite exactly when W is.
         x0, x1 = x_m.tolist()
-        if w2 is None:
+        numpy_norm = w2 is None
+        if numpy_norm:
             w2 = float(W @ W) if W.size else 0.0
         if not (math.isfinite(w2) and math.isfinite(x0) and math.isfinite(x1)):
             return (f"the step from t = {self.time:g} s would make the adaptive weights or the "
                     f"reference model non-finite (inputs phi = {phi!r}, p = {p!r}, r = {r!r})")
         self.W, self.ref.x_m, self.started = W, x_m, True
-        self._norm_of, self._norm = W, math.sqrt(w2)  # W_norm's, from the same product
+        # W_norm is numpy's W @ W whatever computed the step (the kernel's sum rounds in
+        # another order, and a restored state recomputes the norm): this product, or the
+        # property's at the first read.
+        self._norm_of, self._norm = (W, math.sqrt(w2)) if numpy_norm else (None, 0.0)
         self.hedging.commit(hedging)
         self.time += h
         if self.learner is not None:

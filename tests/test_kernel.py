@@ -352,3 +352,19 @@ def test_a_library_that_does_not_load_leaves_the_numpy_reference(monkeypatch, tm
         x = (0.1 * np.sin(0.3 * k), 0.05 * np.cos(0.2 * k), 0.2)
         assert core.evaluate(*x).delta_a == reference.evaluate(*x).delta_a
         assert core.advance(*x, 0.01) is None and reference.advance(*x, 0.01) is None
+
+
+@pytest.mark.parametrize("values", [{"mode": "mrac", "basis": "rbf"}, {"mode": "sdmrac"}])
+def test_w_norm_is_the_same_number_after_a_restore(values):
+    """``W_norm`` is numpy's ``W @ W`` whether the kernel or numpy made the step, so a core
+    restored from a state reports the very norm of the core it was saved from."""
+    core = build_controller(ControllerConfig(**values))
+    rng = np.random.default_rng(4)
+    for phi, p, r in rng.uniform(-0.5, 0.5, (300, 3)):
+        core.evaluate(phi, p, r)
+        assert core.advance(phi, p, r, 0.01) is None
+        assert core.W_norm == math.sqrt(float(core.W @ core.W))  # what a restored core reads
+    assert core._law_step is not None and core.W_norm > 0.0
+    restored = build_controller(ControllerConfig(**values))
+    restored.set_state(core.get_state())
+    assert restored.W_norm == core.W_norm == float(np.sqrt(core.W @ core.W))
