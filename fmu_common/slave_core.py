@@ -166,7 +166,6 @@ class SlaveCore:
         self._name_of = [v.name for v in self.VARIABLES]
         self._type_of = [v.type for v in self.VARIABLES]
         self._inputs = [v for v in self.VARIABLES if v.causality == "input"]
-        self._names_for: dict[tuple, list[str]] = {}
         #: ``values -> [values of the names]`` of the value-reference lists read before.
         self._readers: dict[tuple, Callable[[dict[str, Any]], list[Any]]] = {}
         #: ``(names, whether all are Real inputs)`` of the value-reference lists set before.
@@ -310,16 +309,14 @@ class SlaveCore:
             self.log_error(f"{function} failed: {type(exc).__name__}: {exc}")
 
     def _checked_names(self, vrs: list[int], type_: str, function: str) -> list[str] | None:
-        """The variable names of ``vrs`` if each is a variable of ``type_`` (remembered), else
-        ``None`` with an error logged that names the first wrong reference."""
+        """The variable names of ``vrs`` if each is a variable of ``type_``, else ``None`` with
+        an error logged that names the first wrong reference (the callers remember the lists
+        they checked: ``_readers``, ``_set_plans``)."""
         problem = self._reference_problem(vrs, type_)  # a wrong reference or type
         if problem is not None:
             self.log_error(f"{function}: {problem}; nothing was {'read' if 'Get' in function else 'set'}")
             return None
-        if len(self._names_for) >= _CHECKED_LISTS:
-            self._names_for.clear()
-        names = self._names_for[(type_, *vrs)] = [self._name_of[vr] for vr in vrs]
-        return names
+        return [self._name_of[vr] for vr in vrs]
 
     def _reference_problem(self, vrs: list[int], type_: str) -> str | None:
         kind = self.TYPE_NAMES[type_]

@@ -220,11 +220,7 @@ class WingRockPlantBehaviour(SlaveCore):
             self._start_from(self.values)
         phi, p = self.state
         values = self.values
-        noise = self.noise
-        if noise.enabled:
-            values["phi"], values["p"] = noise.measure(phi, p)
-        else:
-            values["phi"], values["p"] = phi, p
+        values["phi"], values["p"] = self.noise.measure(phi, p)
         values["phi_true"], values["p_true"] = phi, p
         values["Delta"] = wing_rock.uncertainty(self.W, phi, p)
         values["delta_a_applied"] = self.actuator_state.position
@@ -238,22 +234,16 @@ class WingRockPlantBehaviour(SlaveCore):
             problem = self.check_step_size(step_size, MAX_COMMUNICATION_STEP) or self.input_problem()
             return self.refuse_step(f"step at t = {current_time:g} s refused: {problem}")
         values = self.values
-        actuator = self.actuator
-        phi, p = self.state
         try:
-            if actuator.held:  # no delay, no rate limit: one held value over the step
-                target = actuator.saturate(values["delta_a"])
-                phi, p = wing_rock.integrate(self.W, phi, p, target, step_size, values["max_step"])
-                actuator_state = ActuatorState(target)
-            else:
-                try:
-                    segments, actuator_state = actuator.step(self.actuator_state, current_time,
-                                                             step_size, values["delta_a"])
-                except ValueError as exc:
-                    return self.refuse_step(f"step at t = {current_time:g} s refused: {exc}")
-                max_step = values["max_step"]
-                for duration, u, slope in segments:
-                    phi, p = wing_rock.integrate(self.W, phi, p, u, duration, max_step, slope)
+            segments, actuator_state = self.actuator.step(self.actuator_state, current_time,
+                                                          step_size, values["delta_a"])
+        except ValueError as exc:
+            return self.refuse_step(f"step at t = {current_time:g} s refused: {exc}")
+        phi, p = self.state
+        max_step = values["max_step"]
+        try:
+            for duration, u, slope in segments:
+                phi, p = wing_rock.integrate(self.W, phi, p, u, duration, max_step, slope)
         except (ValueError, OverflowError, ZeroDivisionError) as exc:  # the state blew up in the step
             return self.refuse_step(
                 f"step at t = {current_time:g} s refused: the state {LEAVES_BOUND} {BOUND} within "
@@ -263,7 +253,6 @@ class WingRockPlantBehaviour(SlaveCore):
                 f"step at t = {current_time:g} s refused: state phi = {phi:.6g} rad, p = {p:.6g} rad/s "
                 f"{LEAVES_BOUND} {BOUND} (delta_a = {values['delta_a']:.6g})")
         self.state, self.actuator_state = (phi, p), actuator_state
-        if self.noise.enabled:
-            self.noise.advance()
+        self.noise.advance()
         self._outputs_stale = True  # mark_outputs_stale(), inline: the per-step path
         return True

@@ -8,9 +8,9 @@
  *
  * per deterministic layer h' = act(h W + b), in float32, and writes [h_{L+1}, 1] as float64,
  * (N, k + 1) row-major.  The first layer has one input row, x, broadcast against the N noise
- * rows; the later layers multiply N rows, five (or four) draws at a time against 16
- * outputs, so the 10 (8) vector accumulators of a block stay in registers and every loaded
- * weight is used five (four) times.  Weights
+ * rows; the later layers multiply N rows, up to five draws at a time against 16 outputs,
+ * so the 10 vector accumulators of a block stay in registers and every loaded weight is used
+ * five times.  Weights
  * are stored (in, pad) with the outputs padded to a multiple of 16 by zeros.
  *
  * sdmrac_noise_step draws the next step's standard normals (normals.c) and makes the step's
@@ -90,72 +90,39 @@ activate_block(float *restrict h, const float *restrict mean, const float *restr
 }
 
 
-/* acc[r][0..BLOCK) = sum_i x[r][i] w[i][jb..jb+BLOCK) for 4 rows of x (row stride `stride`):
- * the 8 accumulators stay in registers and each loaded weight is used four times. */
+/* acc[r][0..BLOCK) = sum_i x[r][i] w[i][jb..jb+BLOCK) for RB <= 5 rows of x (row stride
+ * `stride`): the 2 RB vector accumulators stay in registers and each loaded weight is used RB
+ * times; five rows (10 accumulators) keep both FMA units busy through their latency.  RB is a
+ * constant at every call (products_rows), so each row count compiles to its own loop. */
 static inline __attribute__((always_inline)) void
-products4(const float *restrict w, int n_in, int pad, const float *restrict x, int stride,
-          float *restrict acc) {
-    v8u a0 = {0}, b0 = {0}, a1 = {0}, b1 = {0}, a2 = {0}, b2 = {0}, a3 = {0}, b3 = {0};
-    const float *x0 = x, *x1 = x + stride, *x2 = x + 2 * stride, *x3 = x + 3 * stride;
+products(const int RB, const float *restrict w, int n_in, int pad, const float *restrict x,
+         int stride, float *restrict acc) {
+    v8u a[5], b[5];
+    #pragma GCC unroll 5
+    for (int r = 0; r < RB; r++) a[r] = b[r] = (v8u){0};
     for (int i = 0; i < n_in; i++) {
         const v8u w0 = LOAD(w + (long)i * pad), w1 = LOAD(w + (long)i * pad + 8);
-        a0 += x0[i] * w0, b0 += x0[i] * w1;
-        a1 += x1[i] * w0, b1 += x1[i] * w1;
-        a2 += x2[i] * w0, b2 += x2[i] * w1;
-        a3 += x3[i] * w0, b3 += x3[i] * w1;
+        #pragma GCC unroll 5
+        for (int r = 0; r < RB; r++) {
+            const float xr = x[(long)r * stride + i];
+            a[r] += xr * w0, b[r] += xr * w1;
+        }
     }
-    STORE(acc, a0), STORE(acc + 8, b0), STORE(acc + BLOCK, a1), STORE(acc + BLOCK + 8, b1);
-    STORE(acc + 2 * BLOCK, a2), STORE(acc + 2 * BLOCK + 8, b2);
-    STORE(acc + 3 * BLOCK, a3), STORE(acc + 3 * BLOCK + 8, b3);
+    #pragma GCC unroll 5
+    for (int r = 0; r < RB; r++) STORE(acc + r * BLOCK, a[r]), STORE(acc + r * BLOCK + 8, b[r]);
 }
 
-/* products4 for five rows: 10 accumulators, which keeps both FMA units busy through their
- * latency, and ten draws are two such blocks (4 + 4 + 2 left a 2-row block at half rate). */
+/* products for `rows` rows, 1 <= rows <= 5. */
 static inline __attribute__((always_inline)) void
-products5(const float *restrict w, int n_in, int pad, const float *restrict x, int stride,
-          float *restrict acc) {
-    v8u a0 = {0}, b0 = {0}, a1 = {0}, b1 = {0}, a2 = {0}, b2 = {0}, a3 = {0}, b3 = {0};
-    v8u a4 = {0}, b4 = {0};
-    const float *x0 = x, *x1 = x + stride, *x2 = x + 2 * stride, *x3 = x + 3 * stride;
-    const float *x4 = x + 4 * stride;
-    for (int i = 0; i < n_in; i++) {
-        const v8u w0 = LOAD(w + (long)i * pad), w1 = LOAD(w + (long)i * pad + 8);
-        a0 += x0[i] * w0, b0 += x0[i] * w1;
-        a1 += x1[i] * w0, b1 += x1[i] * w1;
-        a2 += x2[i] * w0, b2 += x2[i] * w1;
-        a3 += x3[i] * w0, b3 += x3[i] * w1;
-        a4 += x4[i] * w0, b4 += x4[i] * w1;
+products_rows(int rows, const float *restrict w, int n_in, int pad, const float *restrict x,
+              int stride, float *restrict acc) {
+    switch (rows) {
+    case 5: products(5, w, n_in, pad, x, stride, acc); break;
+    case 4: products(4, w, n_in, pad, x, stride, acc); break;
+    case 3: products(3, w, n_in, pad, x, stride, acc); break;
+    case 2: products(2, w, n_in, pad, x, stride, acc); break;
+    default: products(1, w, n_in, pad, x, stride, acc); break;
     }
-    STORE(acc, a0), STORE(acc + 8, b0), STORE(acc + BLOCK, a1), STORE(acc + BLOCK + 8, b1);
-    STORE(acc + 2 * BLOCK, a2), STORE(acc + 2 * BLOCK + 8, b2);
-    STORE(acc + 3 * BLOCK, a3), STORE(acc + 3 * BLOCK + 8, b3);
-    STORE(acc + 4 * BLOCK, a4), STORE(acc + 4 * BLOCK + 8, b4);
-}
-
-/* products4 for two rows. */
-static inline __attribute__((always_inline)) void
-products2(const float *restrict w, int n_in, int pad, const float *restrict x, int stride,
-          float *restrict acc) {
-    v8u a0 = {0}, b0 = {0}, a1 = {0}, b1 = {0};
-    const float *x0 = x, *x1 = x + stride;
-    for (int i = 0; i < n_in; i++) {
-        const v8u w0 = LOAD(w + (long)i * pad), w1 = LOAD(w + (long)i * pad + 8);
-        a0 += x0[i] * w0, b0 += x0[i] * w1;
-        a1 += x1[i] * w0, b1 += x1[i] * w1;
-    }
-    STORE(acc, a0), STORE(acc + 8, b0), STORE(acc + BLOCK, a1), STORE(acc + BLOCK + 8, b1);
-}
-
-/* products4 for one row. */
-static inline __attribute__((always_inline)) void
-products1(const float *restrict w, int n_in, int pad, const float *restrict x,
-          float *restrict acc) {
-    v8u a0 = {0}, b0 = {0};
-    for (int i = 0; i < n_in; i++) {
-        a0 += x[i] * LOAD(w + (long)i * pad);
-        b0 += x[i] * LOAD(w + (long)i * pad + 8);
-    }
-    STORE(acc, a0), STORE(acc + 8, b0);
 }
 
 /* Layer l (l >= 1) on `rows` input rows h_in (squares in sq, row stride `stride`) into h_out. */
@@ -167,29 +134,11 @@ hidden_layer(const FeatureNet *net, int l, int rows, const float *restrict h_in,
     const int bayes = net->bayesian;
     float mean[5 * BLOCK], var[5 * BLOCK];
     for (int r0 = 0; r0 < rows;) {
-        const int left = rows - r0, block_rows = left >= 5 ? 5 : (left < 4 ? left : 4);
+        const int block_rows = rows - r0 < 5 ? rows - r0 : 5;
         for (int jb = 0; jb < pad; jb += BLOCK) {
             const float *x = h_in + (long)r0 * stride, *x2 = sq + (long)r0 * stride;
-            if (block_rows == 5) {
-                products5(net->mu[l] + jb, n_in, pad, x, stride, mean);
-                if (bayes) products5(net->var[l] + jb, n_in, pad, x2, stride, var);
-            } else if (block_rows == 4) {
-                products4(net->mu[l] + jb, n_in, pad, x, stride, mean);
-                if (bayes) products4(net->var[l] + jb, n_in, pad, x2, stride, var);
-            } else {
-                int r = 0;
-                if (block_rows >= 2) {
-                    products2(net->mu[l] + jb, n_in, pad, x, stride, mean);
-                    if (bayes) products2(net->var[l] + jb, n_in, pad, x2, stride, var);
-                    r = 2;
-                }
-                if (r < block_rows) {
-                    products1(net->mu[l] + jb, n_in, pad, x + (long)r * stride, mean + r * BLOCK);
-                    if (bayes)
-                        products1(net->var[l] + jb, n_in, pad, x2 + (long)r * stride,
-                                  var + r * BLOCK);
-                }
-            }
+            products_rows(block_rows, net->mu[l] + jb, n_in, pad, x, stride, mean);
+            if (bayes) products_rows(block_rows, net->var[l] + jb, n_in, pad, x2, stride, var);
             const int n = n_out - jb < BLOCK ? n_out - jb : BLOCK;
             for (int r = 0; r < block_rows; r++) {
                 float *m = mean + r * BLOCK, *s = var + r * BLOCK;
